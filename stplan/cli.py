@@ -1,0 +1,101 @@
+"""The ``stplan`` command line: one console script, subcommands loaded lazily.
+
+Subcommands live beside the code they drive (``stplan/commands/*.py`` for the planner
+core; ``sumo_bridge.cli`` and ``analysis.cli`` for co-simulation and studies). They are
+imported only when invoked, so ``stplan decide`` never loads SUMO, torch or dask, and
+the ``stplan`` library itself keeps no import of ``sumo_bridge``/``analysis``
+(dependencies point ``analysis -> sumo_bridge -> stplan``; this front-end only
+dispatches to them by name).
+
+Every user error ends in one line ``error: ...`` on stderr and exit code 2 (bad
+input) or 1 (a run failed); set ``STPLAN_DEBUG=1`` to see tracebacks.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import click
+
+from stplan import __version__
+from stplan.errors import StplanError
+
+# name -> ("module:attribute" of a click command or group, one-line help for `stplan --help`)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "decide": ("stplan.commands.decide:cli", "Fuzzy lane-change decision (E_r, E_ra, E_steer, D_sp) for one situation."),
+    "plan": ("stplan.commands.plan:cli", "Plan a lane change: path cluster, stability boundary, cost, chosen path."),
+    "cluster": ("stplan.commands.cluster:cli", "Build or show the PSO-optimal B-spline path cluster."),
+    "vehicle": ("stplan.commands.vehicle:cli", "Tractor-semitrailer roll model: rollover threshold, closed-loop lane change."),
+    "stability": ("stplan.commands.stability:cli", "LTR dataset, Transformer surrogate training and evaluation."),
+    "simulate": ("sumo_bridge.cli:simulate", "Run one scenario in SUMO with the truck's planner and roll model in the loop."),
+    "case-studies": ("analysis.cli:case_studies", "Run the paper's four case studies with every planner; tables and figures."),
+    "batch": ("analysis.cli:batch", "Run a scenario sweep (local process pool or Dask) into one tidy table."),
+    "report": ("analysis.cli:report", "Write report.md and report.html for a results folder."),
+    "demo": ("analysis.cli:demo", "The main job: case studies + small density sweep + report."),
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use."""
+
+    def list_commands(self, ctx):  # noqa: D401 - click API
+        return list(COMMANDS)
+
+    def get_command(self, ctx, name):
+        entry = COMMANDS.get(name)
+        if entry is None:
+            return None
+        module_name, attr = entry[0].split(":")
+        module = importlib.import_module(module_name)
+        return getattr(module, attr)
+
+    def format_commands(self, ctx, formatter):
+        # list the commands from the table, without importing them
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, help_) for name, (_, help_) in COMMANDS.items()])
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="stplan")
+def app():
+    """Roll-stability-aware lane-change planning for tractor-semitrailers."""
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``stplan`` console script."""
+    debug = os.environ.get("STPLAN_DEBUG") == "1"
+    try:
+        app.main(args=argv, prog_name="stplan", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("error: aborted", err=True)
+        return 130
+    except click.ClickException as exc:  # usage errors, bad parameters: exit 2
+        if debug:
+            raise
+        click.echo(f"error: {_one_line(exc.format_message())}", err=True)
+        return exc.exit_code
+    except StplanError as exc:
+        if debug:
+            raise
+        click.echo(f"error: {_one_line(exc)}", err=True)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        click.echo("error: interrupted", err=True)
+        return 130
+    except Exception as exc:  # last resort: still one line, no traceback
+        if debug:
+            raise
+        click.echo(f"error: internal error: {type(exc).__name__}: {_one_line(exc)} (STPLAN_DEBUG=1 shows the traceback)", err=True)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,7 @@
+"""Shared pytest configuration."""
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+os.environ.setdefault("MPLBACKEND", "Agg")
