@@ -1,0 +1,67 @@
+"""Roll-stability boundary interface shared by the planner and the boundary implementations.
+
+Kept free of heavy imports (no torch, no path geometry) so that any boundary
+implementation can import it; :mod:`stplan.planner` re-exports everything here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+__all__ = ["LTR_THRESHOLD", "BoundaryVerdict", "StabilityBoundary", "UnconstrainedBoundary"]
+
+LTR_THRESHOLD = 0.9  # roll-stability boundary on LTR_max (paper section 4) [-]
+
+
+@dataclass(frozen=True)
+class BoundaryVerdict:
+    """Stability verdict for a set of candidates (arrays, one entry per candidate).
+
+    Attributes
+    ----------
+    ltr_max : ndarray
+        Estimate of the maximum LTR over the manoeuvre [-]; NaN if not estimated.
+    upper : ndarray
+        The value compared with the threshold: the estimate itself, or a conservative
+        upper bound of it (surrogate + conformal margin) [-]; NaN if not estimated.
+    feasible : ndarray of bool
+        Candidate inside the roll-stability boundary.
+    """
+
+    ltr_max: np.ndarray
+    upper: np.ndarray
+    feasible: np.ndarray
+
+
+@runtime_checkable
+class StabilityBoundary(Protocol):
+    """A roll-stability boundary: LTR_max estimate and verdict per candidate path."""
+
+    name: str
+    threshold: float
+
+    def evaluate(
+        self,
+        paths: Sequence["ReferencePath"],  # stplan.path.ReferencePath
+        ratios: np.ndarray,
+        mu: float,
+        speed: float,
+        payload_kg: float,
+    ) -> BoundaryVerdict:
+        """Estimate LTR_max of each candidate at friction ``mu`` [-], ``speed`` [m/s], payload [kg]."""
+        ...
+
+
+@dataclass(frozen=True)
+class UnconstrainedBoundary:
+    """No roll-stability boundary: every candidate is feasible, LTR not estimated."""
+
+    name: str = "unconstrained"
+    threshold: float = LTR_THRESHOLD
+
+    def evaluate(self, paths, ratios, mu, speed, payload_kg) -> BoundaryVerdict:
+        n = len(paths)
+        nan = np.full(n, np.nan)
+        return BoundaryVerdict(ltr_max=nan, upper=nan.copy(), feasible=np.ones(n, dtype=bool))
