@@ -262,3 +262,12 @@ class Planner:
 def plan(mu: float, speed: float, payload_kg: float, cluster=None, boundary: StabilityBoundary | str | None = None, weights: CostWeights | None = None, lateral_offset: float | None = None) -> Plan:
     """One-shot planning call (builds a :class:`Planner`; reuse a Planner in loops)."""
     return Planner(cluster=cluster, boundary=boundary, weights=weights).plan(mu, speed, payload_kg, lateral_offset=lateral_offset)
+
+
+def default_boundary_name() -> str:
+    """``surrogate`` when a trained surrogate ships with the package, else ``unconstrained``."""
+    try:
+        from stplan.stability import shipped_model_available  # noqa: PLC0415 - optional, heavy
+    except ImportError:
+        return "unconstrained"
+    return "surrogate" if shipped_model_available() else "unconstrained"

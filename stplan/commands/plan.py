@@ -1,0 +1,75 @@
+"""``stplan plan``: plan one lane change and print every candidate and the choice."""
+from __future__ import annotations
+
+import json
+
+import click
+
+from stplan.units import kmh_to_mps, t_to_kg
+
+DEFAULT_BOUNDARY = "unconstrained"
+
+
+def _range(lo, hi, lo_open=False):
+    def check(ctx, param, value):
+        if value is None:
+            return value
+        ok = (value > lo if lo_open else value >= lo) and value <= hi
+        if not ok:
+            raise click.BadParameter(f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {value}", param=param)
+        return value
+
+    return check
+
+
+@click.command("plan")
+@click.option("--mu", type=float, required=True, callback=_range(0.0, 1.2, lo_open=True), help="Road friction coefficient, in (0, 1.2].")
+@click.option("--load", "load_t", type=float, required=True, callback=_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
+@click.option("--speed", "speed_kmh", type=float, required=True, callback=_range(0.0, 150.0, lo_open=True), help="Truck speed [km/h].")
+@click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="Roll-stability boundary (default: surrogate when a trained surrogate is available, else unconstrained).")
+@click.option("--direction", type=click.Choice(["left", "right"]), default="left", show_default=True, help="Target lane side.")
+@click.option("--cluster", "cluster_path", type=click.Path(exists=True, file_okay=False), default=None, help="Path-cluster folder (default: the shipped one).")
+@click.option("--w-comfort", type=float, default=1.0, show_default=True, help="Weight of the normalised comfort (jerk) term.")
+@click.option("--w-speed", type=float, default=1.0, show_default=True, help="Weight of the normalised speed-keeping term.")
+@click.option("--w-offset", type=float, default=1.0, show_default=True, help="Weight of the normalised lateral-offset term.")
+@click.option("--w-efficiency", type=float, default=1.0, show_default=True, help="Weight of the normalised duration term.")
+@click.option("--json", "as_json", is_flag=True, help="Print the plan as JSON.")
+def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_speed, w_offset, w_efficiency, as_json):
+    """Plan a lane change for friction MU, payload LOAD and speed SPEED.
+
+    Every candidate of the path cluster gets a roll-stability verdict (LTR_max < 0.9)
+    and the four cost terms of the paper's eq 29-32 (normalised over the feasible
+    candidates); the feasible candidate with the lowest total cost is chosen.
+    """
+    from stplan.cluster import load_cluster
+    from stplan.cost import CostWeights
+    from stplan.errors import InputError
+    from stplan.planner import Planner, default_boundary_name
+
+    try:
+        weights = CostWeights(w_comfort, w_speed, w_offset, w_efficiency)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    cluster = load_cluster(cluster_path)
+    planner = Planner(cluster=cluster, boundary=boundary or default_boundary_name(), weights=weights)
+    base = abs(planner.paths[0].lateral_offset)
+    result = planner.plan(mu, kmh_to_mps(speed_kmh), t_to_kg(load_t), lateral_offset=base if direction == "left" else -base)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+        return
+    click.echo(f"boundary: {result.boundary} (LTR_max threshold {result.threshold})   mu {mu}  payload {load_t} t  speed {speed_kmh} km/h  to the {direction}")
+    click.echo(f"{'#':>3} {'ratio':>8} {'k1 m':>6} {'k2 m':>6} {'x-len m':>8} {'mean|k| 1/m':>11} {'LTR_max':>8} {'bound':>7} {'ok':>3} {'comfort':>8} {'speed':>6} {'offset':>6} {'effic.':>6} {'J':>6}")
+    for c in result.candidates:
+        ltr = "-" if c.ltr_max != c.ltr_max else f"{c.ltr_max:.3f}"
+        up = "-" if c.ltr_upper != c.ltr_upper else f"{c.ltr_upper:.3f}"
+        mark = "<-" if c.index == result.chosen else ""
+        cost = c.cost
+        click.echo(
+            f"{c.index:>3} {c.ratio:>8.0f} {c.k1:>6.2f} {c.k2:>6.2f} {c.x_length:>8.2f} {c.mean_curvature:>11.5f} {ltr:>8} {up:>7} {'y' if c.feasible else 'n':>3} "
+            f"{cost['comfort']:>8.3f} {cost['speed']:>6.3f} {cost['offset']:>6.3f} {cost['efficiency']:>6.3f} {cost['total']:>6.3f} {mark}"
+        )
+    if result.chosen is None:
+        click.echo("no feasible candidate: the lane change should be postponed")
+    else:
+        c = result.candidates[result.chosen]
+        click.echo(f"chosen: #{c.index} ratio {c.ratio:.0f} (k1 {c.k1:.2f} m, k2 {c.k2:.2f} m, {c.x_length:.1f} m long)")
