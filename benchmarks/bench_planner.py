@@ -1,0 +1,46 @@
+"""Median time of one plan(...) call over the shipped path cluster.
+
+Run: .venv/bin/python benchmarks/bench_planner.py [--boundary unconstrained|surrogate|physics]
+Goals: <= 2 ms without the surrogate (unconstrained), <= 5 ms with the surrogate.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from stplan.cluster import load_cluster
+from stplan.planner import Planner
+
+
+def bench(boundary: str, repeats: int) -> dict:
+    planner = Planner(load_cluster(), boundary=boundary)
+    rng = np.random.default_rng(0)
+    conds = [(rng.uniform(0.2, 1.0), rng.uniform(50, 110) / 3.6, rng.uniform(0, 40_000)) for _ in range(repeats)]
+    planner.plan(*conds[0])  # warm-up (lazy imports, caches)
+    times = []
+    for mu, v, m in conds:
+        t0 = time.perf_counter()
+        planner.plan(mu, v, m)
+        times.append(time.perf_counter() - t0)
+    return {"boundary": boundary, "calls": repeats, "median_ms": 1e3 * statistics.median(times), "p95_ms": 1e3 * float(np.percentile(times, 95))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--boundary", action="append", help="boundary to time (repeatable); default unconstrained and surrogate")
+    ap.add_argument("--repeats", type=int, default=300)
+    args = ap.parse_args()
+    for name in args.boundary or ["unconstrained", "surrogate"]:
+        try:
+            r = bench(name, args.repeats if name != "physics" else max(5, args.repeats // 30))
+        except Exception as exc:  # a boundary that is not available yet is reported, not fatal
+            print(f"plan() with boundary {name}: not available ({type(exc).__name__}: {exc})")
+            continue
+        print(f"plan() with boundary {r['boundary']:<13} median {r['median_ms']:.3f} ms  p95 {r['p95_ms']:.3f} ms  over {r['calls']} calls")
+
+
+if __name__ == "__main__":
+    main()
