@@ -1,0 +1,17 @@
+"""Run every benchmark script in this folder in turn (``make bench``)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+here = Path(__file__).parent
+failed = []
+for script in sorted(here.glob("bench_*.py")):
+    print(f"== {script.name}", flush=True)
+    rc = subprocess.call([sys.executable, str(script)])
+    if rc:
+        failed.append(script.name)
+if failed:
+    print("failed: " + ", ".join(failed))
+    sys.exit(1)
