@@ -1,0 +1,160 @@
+"""Click commands of the analysis package: ``case-studies``, ``batch``, ``report``, ``demo``.
+
+Loaded lazily by ``stplan.cli`` (``stplan batch ...`` imports this module only then);
+heavy imports (pandas, matplotlib, dask) happen inside the commands.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from stplan.errors import InputError, SimulationError
+
+__all__ = ["case_studies", "batch", "report", "demo"]
+
+
+def _csv_list(value: str | None) -> list[str] | None:
+    if value is None:
+        return None
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    return items or None
+
+
+def _outcome_line(o) -> str:
+    return (
+        f"{o.n_runs} runs ({o.n_skipped} already finished): {o.n_ok} ok, {o.n_failed} failed, "
+        f"{o.n_error} not finished; {o.wall_s:.1f} s"
+    )
+
+
+@click.command("batch")
+@click.argument("sweep_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Batch folder.")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Local worker processes [default: sweep's batch.workers, else CPU count].")
+@click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786): run on that cluster.")
+@click.option("--resume", is_flag=True, help="Continue the batch in --out; finished runs are kept.")
+@click.option("--retries", type=click.IntRange(0, 10), default=None, help="Restarts of a run whose worker died [default: sweep's batch.retries].")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option("--json", "as_json", is_flag=True, help="Print the outcome as JSON on stdout.")
+def batch(sweep_file, out, workers, scheduler, resume, retries, no_progress, as_json):
+    """Run a scenario sweep (local process pool, or Dask with --scheduler) into one tidy table.
+
+    Writes OUT/runs/<run_id>/ per run, OUT/manifest.json, and OUT/results_long.parquet /
+    results_wide.parquet (+ CSV). Exit code 1 when some runs did not finish (rerun with --resume).
+    """
+    from analysis.batch import run_batch
+    from analysis.sweep import load_sweep
+
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("--workers and --scheduler exclude each other")
+    sweep = load_sweep(sweep_file)
+    o = run_batch(sweep, out, workers=workers, scheduler=scheduler, resume=resume, retries=retries, progress=not no_progress)
+    if as_json:
+        click.echo(json.dumps({k: (str(v) if isinstance(v, Path) else v) for k, v in o.__dict__.items()}))
+    else:
+        click.echo(_outcome_line(o), err=True)
+        click.echo(f"tables: {out / 'results_long.parquet'} (+ results_wide, .csv)", err=True)
+    if o.n_error:
+        raise SimulationError(f"{o.n_error} of {o.n_runs} runs did not finish (see {out / 'manifest.json'}); rerun with --resume")
+
+
+@click.command("case-studies")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Results folder.")
+@click.option("--planners", default=None, help="Comma-separated planners [default: stplan,sigmoid,quintic,sumo,stplan-unconstrained].")
+@click.option("--cases", default=None, help="Comma-separated case numbers [default: 1,2,3,4].")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Worker processes [default: CPU count].")
+@click.option("--scenarios", "scenario_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Folder with case1..4.toml [default: the shipped scenarios/].")
+@click.option("--resume", is_flag=True, help="Continue the case studies in --out.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Extra scenario override for every run (repeatable), e.g. simulation.lateral_mode=fast.")
+@click.option("--no-progress", is_flag=True)
+def case_studies(out, planners, cases, workers, scenario_dir, resume, sets, no_progress):
+    """Run the paper's four case studies with every planner; tables 5-8 and figures 12-15."""
+    from analysis.casestudies import DEFAULT_PLANNERS, run_case_studies
+
+    planners = _csv_list(planners) or list(DEFAULT_PLANNERS)
+    try:
+        case_list = [int(c) for c in (_csv_list(cases) or ["1", "2", "3", "4"])]
+    except ValueError:
+        raise click.BadParameter("--cases takes numbers, e.g. 1,3") from None
+    res = run_case_studies(
+        out, planners=planners, cases=case_list, workers=workers, scenario_dir=scenario_dir, resume=resume,
+        extra=_parse_sets(sets), progress=not no_progress,
+    )
+    click.echo(_outcome_line(res.outcome), err=True)
+    for p in res.tables:
+        click.echo(f"table: {p}", err=True)
+    if res.reduction is not None:
+        click.echo(res.reduction_markdown, err=True)
+    if res.outcome.n_error:
+        raise SimulationError(f"{res.outcome.n_error} case-study runs did not finish; rerun with --resume")
+
+
+def _parse_value(text: str):
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _parse_sets(sets) -> dict:
+    out = {}
+    for s in sets:
+        if "=" not in s:
+            raise click.BadParameter(f"--set {s!r}: expected KEY=VALUE")
+        k, v = s.split("=", 1)
+        out[k.strip()] = _parse_value(v.strip())
+    return out
+
+
+@click.command("report")
+@click.argument("results", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--title", default=None, help="Report title.")
+def report(results, title):
+    """Write RESULTS/report.md and a self-contained RESULTS/report.html (tables, figures)."""
+    from analysis.report import write_report
+
+    md, html = write_report(results, title=title)
+    click.echo(f"report: {html}", err=True)
+    click.echo(f"        {md}", err=True)
+
+
+@click.command("demo")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=Path("results/demo"), show_default=True)
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Worker processes [default: CPU count].")
+@click.option("--no-progress", is_flag=True)
+def demo(out, workers, no_progress):
+    """The main job: the four case studies + the small density sweep + the report.
+
+    Uses the shipped path cluster and surrogate. Rerunning with the same --out resumes:
+    finished runs are kept.
+    """
+    from analysis.batch import read_manifest, run_batch
+    from analysis.casestudies import DEFAULT_PLANNERS, run_case_studies
+    from analysis.report import write_report
+    from analysis.sweep import load_sweep
+    from analysis.paths import scenario_dir
+
+    t0 = time.perf_counter()
+    sweep_path = scenario_dir() / "density_sweep_small.toml"
+    if not sweep_path.is_file():
+        raise InputError(f"the small density sweep {sweep_path} is missing")
+    cs_out, ds_out = out / "case_studies", out / "density_small"
+    click.echo(f"[1/3] case studies -> {cs_out}", err=True)
+    cs = run_case_studies(cs_out, planners=list(DEFAULT_PLANNERS), workers=workers, resume=read_manifest(cs_out) is not None, progress=not no_progress)
+    click.echo("      " + _outcome_line(cs.outcome), err=True)
+    click.echo(f"[2/3] density sweep -> {ds_out}", err=True)
+    ds = run_batch(load_sweep(sweep_path), ds_out, workers=workers, resume=read_manifest(ds_out) is not None, progress=not no_progress)
+    click.echo("      " + _outcome_line(ds), err=True)
+    click.echo("[3/3] report", err=True)
+    md, html = write_report(out, title="stplan demo: case studies and traffic-density sweep")
+    click.echo(f"done in {time.perf_counter() - t0:.0f} s", err=True)
+    click.echo(f"report: {html}")
+    click.echo(f"        {md}")
+    if cs.outcome.n_error or ds.n_error:
+        raise SimulationError(f"{cs.outcome.n_error + ds.n_error} runs did not finish; rerun `stplan demo --out {out}` to resume")

@@ -1,0 +1,72 @@
+"""The paper's own numbers (section 6: table 4 conditions, tables 5-8 results).
+
+Transcribed from reference/semi_trailer_paper.txt. The paper ran MATLAB + TruckSim with
+TruckSim's own tracking controller; our numbers come from the embedded roll model and
+one fixed path-following driver, so they are shown beside the paper's, not fitted to them.
+
+Units as printed in the paper: curvature 1/m, LTR -, steering angle deg (steering-wheel
+angle; the paper does not say so, TruckSim's "steering angle" output is the hand-wheel
+angle), yaw rate deg/s, lateral acceleration g.
+"""
+from __future__ import annotations
+
+__all__ = ["CASES", "METRICS", "PAPER_TABLES", "paper_steering_reduction_pct"]
+
+# table 4: case -> (mu, payload [t], speed [km/h], figure)
+CASES: dict[int, dict] = {
+    1: {"mu": 0.6, "payload_t": 40.0, "speed_kmh": 100.0, "figure": 12, "table": 5},
+    2: {"mu": 0.9, "payload_t": 40.0, "speed_kmh": 100.0, "figure": 13, "table": 6},
+    3: {"mu": 0.9, "payload_t": 40.0, "speed_kmh": 70.0, "figure": 14, "table": 7},
+    4: {"mu": 0.6, "payload_t": 0.0, "speed_kmh": 100.0, "figure": 15, "table": 8},
+}
+
+# summary key -> row label of tables 5-8 (with our units)
+METRICS: dict[str, str] = {
+    "avg_curvature": "Average curvature of the path [1/m]",
+    "ltr_max": "Maximum of LTR [-]",
+    "avg_steer_deg": "Average steering angle [deg]",
+    "avg_yaw_rate_deg_s": "Average yaw rate [deg/s]",
+    "avg_lat_acc_g": "Average lateral acceleration [g]",
+}
+
+# tables 5-8: case -> metric -> (our method, Sigmoid method)
+PAPER_TABLES: dict[int, dict[str, tuple[float, float]]] = {
+    1: {
+        "avg_curvature": (0.00179, 0.01775),
+        "ltr_max": (0.73249, 1.0),
+        "avg_steer_deg": (9.76623, 12.39901),
+        "avg_yaw_rate_deg_s": (1.09961, 1.60889),
+        "avg_lat_acc_g": (0.04277, 0.05407),
+    },
+    2: {
+        "avg_curvature": (0.00175, 0.00402),
+        "ltr_max": (0.74934, 1.0),
+        "avg_steer_deg": (7.70237, 9.05435),
+        "avg_yaw_rate_deg_s": (0.62028, 0.88300),
+        "avg_lat_acc_g": (0.02438, 0.03051),
+    },
+    3: {
+        "avg_curvature": (0.00351, 0.00801),
+        "ltr_max": (0.63285, 0.98316),
+        "avg_steer_deg": (10.26115, 12.53339),
+        "avg_yaw_rate_deg_s": (0.88337, 1.20238),
+        "avg_lat_acc_g": (0.02678, 0.03348),
+    },
+    4: {
+        "avg_curvature": (0.00175, 0.00395),
+        "ltr_max": (0.83893, 1.0),
+        "avg_steer_deg": (7.01638, 16.21332),
+        "avg_yaw_rate_deg_s": (1.14704, 2.80779),
+        "avg_lat_acc_g": (0.04652, 0.08669),
+    },
+}
+
+
+def paper_steering_reduction_pct(case: int) -> float:
+    """The paper's reduction of the average steering angle, ours vs Sigmoid [%].
+
+    21.2, 14.9, 18.1 and 56.7 % for cases 1-4: the "15-25 %" of the text holds for cases
+    1-3; case 4 (unloaded) is far outside it.
+    """
+    ours, sigmoid = PAPER_TABLES[case]["avg_steer_deg"]
+    return 100.0 * (sigmoid - ours) / sigmoid

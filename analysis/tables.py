@@ -1,0 +1,257 @@
+"""Tables: the tidy batch tables, density-sweep summaries, and Markdown output.
+
+``pandas.DataFrame.to_markdown`` needs ``tabulate``, which is not a dependency here, so
+:func:`to_markdown` is a small formatter of our own (pipe tables, numbers formatted per
+column, right-aligned).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stplan.io import atomic_path, atomic_write_text
+
+from analysis.sweep import column_name
+
+__all__ = [
+    "to_markdown",
+    "format_number",
+    "batch_frames",
+    "write_batch_tables",
+    "read_wide",
+    "density_summary",
+    "mean_ci",
+    "write_table",
+    "ID_COLUMNS",
+]
+
+ID_COLUMNS = ("run_id", "status")
+
+
+def format_number(x, digits: int = 4) -> str:
+    """Compact, fixed-significance text for a table cell."""
+    if x is None:
+        return ""
+    if isinstance(x, (bool, np.bool_)):
+        return "yes" if x else "no"
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    if isinstance(x, (float, np.floating)):
+        if math.isnan(x):
+            return ""
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        if x == 0:
+            return "0"
+        if abs(x) >= 1e5 or abs(x) < 1e-4:
+            return f"{x:.{digits - 1}e}"
+        if float(x).is_integer() and abs(x) < 1e5:
+            return str(int(x))
+        return f"{x:.{digits}g}" if abs(x) >= 1 else f"{x:.{digits}f}".rstrip("0").rstrip(".")
+    return str(x).replace("|", "\\|").replace("\n", " ")
+
+
+def to_markdown(df: pd.DataFrame, index: bool = False, digits: int = 4) -> str:
+    """A GitHub pipe table of ``df`` (numbers right-aligned)."""
+    frame = df.reset_index() if index else df
+    headers = [str(c) for c in frame.columns]
+    rows = [[format_number(v, digits) for v in row] for row in frame.itertuples(index=False, name=None)]
+    numeric = [pd.api.types.is_numeric_dtype(frame[c]) for c in frame.columns]
+    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
+    def line(cells):
+        return "| " + " | ".join(c.rjust(w) if num else c.ljust(w) for c, w, num in zip(cells, widths, numeric)) + " |"
+    sep = "|" + "|".join(("-" * (w + 1) + ":") if num else ("-" * (w + 2)) for w, num in zip(widths, numeric)) + "|"
+    return "\n".join([line(headers), sep] + [line(r) for r in rows]) + "\n"
+
+
+def write_table(df: pd.DataFrame, stem: Path, index: bool = False, title: str | None = None) -> None:
+    """Write ``stem.csv`` and ``stem.md`` atomically."""
+    stem = Path(stem)
+    with atomic_path(stem.with_suffix(".csv")) as tmp:
+        df.to_csv(tmp, index=index)
+    md = (f"### {title}\n\n" if title else "") + to_markdown(df, index=index)
+    atomic_write_text(stem.with_suffix(".md"), md)
+
+
+def _axis_columns(manifest: dict) -> dict[str, str]:
+    keys: list[str] = []
+    for rec in manifest.get("runs", []):
+        for k in rec.get("axes", {}):
+            if k not in keys:
+                keys.append(k)
+    taken: set[str] = set()
+    names = {}
+    for k in keys:
+        name = column_name(k, taken)
+        names[k] = name
+        taken.add(name)
+    return names
+
+
+def batch_frames(out: Path, manifest: dict, metrics_cache: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The wide (one row per run) and long (one row per run and metric) tables of a batch.
+
+    Metrics come from ``metrics_cache`` (computed by the workers) or else from the run
+    folder itself. Every run of the manifest appears, finished or not: its ``status``
+    and ``error`` say which, and the long table has a ``finished`` metric (0/1) for each.
+    """
+    from analysis.metrics import run_metrics
+
+    metrics_cache = metrics_cache or {}
+    names = _axis_columns(manifest)
+    rows = []
+    for rec in manifest.get("runs", []):
+        rid = rec["run_id"]
+        run_dir = Path(out) / "runs" / rid
+        finished = (run_dir / "summary.json").is_file()
+        m = metrics_cache.get(rid)
+        planner = None
+        if finished:
+            summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+            planner = summary.get("planner")
+            if not m:
+                m = run_metrics(run_dir, summary)
+        row = {"run_id": rid}
+        for k, name in names.items():
+            row[name] = rec.get("axes", {}).get(k)
+        if "planner" not in row and planner is not None:
+            row["planner"] = planner
+        row["status"] = rec.get("status")
+        row["error"] = rec.get("error")
+        row["finished"] = float(finished)
+        row.update({k: v for k, v in (m or {}).items() if k not in row})
+        rows.append(row)
+    wide = pd.DataFrame(rows)
+    if wide.empty:
+        long = pd.DataFrame(columns=["run_id", "status", "metric", "value"])
+        return wide, long
+    id_cols = [c for c in wide.columns if c in ("run_id", "status", "error") or c in names.values() or c == "planner"]
+    metric_cols = [c for c in wide.columns if c not in id_cols and pd.api.types.is_numeric_dtype(wide[c])]
+    long = wide.melt(id_vars=[c for c in id_cols if c != "error"], value_vars=metric_cols, var_name="metric", value_name="value")
+    long = long.dropna(subset=["value"]).sort_values(["run_id", "metric"], kind="stable").reset_index(drop=True)
+    return wide, long
+
+
+def _write_frame(df: pd.DataFrame, stem: Path) -> None:
+    with atomic_path(stem.with_suffix(".parquet")) as tmp:
+        df.to_parquet(tmp, index=False)
+    with atomic_path(stem.with_suffix(".csv")) as tmp:
+        df.to_csv(tmp, index=False)
+
+
+def write_batch_tables(out: Path, manifest: dict, metrics_cache: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Write ``results_long`` and ``results_wide`` (parquet + CSV) of a batch folder atomically."""
+    out = Path(out)
+    wide, long = batch_frames(out, manifest, metrics_cache)
+    # mixed-type object columns (an axis of numbers and strings) would not go to parquet
+    for df in (wide, long):
+        for c in df.columns:
+            if df[c].dtype == object and c not in ("run_id", "status", "error", "metric"):
+                types = {type(v) for v in df[c].dropna()}
+                if len(types) > 1:
+                    df[c] = df[c].astype(str)
+    _write_frame(wide, out / "results_wide")
+    _write_frame(long, out / "results_long")
+    return wide, long
+
+
+def read_wide(out: Path) -> pd.DataFrame:
+    """The wide table of a batch folder."""
+    return pd.read_parquet(Path(out) / "results_wide.parquet")
+
+
+def mean_ci(values, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Mean and a Student-t confidence interval of the mean.
+
+    Returns
+    -------
+    mean, low, high, n
+        NaN bounds when fewer than two finite values.
+    """
+    from scipy import stats
+
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    n = a.size
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    m = float(a.mean())
+    if n < 2:
+        return m, math.nan, math.nan, n
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * a.std(ddof=1) / math.sqrt(n))
+    return m, m - half, m + half, n
+
+
+def _q(a: np.ndarray, q: float) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.quantile(a, q)) if a.size else math.nan
+
+
+def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planner_col: str = "planner") -> pd.DataFrame:
+    """Per flow and planner: the density-experiment measures (one row each).
+
+    Columns: runs, finished, lane-change success rate (executed without collision), mean
+    decision-to-completion time, postponed / aborted changes per run, min gap (mean and
+    smallest), min TTC (mean and smallest), LTR_max mean / 95th percentile / max, collisions
+    (total and share of runs), time loss, surrounding-traffic mean speed, hard-braking
+    events caused per run. Measures a run folder does not provide are NaN.
+    """
+    if flow_col not in wide.columns or planner_col not in wide.columns:
+        raise KeyError(f"the batch has no {flow_col!r} / {planner_col!r} axis")
+    rows = []
+    for (flow, planner), g in wide.groupby([flow_col, planner_col], sort=True):
+        fin = g[g["finished"] > 0] if "finished" in g else g
+        def col(name):
+            return fin[name].to_numpy(float) if name in fin.columns else np.full(len(fin), np.nan)
+        executed = col("lane_change_executed")
+        collisions = col("collisions")
+        success = (executed > 0) & ~(collisions > 0)
+        ltr = col("ltr_max")
+        rows.append(
+            {
+                flow_col: flow,
+                planner_col: planner,
+                "runs": len(g),
+                "finished": len(fin),
+                "success_rate": float(success.mean()) if len(fin) else math.nan,
+                "decision_to_completion_s": float(np.nanmean(col("decision_to_completion_s"))) if np.isfinite(col("decision_to_completion_s")).any() else math.nan,
+                "postponed_per_run": _nanmean(col("n_postponed")),
+                "aborted_per_run": _nanmean(col("n_aborted")),
+                "min_gap_m_mean": _nanmean(col("min_gap_m")),
+                "min_gap_m_min": _nanmin(col("min_gap_m")),
+                "min_ttc_s_mean": _nanmean(np.where(np.isinf(col("min_ttc_s")), np.nan, col("min_ttc_s"))),
+                "min_ttc_s_min": _nanmin(col("min_ttc_s")),
+                "ltr_max_mean": _nanmean(ltr),
+                "ltr_max_p95": _q(ltr, 0.95),
+                "ltr_max_max": _nanmax(ltr),
+                "collisions_total": float(np.nansum(collisions)) if np.isfinite(collisions).any() else math.nan,
+                "collision_run_share": float((collisions > 0).mean()) if len(fin) else math.nan,
+                "time_loss_s": _nanmean(col("time_loss_s")),
+                "traffic_mean_speed_kmh": _nanmean(col("traffic_mean_speed_mps")) * 3.6,
+                "hard_brakes_caused_per_run": _nanmean(col("hard_brakes_caused")),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    return a[np.isfinite(a)]
+
+
+def _nanmean(a: np.ndarray) -> float:
+    f = _finite(np.asarray(a, float))
+    return float(f.mean()) if f.size else math.nan
+
+
+def _nanmin(a: np.ndarray) -> float:
+    f = _finite(np.asarray(a, float))
+    return float(f.min()) if f.size else math.nan
+
+
+def _nanmax(a: np.ndarray) -> float:
+    f = _finite(np.asarray(a, float))
+    return float(f.max()) if f.size else math.nan

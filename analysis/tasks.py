@@ -1,0 +1,122 @@
+"""What one run of a batch is: the functions a worker process executes.
+
+Two tasks:
+
+``sumo``
+    ``sumo_bridge.load_scenario(scenario, overrides)`` + ``sumo_bridge.run_scenario``: one
+    co-simulation, one libsumo per process (libsumo is a process-global singleton and not
+    thread-safe, notes/sumo.md section 8; hence the lock below for Dask workers that run
+    several threads).
+``synthetic``
+    A closed-form stand-in that writes a run folder (``summary.json``) without any
+    simulator. It exists to check a pipeline or a cluster set-up (``stplan batch`` against
+    a new Dask scheduler) in seconds, and it knows three explicit override keys for that:
+    ``synthetic.work_s`` (CPU-bound busy work of that many seconds), ``synthetic.raise``
+    (the run raises) and ``synthetic.exit_code`` (the worker process exits hard, as a crashing
+    native library would). Its metrics are made up from the seed and mean nothing.
+
+Both import their heavy modules inside the function, so that only worker processes load
+SUMO and torch.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from stplan.errors import InputError
+from stplan.io import atomic_dir, atomic_write_json
+
+__all__ = ["validate", "execute"]
+
+# libsumo allows one simulation per process; a Dask worker with several threads must not
+# run two at once
+_SIM_LOCK = threading.Lock()
+_SYNTHETIC_KEYS = {"synthetic.work_s", "synthetic.raise", "synthetic.exit_code"}
+
+
+def validate(task: str, scenario: Path, overrides: dict) -> None:
+    """Check that a run's overrides are valid before any run starts.
+
+    Raises
+    ------
+    InputError
+        Naming the bad key (from ``sumo_bridge.load_scenario`` for SUMO runs).
+    """
+    if task == "sumo":
+        import sumo_bridge
+
+        sumo_bridge.load_scenario(scenario, overrides)
+    elif task == "synthetic":
+        for key, value in overrides.items():
+            if key.startswith("synthetic.") and key not in _SYNTHETIC_KEYS:
+                raise InputError(f"unknown key {key!r} for the synthetic task (known: {sorted(_SYNTHETIC_KEYS)})")
+        if not scenario.is_file():
+            raise InputError(f"scenario {scenario} not found")
+    else:
+        raise InputError(f"unknown task {task!r}")
+
+
+def execute(task: str, scenario: str, overrides: dict, out_dir: str) -> dict:
+    """Run one run in this process and write its run folder ``out_dir``.
+
+    Returns
+    -------
+    dict
+        The run's summary (``summary.json``).
+    """
+    with _SIM_LOCK:
+        if task == "sumo":
+            return _run_sumo(Path(scenario), overrides, Path(out_dir))
+        if task == "synthetic":
+            return _run_synthetic(Path(scenario), overrides, Path(out_dir))
+        raise InputError(f"unknown task {task!r}")
+
+
+def _run_sumo(scenario: Path, overrides: dict, out_dir: Path) -> dict:
+    import sumo_bridge
+
+    scen = sumo_bridge.load_scenario(scenario, overrides)
+    return sumo_bridge.run_scenario(scen, out_dir, progress=False)
+
+
+def _busy(seconds: float) -> float:
+    # CPU-bound on purpose (a sleep would make any pool look perfectly parallel)
+    t_end = time.perf_counter() + seconds
+    acc = 0.0
+    x = np.linspace(0.0, 1.0, 2000)
+    while time.perf_counter() < t_end:
+        acc += float(np.sin(x).sum())
+    return acc
+
+
+def _run_synthetic(scenario: Path, overrides: dict, out_dir: Path) -> dict:
+    seed = int(overrides.get("simulation.seed", 0))
+    if overrides.get("synthetic.raise"):
+        raise RuntimeError("synthetic run asked to fail (synthetic.raise)")
+    work = float(overrides.get("synthetic.work_s", 0.0))
+    t0 = time.perf_counter()
+    code = overrides.get("synthetic.exit_code")
+    if code is not None:
+        _busy(work / 2)
+        os._exit(int(code))  # noqa: SLF001 - the point: die without cleanup, like a segfault
+    _busy(work)
+    rng = np.random.default_rng(seed)
+    flow = float(overrides.get("traffic.flow_veh_h_lane", 1000.0))
+    summary = {
+        "planner": str(overrides.get("planner.name", "stplan")),
+        "status": "ok",
+        "task": "synthetic",
+        "lane_change_executed": bool(rng.random() > flow / 4000.0),
+        "collisions": 0,
+        "ltr_max": float(0.3 + 0.1 * rng.random()),
+        "min_gap_m": float(5.0 + 50.0 * rng.random() * 1000.0 / flow),
+        "wall_time_s": time.perf_counter() - t0,
+        "scenario": {"file": str(scenario), "overrides": overrides},
+    }
+    with atomic_dir(out_dir) as tmp:
+        atomic_write_json(tmp / "summary.json", summary)
+    return summary
