@@ -1,0 +1,122 @@
+"""The surrogate roll-stability boundary of the planner.
+
+``SurrogateBoundary`` evaluates every candidate of the path cluster in one forward
+pass: features (mu, v, payload, w1 = 1, w2 = the candidate's weight ratio) ->
+f(x) = LTR_max estimate -> U(x) = f(x) + q (split-conformal, 99 % by default) ->
+feasible iff U < 0.9. It follows :class:`stplan.boundary.StabilityBoundary`.
+
+Domain: the network was trained on mu in [0.2, 1.0], v in [50, 110] km/h, payload in
+[0, 40] t and the cluster's ratios. A query outside those training ranges is not
+extrapolated: such candidates are handed to ``fallback`` (e.g. the physics boundary)
+when one is given, otherwise they are marked infeasible with ``ltr_max`` NaN and
+``upper`` inf, and a warning says so once per boundary object.
+"""
+from __future__ import annotations
+
+import warnings
+from typing import Sequence
+
+import numpy as np
+
+from stplan.boundary import LTR_THRESHOLD, BoundaryVerdict
+
+__all__ = ["SurrogateBoundary", "load_surrogate", "OutOfDomainWarning"]
+
+
+class OutOfDomainWarning(UserWarning):
+    """A query lies outside the ranges the surrogate was trained on."""
+
+
+def load_surrogate(path=None, check_hash: bool = True, expected_hash: str | None = None):
+    """Load a trained surrogate model directory (default: the shipped ``stplan/data/surrogate``).
+
+    Returns
+    -------
+    SurrogateModel
+        See :mod:`stplan.stability.artefact`.
+    """
+    from stplan.stability.artefact import load_model
+
+    return load_model(path, check_hash=check_hash, expected_hash=expected_hash)
+
+
+class SurrogateBoundary:
+    """Conformal surrogate boundary: feasible iff f(x) + q < threshold.
+
+    Parameters
+    ----------
+    model : SurrogateModel, str or Path, optional
+        A loaded model or a model directory; default the shipped model.
+    threshold : float
+        LTR_max boundary (0.9, paper section 4).
+    fallback : StabilityBoundary, optional
+        Evaluates the candidates whose conditions lie outside the training domain.
+    threads : int or None
+        torch intra-op threads to use (process-wide, set once here). One thread is the
+        fastest for a 23-token-batch forward pass and leaves the other cores to the
+        process pool of a batch study; None leaves torch's setting alone.
+    """
+
+    name = "surrogate"
+
+    def __init__(self, model=None, threshold: float = LTR_THRESHOLD, fallback=None, threads: int | None = 1):
+        import torch
+
+        from stplan.stability.artefact import SurrogateModel
+
+        if not isinstance(model, SurrogateModel):
+            model = load_surrogate(model)
+        if threads is not None and torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
+        self.model = model
+        self.threshold = float(threshold)
+        self.fallback = fallback
+        self.q = float(model.q)
+        self._warned = False
+        trained = model.meta.get("dataset", {}).get("ratios")
+        self._trained_ratios = None if trained is None else np.asarray(trained, dtype=float)
+
+    def features(self, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> np.ndarray:
+        """The ``(n, 5)`` feature matrix of the candidates (SI units)."""
+        from stplan.stability.features import feature_matrix
+
+        r = np.asarray(ratios, dtype=float)
+        return feature_matrix(np.full(r.shape, mu), speed, payload_kg, 1.0, r)
+
+    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
+        """Verdict for each candidate (``ltr_max`` = f(x), ``upper`` = f(x) + q)."""
+        ratios = np.asarray(ratios, dtype=float)
+        n = ratios.size
+        if len(paths) != n:
+            raise ValueError(f"{len(paths)} paths but {n} ratios")
+        X = self.features(ratios, mu, speed, payload_kg)
+        inside = self.model.scaling.in_domain(X)
+        if self._trained_ratios is not None:
+            known = np.isclose(ratios[:, None], self._trained_ratios[None, :], rtol=1e-6).any(axis=1)
+            if not known.all() and not self._warned:
+                warnings.warn("some candidate ratios are not among the ratios the surrogate was trained on: "
+                              "its estimate then assumes the PSO-optimal path of that ratio", OutOfDomainWarning, stacklevel=2)
+                self._warned = True
+        ltr = np.full(n, np.nan)
+        upper = np.full(n, np.inf)
+        if inside.any():
+            f = self.model.predict(X[inside])
+            ltr[inside] = f
+            upper[inside] = f + self.q
+        feasible = upper < self.threshold
+        if not inside.all():
+            out = ~inside
+            if self.fallback is not None:
+                idx = np.flatnonzero(out)
+                v = self.fallback.evaluate([paths[i] for i in idx], ratios[idx], mu, speed, payload_kg)
+                ltr[idx], upper[idx] = v.ltr_max, v.upper
+                feasible[idx] = v.feasible
+            elif not self._warned:
+                warnings.warn(f"conditions mu={mu:g}, speed={speed:g} m/s, payload={payload_kg:g} kg lie outside the "
+                              "surrogate's training ranges: those candidates are marked infeasible "
+                              "(pass fallback=PhysicsBoundary() to simulate them instead)", OutOfDomainWarning, stacklevel=2)
+                self._warned = True
+        return BoundaryVerdict(ltr_max=ltr, upper=upper, feasible=feasible)
+
+    def __repr__(self) -> str:
+        return f"SurrogateBoundary(model={self.model.path}, q={self.q:.4f}, threshold={self.threshold})"

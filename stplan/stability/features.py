@@ -1,0 +1,126 @@
+"""The surrogate's five input features and their min-max scaling (paper eq 18).
+
+Features, in this order (the order is also the token position of the positional
+encoding, eq 19):
+
+====  ==========  ======  =================================================
+pos   name        unit    meaning
+====  ==========  ======  =================================================
+0     mu          [-]     tyre-road friction coefficient
+1     speed       [m/s]   constant vehicle speed during the lane change
+2     payload_kg  [kg]    semitrailer payload
+3     w1          [-]     path-fitness weight of the length term (always 1)
+4     w2          [-]     path-fitness weight of the curvature term (ratio)
+====  ==========  ======  =================================================
+
+Reading of eq 18: the paper maps each feature's minimum and maximum *over the
+dataset* to [0, 1]. The ranges are taken from the training split only (so the test
+and held-out sets are scaled with ranges they did not influence) and stored with the
+model. A feature that is constant in training (w1 = 1 always, as the paper fixes it)
+has a zero range; it is mapped to 0 instead of dividing by zero, which keeps the token
+(its embedding bias and position still reach the attention) without a NaN.
+
+Optional transform (a documented deviation, off only if ``log_w2=False``): the
+cluster's ratios span two decades (100 ... 10 000) and are spaced geometrically, so a
+linear min-max squeezes most of them next to 0. With ``log_w2=True`` the scaling is
+applied to log10(w2). It is still eq 18, on a log axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stplan.errors import InputError
+
+__all__ = ["FEATURES", "FEATURE_UNITS", "MinMaxScaling", "feature_matrix"]
+
+FEATURES: tuple[str, ...] = ("mu", "speed", "payload_kg", "w1", "w2")
+FEATURE_UNITS: dict[str, str] = {"mu": "-", "speed": "m/s", "payload_kg": "kg", "w1": "-", "w2": "-"}
+
+
+def feature_matrix(mu, speed, payload_kg, w1, w2) -> np.ndarray:
+    """Stack the five features (SI units) into an ``(n, 5)`` float64 matrix; scalars broadcast."""
+    cols = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (mu, speed, payload_kg, w1, w2)))
+    return np.stack([np.ravel(c) for c in cols], axis=1)
+
+
+@dataclass(frozen=True)
+class MinMaxScaling:
+    """Per-feature min-max scaling to [0, 1] (eq 18) with the ranges stored.
+
+    Attributes
+    ----------
+    lo, hi : tuple of float
+        Per-feature minimum and maximum over the training split (after the optional
+        log10 of w2), in the units of :data:`FEATURES`.
+    log_w2 : bool
+        Whether w2 is scaled on a log10 axis.
+    """
+
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+    log_w2: bool = True
+    names: tuple[str, ...] = field(default=FEATURES)
+
+    @classmethod
+    def fit(cls, X: np.ndarray, log_w2: bool = True) -> "MinMaxScaling":
+        """Ranges from the rows of ``X`` (``(n, 5)``, SI units)."""
+        Z = _pre(np.asarray(X, dtype=np.float64), log_w2)
+        if Z.ndim != 2 or Z.shape[1] != len(FEATURES) or Z.shape[0] == 0:
+            raise InputError(f"feature matrix must be (n > 0, {len(FEATURES)}), got {Z.shape}")
+        if not np.all(np.isfinite(Z)):
+            raise InputError("feature matrix contains non-finite values")
+        return cls(tuple(map(float, Z.min(axis=0))), tuple(map(float, Z.max(axis=0))), log_w2)
+
+    def transform(self, X: np.ndarray) -> np.ndarray:
+        """Map features to [0, 1] inside the training ranges (outside them: beyond [0, 1])."""
+        Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2)
+        lo, span = np.asarray(self.lo), np.asarray(self.hi) - np.asarray(self.lo)
+        safe = np.where(span > 0, span, 1.0)
+        return np.where(span > 0, (Z - lo) / safe, 0.0)
+
+    def inverse_transform(self, Xn: np.ndarray) -> np.ndarray:
+        """Undo :meth:`transform` (a constant feature comes back as its training value)."""
+        Xn = np.asarray(Xn, dtype=np.float64)
+        lo, span = np.asarray(self.lo), np.asarray(self.hi) - np.asarray(self.lo)
+        Z = lo + Xn * span
+        if self.log_w2:
+            Z = Z.copy()
+            Z[:, 4] = 10.0 ** Z[:, 4]
+        return Z
+
+    def in_domain(self, X: np.ndarray, rtol: float = 1e-6) -> np.ndarray:
+        """Boolean per row: every feature inside the training range (a small tolerance)."""
+        Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2)
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        tol = rtol * np.maximum(np.abs(hi - lo), np.maximum(np.abs(lo), np.abs(hi))) + 1e-12
+        return np.all((Z >= lo - tol) & (Z <= hi + tol), axis=1)
+
+    def to_json(self) -> dict:
+        return {"names": list(self.names), "lo": list(self.lo), "hi": list(self.hi), "log_w2": self.log_w2,
+                "units": [FEATURE_UNITS[n] for n in self.names]}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "MinMaxScaling":
+        names = tuple(d["names"])
+        if names != FEATURES:
+            raise ValueError(f"feature names {names} differ from {FEATURES}")
+        lo, hi = tuple(map(float, d["lo"])), tuple(map(float, d["hi"]))
+        if len(lo) != len(FEATURES) or len(hi) != len(FEATURES):
+            raise ValueError("scaling ranges must have one entry per feature")
+        return cls(lo, hi, bool(d["log_w2"]), names)
+
+
+def _pre(X: np.ndarray, log_w2: bool) -> np.ndarray:
+    if X.ndim == 1:
+        X = X[None, :]
+    if X.ndim != 2 or X.shape[1] != len(FEATURES):
+        raise InputError(f"feature matrix must have {len(FEATURES)} columns {FEATURES}, got shape {X.shape}")
+    if not log_w2:
+        return X
+    if np.any(X[:, 4] <= 0):
+        raise InputError("w2 must be positive (it is scaled on a log axis)")
+    Z = X.copy()
+    Z[:, 4] = np.log10(Z[:, 4])
+    return Z

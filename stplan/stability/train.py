@@ -1,0 +1,197 @@
+"""Training of the LTR_max Transformer: splits, schedule, early stopping.
+
+Splits (all from one seeded permutation of the grid dataset; the off-grid held-out set
+is never touched here):
+
+* test  = 30 % of the grid samples (the paper's 7:3 split);
+* the 70 % training part is cut again into
+  ``fit`` (the rows the optimiser sees, 70 % of the part),
+  ``val`` (10 %, early stopping and the choice of the best epoch) and
+  ``calib`` (20 %, only for the split-conformal quantile, so q is computed on rows that
+  influenced neither the weights nor the stopping epoch).
+
+Reported "train" metrics are on ``fit``.
+
+Schedule (paper section 4.2): up to 5000 epochs, piecewise learning rate starting at
+0.01, halved every 80 epochs. The paper trains in MATLAB and names no optimiser;
+MATLAB's ``trainingOptions`` for regression layers is used with Adam in the great
+majority of such papers, so the optimiser is Adam (betas 0.9/0.999). The target is
+standardised with the ``fit`` mean and standard deviation; the loss is MSE (MATLAB's
+regression layer uses half-MSE, same minimiser). Gradients are clipped at norm 1 by
+default: with lr 0.01 a post-norm Transformer otherwise takes occasional destructive
+steps in the first epochs (see ``docs/stability.md`` for the measurement).
+
+Early stopping: stop when the validation MSE has not improved (relative 1e-4) for
+``patience`` epochs, and keep the weights of the best validation epoch.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from stplan.stability.features import MinMaxScaling
+from stplan.stability.model import LTRTransformer, ModelConfig
+
+__all__ = ["TrainConfig", "TrainResult", "make_splits", "train_model"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings (defaults follow the paper's schedule)."""
+
+    epochs: int = 5000  # upper limit of epochs
+    lr: float = 0.01  # initial learning rate
+    lr_decay: float = 0.5  # factor per step
+    lr_step_epochs: int = 80  # epochs between lr steps
+    optimizer: str = "adam"  # "adam" or "adamw"
+    weight_decay: float = 0.0
+    batch_size: int = 64
+    grad_clip: float | None = 1.0  # max gradient norm, None = off
+    patience: int = 300  # early-stopping patience [epochs]
+    test_fraction: float = 0.3  # of the grid dataset
+    val_fraction: float = 0.1  # of the training part
+    calib_fraction: float = 0.2  # of the training part
+    log_w2: bool = True  # scale w2 on a log10 axis (see features.py)
+    seed: int = 0
+    threads: int | None = 1  # torch intra-op threads during training (1: small batches gain nothing from more, and 1 survives a loaded machine; None: leave as is)
+    max_seconds: float | None = None  # wall-clock limit, None = none
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class TrainResult:
+    """A trained network with what produced it."""
+
+    net: LTRTransformer
+    scaling: MinMaxScaling
+    y_mean: float
+    y_std: float
+    history: list[dict] = field(default_factory=list)
+    best_epoch: int = 0
+    epochs_run: int = 0
+    seconds: float = 0.0
+    stopped_by: str = ""
+
+
+def make_splits(n: int, config: TrainConfig = TrainConfig()) -> dict[str, np.ndarray]:
+    """Seeded disjoint index splits ``fit``, ``val``, ``calib``, ``test`` of ``range(n)`` (sorted)."""
+    rng = np.random.default_rng(config.seed)
+    perm = rng.permutation(n)
+    n_test = int(round(config.test_fraction * n))
+    test, part = perm[:n_test], perm[n_test:]
+    n_val = int(round(config.val_fraction * part.size))
+    n_cal = int(round(config.calib_fraction * part.size))
+    val, calib, fit = part[:n_val], part[n_val:n_val + n_cal], part[n_val + n_cal:]
+    if fit.size == 0 or val.size == 0:
+        raise ValueError(f"dataset of {n} rows too small for the split fractions")
+    return {k: np.sort(v) for k, v in {"fit": fit, "val": val, "calib": calib, "test": test}.items()}
+
+
+def _device_tensors(X: np.ndarray, y: np.ndarray | None = None):
+    Xt = torch.as_tensor(X, dtype=torch.float32)
+    return Xt if y is None else (Xt, torch.as_tensor(y, dtype=torch.float32))
+
+
+def train_model(X_fit: np.ndarray, y_fit: np.ndarray, X_val: np.ndarray, y_val: np.ndarray,
+                model_config: ModelConfig = ModelConfig(), config: TrainConfig = TrainConfig(),
+                progress: bool = True) -> TrainResult:
+    """Fit an :class:`LTRTransformer` on (X_fit, y_fit) with early stopping on (X_val, y_val).
+
+    Parameters
+    ----------
+    X_fit, X_val : ndarray, shape (n, 5)
+        Features in SI units (see :mod:`stplan.stability.features`); scaling is fitted on X_fit.
+    y_fit, y_val : ndarray, shape (n,)
+        LTR_max targets.
+    model_config, config : ModelConfig, TrainConfig
+    progress : bool
+        Show a tqdm bar on stderr.
+
+    Returns
+    -------
+    TrainResult
+        The network (eval mode, best validation epoch), scaling and history.
+    """
+    from tqdm.auto import tqdm
+
+    t0 = time.perf_counter()
+    old_threads = torch.get_num_threads()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    try:
+        scaling = MinMaxScaling.fit(X_fit, log_w2=config.log_w2)
+        y_fit = np.asarray(y_fit, dtype=np.float64)
+        y_mean = float(y_fit.mean())
+        y_std = float(y_fit.std()) or 1.0
+        Xf, yf = _device_tensors(scaling.transform(X_fit), (y_fit - y_mean) / y_std)
+        Xv, yv = _device_tensors(scaling.transform(X_val), (np.asarray(y_val, dtype=np.float64) - y_mean) / y_std)
+
+        # the weights' initialisation uses torch's global generator: fork it so that
+        # training neither depends on nor disturbs the caller's torch RNG state
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            net = LTRTransformer(model_config)
+        gen = torch.Generator().manual_seed(config.seed + 1)  # data order
+        opt_cls = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}.get(config.optimizer)
+        if opt_cls is None:
+            raise ValueError(f"unknown optimizer {config.optimizer!r}")
+        opt = opt_cls(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=config.lr_step_epochs, gamma=config.lr_decay)
+        loss_fn = nn.MSELoss()
+
+        best = (math.inf, 0, {k: v.detach().clone() for k, v in net.state_dict().items()})
+        history: list[dict] = []
+        stopped_by = "epochs"
+        n = Xf.shape[0]
+        bar = tqdm(range(1, config.epochs + 1), desc="train", unit="epoch", file=sys.stderr,
+                   disable=not progress, dynamic_ncols=True, mininterval=0.5)
+        epoch = 0
+        for epoch in bar:
+            net.train()
+            perm = torch.randperm(n, generator=gen)
+            total = 0.0
+            for i in range(0, n, config.batch_size):
+                idx = perm[i:i + config.batch_size]
+                opt.zero_grad(set_to_none=True)
+                loss = loss_fn(net(Xf[idx]), yf[idx])
+                loss.backward()
+                if config.grad_clip:
+                    nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
+                opt.step()
+                total += float(loss.detach()) * idx.numel()
+            lr = opt.param_groups[0]["lr"]
+            sched.step()
+            net.eval()
+            with torch.no_grad():
+                val_mse = float(loss_fn(net(Xv), yv))
+            train_mse = total / n
+            # losses are in standardised units; history keeps them in LTR units too
+            history.append({"epoch": epoch, "lr": lr, "train_mse": train_mse * y_std**2, "val_mse": val_mse * y_std**2})
+            if not math.isfinite(train_mse):
+                stopped_by = "diverged"
+                break
+            if val_mse < best[0] * (1 - 1e-4):
+                best = (val_mse, epoch, {k: v.detach().clone() for k, v in net.state_dict().items()})
+            if progress and (epoch % 10 == 0 or epoch == 1):
+                bar.set_postfix(train_rmse=f"{math.sqrt(train_mse) * y_std:.4f}",
+                                val_rmse=f"{math.sqrt(val_mse) * y_std:.4f}", best=best[1], refresh=False)
+            if epoch - best[1] >= config.patience:
+                stopped_by = "early_stopping"
+                break
+            if config.max_seconds is not None and time.perf_counter() - t0 > config.max_seconds:
+                stopped_by = "time_limit"
+                break
+        bar.close()
+        net.load_state_dict(best[2])
+        net.eval()
+        return TrainResult(net, scaling, y_mean, y_std, history, best[1], epoch, time.perf_counter() - t0, stopped_by)
+    finally:
+        torch.set_num_threads(old_threads)

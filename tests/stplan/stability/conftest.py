@@ -1,0 +1,63 @@
+"""Synthetic LTR-like data for the surrogate tests: a smooth known function of the five features."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stplan.stability.model import ModelConfig
+
+TINY = ModelConfig(d_model=16, n_heads=2, n_encoder_layers=1, n_decoder_layers=1, dim_feedforward=32)
+
+
+def synthetic_ltr(X: np.ndarray) -> np.ndarray:
+    """Rises with speed^2 and payload, falls with log10(w2), saturates with friction; capped at 1."""
+    mu, v, p, _, w2 = X.T
+    ay = (v / 30.0) ** 2 * (1.2 - 0.2 * np.log10(w2))
+    return np.minimum(1.0, 0.15 + 0.5 * ay * (0.6 + p / 40_000.0) * np.minimum(1.0, mu / 0.5))
+
+
+def synthetic_frame(n_grid: int = 800, n_held: int = 150, seed: int = 0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for design, n in (("grid", n_grid), ("heldout", n_held)):
+        X = np.column_stack([rng.uniform(0.2, 1.0, n), rng.uniform(50 / 3.6, 110 / 3.6, n), rng.uniform(0, 40_000, n),
+                             np.ones(n), 10 ** rng.uniform(2, 4, n)])
+        d = pd.DataFrame(X, columns=["mu", "speed", "payload_kg", "w1", "w2"])
+        d["ltr_max"] = synthetic_ltr(X)
+        d["design"] = design
+        rows.append(d)
+    return pd.concat(rows, ignore_index=True)
+
+
+@pytest.fixture(scope="session")
+def synth_df() -> pd.DataFrame:
+    return synthetic_frame()
+
+
+@pytest.fixture(scope="session")
+def tiny_model(synth_df):
+    """A tiny surrogate trained for a few epochs (session-wide: training is the slow part)."""
+    from stplan.stability.pipeline import train_surrogate
+    from stplan.stability.train import TrainConfig
+
+    return train_surrogate(synth_df, {"roll_model_hash": "synthetic"}, TINY,
+                           TrainConfig(epochs=6, lr=3e-3, seed=1, patience=50), progress=False)
+
+
+@pytest.fixture()
+def saved_model(tiny_model, tmp_path):
+    from stplan.stability.artefact import save_model
+
+    return save_model(tiny_model, tmp_path / "model")
+
+
+@pytest.fixture(scope="session")
+def make_frame():
+    """The synthetic-table factory (conftest modules cannot be imported under --import-mode=importlib)."""
+    return synthetic_frame
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    return TINY

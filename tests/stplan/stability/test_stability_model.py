@@ -1,0 +1,137 @@
+"""Shapes, positional encoding, scaling, metrics, conformal maths and training of the surrogate."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from stplan.errors import InputError
+from stplan.stability.conformal import conformal_quantile
+from stplan.stability.features import FEATURES, MinMaxScaling, feature_matrix
+from stplan.stability.metrics import conformal_metrics, regression_metrics
+from stplan.stability.model import LTRTransformer, ModelConfig, sinusoidal_encoding
+from stplan.stability.train import TrainConfig, make_splits, train_model
+
+
+
+def test_forward_shapes_and_layers():
+    net = LTRTransformer(ModelConfig())
+    out = net(torch.rand(7, 5))
+    assert out.shape == (7,)
+    # torch.nn layers, four encoder layers, one decoder layer with masked self-attn and cross-attn
+    assert isinstance(net.encoder, torch.nn.TransformerEncoder) and len(net.encoder.layers) == 4
+    dec = net.decoder.layers[0]
+    assert isinstance(dec.self_attn, torch.nn.MultiheadAttention) and isinstance(dec.multihead_attn, torch.nn.MultiheadAttention)
+    assert net.encoder.layers[0].activation_relu_or_gelu == 1  # ReLU FFN (eq 24)
+    with pytest.raises(ValueError):
+        net(torch.rand(3, 4))
+
+
+def test_each_feature_changes_the_output(tiny_config):
+    torch.manual_seed(0)
+    net = LTRTransformer(tiny_config).eval()
+    x = torch.full((1, 5), 0.5)
+    with torch.no_grad():
+        base = float(net(x))
+    for j in range(5):
+        x2 = x.clone()
+        x2[0, j] = 0.9
+        with torch.no_grad():
+            assert float(net(x2)) != pytest.approx(base, abs=1e-7), FEATURES[j]
+
+
+def test_sinusoidal_encoding_matches_eq19():
+    pe = sinusoidal_encoding(5, 8)
+    for pos in range(5):
+        for i in range(4):
+            assert pe[pos, 2 * i] == pytest.approx(math.sin(pos / 10000 ** (2 * i / 8)), abs=1e-6)
+            assert pe[pos, 2 * i + 1] == pytest.approx(math.cos(pos / 10000 ** (2 * i / 8)), abs=1e-6)
+    # distinct positions
+    assert torch.cdist(pe, pe).fill_diagonal_(1).min() > 0.1
+
+
+def test_scaling_round_trip_and_constant_feature(make_frame):
+    df = make_frame(100, 0)
+    X = df[list(FEATURES)].to_numpy()
+    for log_w2 in (True, False):
+        s = MinMaxScaling.fit(X, log_w2=log_w2)
+        Z = s.transform(X)
+        assert Z.min() == pytest.approx(0.0) and Z[:, [0, 1, 2, 4]].max(axis=0) == pytest.approx(1.0)
+        assert np.all(Z[:, 3] == 0.0)  # w1 is constant: mapped to 0, not NaN
+        np.testing.assert_allclose(s.inverse_transform(Z), X, rtol=1e-12)
+        assert MinMaxScaling.from_json(s.to_json()) == s
+        assert s.in_domain(X).all()
+        out = X[:2].copy()
+        out[0, 0] = 1.5
+        assert s.in_domain(out).tolist() == [False, True]
+    with pytest.raises(InputError):
+        MinMaxScaling.fit(X[:, :4])
+    np.testing.assert_array_equal(feature_matrix(0.5, [10.0, 20.0], 0.0, 1.0, 100.0)[:, 1], [10.0, 20.0])
+
+
+def test_regression_metrics_known_values():
+    m = regression_metrics([0.5, 1.0], [0.4, 1.1])
+    assert m["mse"] == pytest.approx(0.01) and m["rmse"] == pytest.approx(0.1)
+    assert m["mae"] == pytest.approx(0.1) and m["mape"] == pytest.approx(100 * (0.2 + 0.1) / 2)
+
+
+def test_conformal_quantile_rank_and_small_n():
+    y = np.arange(1, 200, dtype=float) / 1000  # 199 scores 0.001 ... 0.199
+    q = conformal_quantile(y, np.zeros_like(y), alpha=0.01)
+    assert q == pytest.approx(y[math.ceil(200 * 0.99) - 1])  # the 198th smallest
+    assert conformal_quantile(y[:50], np.zeros(50), alpha=0.01) == math.inf  # n < 99: no finite bound
+
+
+def test_conformal_coverage_on_synthetic_data():
+    """Calibrated on one sample, the bound covers >= 99 % of many fresh samples (noise model known)."""
+    rng = np.random.default_rng(3)
+    f = lambda x: 0.3 + 0.4 * x  # noqa: E731 - a "model"
+    coverages = []
+    for _ in range(40):
+        xc, xt = rng.uniform(0, 1, 400), rng.uniform(0, 1, 4000)
+        yc = f(xc) + rng.normal(0, 0.05, xc.size) * (1 + xc)  # heteroscedastic noise
+        yt = f(xt) + rng.normal(0, 0.05, xt.size) * (1 + xt)
+        q = conformal_quantile(yc, f(xc), alpha=0.01)
+        coverages.append(conformal_metrics(yt, f(xt) + q)["coverage"])
+    # marginal guarantee: E[coverage] >= 0.99; the mean over 40 draws sits within noise of it
+    assert np.mean(coverages) >= 0.985
+    m = conformal_metrics([0.95, 0.5, 0.92], [0.85, 0.95, 0.95])
+    assert m["false_safe_rate"] == pytest.approx(1 / 3) and m["missed_unsafe_rate"] == pytest.approx(0.5)
+    assert m["false_unsafe_rate"] == pytest.approx(1 / 3)
+
+
+def test_splits_disjoint_and_seeded():
+    s = make_splits(1472, TrainConfig(seed=4))
+    idx = np.concatenate(list(s.values()))
+    assert np.array_equal(np.sort(idx), np.arange(1472))
+    assert s["test"].size == round(0.3 * 1472)
+    assert all(np.array_equal(s[k], make_splits(1472, TrainConfig(seed=4))[k]) for k in s)
+    assert not np.array_equal(s["test"], make_splits(1472, TrainConfig(seed=5))["test"])
+
+
+def _short_training(make_frame, model_config, seed, epochs=4, lr=3e-3, batch_size=64):
+    df = make_frame(300, 0, seed=2)
+    X, y = df[list(FEATURES)].to_numpy(), df["ltr_max"].to_numpy()
+    return train_model(X[:250], y[:250], X[250:], y[250:], model_config,
+                       TrainConfig(epochs=epochs, lr=lr, batch_size=batch_size, seed=seed, patience=100), progress=False)
+
+
+def test_training_is_deterministic_with_a_seed(make_frame, tiny_config):
+    state_before = torch.random.get_rng_state()
+    a, b, c = (_short_training(make_frame, tiny_config, s) for s in (7, 7, 8))
+    assert torch.equal(torch.random.get_rng_state(), state_before)  # the caller's RNG is untouched
+    assert [h["train_mse"] for h in a.history] == [h["train_mse"] for h in b.history]
+    for (k, va), vb in zip(a.net.state_dict().items(), b.net.state_dict().values()):
+        assert torch.equal(va, vb), k
+    assert a.history[-1]["train_mse"] != c.history[-1]["train_mse"]
+
+
+def test_short_real_training_reduces_the_loss(make_frame):
+    """The paper's architecture (4 encoder layers), a few epochs: loss falls well below the target variance."""
+    r = _short_training(make_frame, ModelConfig(), 0, epochs=6, lr=1e-3, batch_size=16)
+    first, last = r.history[0]["train_mse"], r.history[-1]["train_mse"]
+    var = np.var(make_frame(300, 0, seed=2)["ltr_max"].to_numpy()[:250])
+    assert last < 0.5 * first and last < 0.5 * var
+    assert r.best_epoch >= 1 and r.stopped_by == "epochs"
