@@ -43,15 +43,17 @@ Averages of curvature
 ---------------------
 ``ReferencePath.mean_abs_curvature`` is the x-average of ``|kappa|`` over the path,
 ``(1/x_length) * integral |kappa| dx`` (trapezoidal rule on the samples). This is the
-"average curvature of the path" of the paper's tables 5-8 and it is the same quantity the PSO
-fitness minimises (:mod:`stplan.pso`), so the cluster reports what it optimised.
+"average curvature of the path" of the paper's tables 5-8 and the figure the path
+cluster reports for each candidate. The PSO fitness uses the u-average instead (the paper's
+discrete mean over points uniform in the spline parameter; :func:`bspline_metrics`,
+:mod:`stplan.cluster`).
 """
 from __future__ import annotations
 
 import bisect
 import functools
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.integrate import cumulative_simpson
@@ -69,6 +71,9 @@ __all__ = [
     "bspline_curve",
     "bspline_path",
     "basis_matrices",
+    "BSplineMetrics",
+    "bspline_metrics",
+    "METRIC_POINTS",
     "CONTROL_X_K1",
     "CONTROL_X_K2",
     "CONTROL_Y",
@@ -78,6 +83,7 @@ LANE_WIDTH = 3.75  # standard lane width (paper section 2) [m]
 DEGREE = 3  # cubic: order k = 4 (paper section 3.1)
 KNOTS = np.array([0.0, 0.0, 0.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 1.0, 1.0, 1.0])  # clamped quasi-uniform knots [-]
 DEFAULT_SPACING = 0.25  # x spacing of ReferencePath samples [m]
+METRIC_POINTS = 601  # u points of the batched metrics (n - 1 divisible by 6: knots and u = 1/2 are nodes)
 
 # control points are linear in (k1, k2, W): x_c = k1 * CONTROL_X_K1 + k2 * CONTROL_X_K2, y_c = W * CONTROL_Y
 CONTROL_X_K1 = np.array([0.0, 0.5, 1.0, 1.0, 1.5, 2.0])
@@ -562,9 +568,115 @@ def bspline_path(
         x=x,
         y=y,
         heading=np.arctan2(yd, xd),
-        curvature=(xd * ydd - yd * xdd) / speed2**1.5,
+        curvature=(xd * ydd - yd * xdd) / (speed2 * np.sqrt(speed2)),
         s=_arc_length_u(d1, u),
         name=name,
         params=all_params,
     )
 
+
+
+class BSplineMetrics(NamedTuple):
+    """Geometry figures of a batch of lane-change B-splines (arrays of the broadcast shape of k1, k2)."""
+
+    length: np.ndarray  # arc length [m]
+    x_length: np.ndarray  # longitudinal extent 2 k1 + k2 [m]
+    mean_abs_curvature: np.ndarray  # x-average of |curvature| [1/m]
+    u_mean_abs_curvature: np.ndarray  # u-average of |curvature|, the PSO fitness term f2 (eq 16) [1/m]
+    max_abs_curvature: np.ndarray  # largest |curvature| on the u grid [1/m]
+
+
+_CHUNK_ELEMENTS = 1 << 20  # largest particles x points block of bspline_metrics (8 MB per temporary)
+
+
+@functools.lru_cache(maxsize=8)
+def _projections(n: int) -> tuple[np.ndarray, ...]:
+    # x', x'', y', y'' per unit k1, k2 and W: the only work left per particle is two axpys
+    _, _, b1, b2 = basis_matrices(n)
+    return b1 @ CONTROL_X_K1, b1 @ CONTROL_X_K2, b2 @ CONTROL_X_K1, b2 @ CONTROL_X_K2, b1 @ CONTROL_Y, b2 @ CONTROL_Y
+
+
+@functools.lru_cache(maxsize=8)
+def _simpson_weights(n: int) -> np.ndarray:
+    w = np.ones(n)
+    w[1:-1:2] = 4.0
+    w[2:-1:2] = 2.0
+    w *= 1.0 / (3.0 * (n - 1))
+    w.setflags(write=False)
+    return w
+
+
+def bspline_metrics(
+    k1: np.ndarray | float,
+    k2: np.ndarray | float,
+    lateral_offset: float = LANE_WIDTH,
+    n_points: int = METRIC_POINTS,
+) -> BSplineMetrics:
+    """Arc length and curvature figures of many lane-change B-splines at once (no Python loop).
+
+    The quantities of the PSO fitness (eq 14-16), evaluated exactly from the basis matrices
+    of :func:`basis_matrices` on ``n_points`` points uniform in u:
+
+    * ``length = integral_0^1 |P'(u)| du``;
+    * ``mean_abs_curvature = (1 / x_length) * integral_0^1 |kappa(u)| x'(u) du``, the x-average
+      of ``|kappa|`` (the same quantity as :attr:`ReferencePath.mean_abs_curvature`, and the
+      "average curvature of the path" of the paper's tables);
+    * ``u_mean_abs_curvature = integral_0^1 |kappa(u)| du``, the u-average of ``|kappa|``: the
+      limit of the paper's ``f2 = sum_i K_i / n`` (eq 16) over points ``P(u_i)`` uniform in the
+      spline parameter. This is the curvature term of the PSO fitness (see :mod:`stplan.cluster`
+      for why the x-average cannot be);
+    * ``max_abs_curvature = max_j |kappa(u_j)|``.
+
+    The integrals use composite Simpson weights. The integrands are smooth between the knots
+    1/3, 2/3 and the inflection at u = 1/2 (the path is point-symmetric about its midpoint),
+    and with ``(n_points - 1) % 6 == 0`` all of them are grid nodes, so the rule keeps its
+    fourth order: at the default 601 points the figures agree with :func:`bspline_path` to
+    about 1e-7 (relative).
+
+    Parameters
+    ----------
+    k1, k2 : array_like
+        Spline parameters [m] (broadcast together), ``k1 > 0``, ``k2 >= 0``.
+    lateral_offset : float
+        Lateral offset W [m].
+    n_points : int
+        Number of u points, ``(n_points - 1) % 6 == 0``.
+
+    Returns
+    -------
+    BSplineMetrics
+        Arrays of the broadcast shape of ``k1`` and ``k2``.
+    """
+    if (n_points - 1) % 6 != 0 or n_points < 7:
+        raise InputError(f"n_points - 1 must be a positive multiple of 6, got {n_points}")
+    k1, k2 = np.broadcast_arrays(np.asarray(k1, dtype=float), np.asarray(k2, dtype=float))
+    shape = k1.shape
+    k1 = k1.reshape(-1, 1)
+    k2 = k2.reshape(-1, 1)
+    chunk = max(1, _CHUNK_ELEMENTS // int(n_points))
+    if k1.shape[0] > chunk:
+        # bound the temporaries (a few arrays of rows x n_points) for large grids
+        parts = [bspline_metrics(k1[i:i + chunk, 0], k2[i:i + chunk, 0], lateral_offset, n_points) for i in range(0, k1.shape[0], chunk)]
+        return BSplineMetrics(*(np.concatenate(col).reshape(shape) for col in zip(*parts)))
+    xd_a, xd_b, xdd_a, xdd_b, yd1, ydd1 = _projections(int(n_points))
+    w = float(lateral_offset)
+    xd = k1 * xd_a + k2 * xd_b
+    xdd = k1 * xdd_a + k2 * xdd_b
+    yd = w * yd1
+    ydd = w * ydd1
+    speed2 = xd * xd + yd * yd
+    speed = np.sqrt(speed2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.abs(xd * ydd - yd * xdd) / (speed2 * speed)  # not speed**3: pow is ~50x slower
+    weights = _simpson_weights(n_points)
+    x_length = (2.0 * k1 + k2)[:, 0]
+    length = speed @ weights
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_k = (kappa * xd) @ weights / x_length
+    return BSplineMetrics(
+        length=length.reshape(shape),
+        x_length=x_length.reshape(shape),
+        mean_abs_curvature=mean_k.reshape(shape),
+        u_mean_abs_curvature=(kappa @ weights).reshape(shape),
+        max_abs_curvature=kappa.max(axis=1).reshape(shape),
+    )
