@@ -356,8 +356,8 @@ def n_runs(sweep: Sweep) -> int:
 def _scenario_label(sweep: Sweep, p: Path) -> str:
     try:
         return str(p.relative_to(sweep.root.resolve()))
-    except ValueError:
-        return str(p)
+    except ValueError:  # outside the sweep's folder: the name alone keeps ids independent of where the files live
+        return p.name
 
 
 def expand(sweep: Sweep) -> list[RunSpec]:

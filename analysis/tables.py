@@ -25,6 +25,7 @@ __all__ = [
     "read_wide",
     "density_summary",
     "mean_ci",
+    "wilson_ci",
     "write_table",
     "ID_COLUMNS",
 ]
@@ -184,6 +185,27 @@ def mean_ci(values, level: float = 0.95) -> tuple[float, float, float, int]:
         return m, math.nan, math.nan, n
     half = float(stats.t.ppf(0.5 + level / 2, n - 1) * a.std(ddof=1) / math.sqrt(n))
     return m, m - half, m + half, n
+
+
+def wilson_ci(successes, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Share of successes (0/1 values) and its Wilson score interval.
+
+    Better than mean +- t * se for a proportion near 0 or 1 with few runs (it never leaves
+    [0, 1] and is not empty when every run succeeded).
+    """
+    from scipy import stats
+
+    a = np.asarray(successes, dtype=float)
+    a = a[np.isfinite(a)]
+    n = a.size
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    p = float((a > 0).mean())
+    z = float(stats.norm.ppf(0.5 + level / 2))
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return p, centre - half, centre + half, n
 
 
 def _q(a: np.ndarray, q: float) -> float:

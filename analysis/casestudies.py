@@ -1,0 +1,192 @@
+"""The paper's case studies 1-4 (table 4) with every planner: tables 5-8 and figures 12-15.
+
+``run_case_studies`` runs ``scenarios/case1..4.toml`` x planners as one batch (so it has
+the batch runner's workers, resume and failure handling), then writes per case
+
+- ``tables/caseN.csv`` / ``.md``: the five metrics of tables 5-8 for every planner, with the
+  paper's own values ("paper: ours", "paper: Sigmoid") in extra columns;
+- ``figures/caseN.png`` / ``.svg``: path tracking, LTR, steering-wheel angle, yaw rate and
+  lateral acceleration against distance, all planners overlaid (figures 12-15);
+
+and ``tables/steering_reduction.csv`` / ``.md``: the reduction of the average steering-wheel
+angle of ``stplan`` against each baseline [%], beside the paper's (ours vs Sigmoid).
+
+Each scenario keeps its own seed (``seed_from_scenario``), so a case-study run is the same
+run as ``stplan simulate scenarios/caseN.toml --planner P``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from stplan.errors import InputError
+
+from analysis import paper
+from analysis.batch import BatchOutcome, run_batch
+from analysis.paths import scenario_dir as default_scenario_dir
+from analysis.sweep import sweep_from_dict
+
+__all__ = ["DEFAULT_PLANNERS", "BASELINES", "CaseStudyResult", "run_case_studies", "case_tables", "steering_reduction", "write_case_outputs"]
+
+DEFAULT_PLANNERS = ("stplan", "sigmoid", "quintic", "sumo", "stplan-unconstrained")
+BASELINES = ("sigmoid", "quintic", "sumo", "stplan-unconstrained")
+
+
+@dataclass(frozen=True)
+class CaseStudyResult:
+    """Outcome of :func:`run_case_studies`: the batch, the written tables, the reduction table."""
+
+    out: Path
+    outcome: BatchOutcome
+    tables: list
+    reduction: pd.DataFrame | None
+    reduction_markdown: str
+
+
+def _case_of(scenario_stem: str) -> int | None:
+    digits = "".join(ch for ch in scenario_stem if ch.isdigit())
+    return int(digits) if digits else None
+
+
+def case_tables(wide: pd.DataFrame) -> dict[int, pd.DataFrame]:
+    """Per case: rows = the metrics of tables 5-8, columns = planners + the paper's values."""
+    out: dict[int, pd.DataFrame] = {}
+    if wide.empty:
+        return out
+    scen_col = "scenario" if "scenario" in wide.columns else None
+    for case in sorted(paper.PAPER_TABLES):
+        g = wide[wide[scen_col].map(lambda s: _case_of(str(s)) == case)] if scen_col else wide
+        if g.empty:
+            continue
+        planners = [p for p in DEFAULT_PLANNERS if p in set(g["planner"])] + sorted(set(g["planner"]) - set(DEFAULT_PLANNERS))
+        rows = []
+        for key, label in paper.METRICS.items():
+            row = {"metric": label}
+            for p in planners:
+                sel = g[(g["planner"] == p) & (g["finished"] > 0)]
+                row[p] = float(sel[key].iloc[0]) if key in sel.columns and len(sel) else float("nan")
+            ours, sig = paper.PAPER_TABLES[case][key]
+            row["paper: ours"] = ours
+            row["paper: Sigmoid"] = sig
+            rows.append(row)
+        out[case] = pd.DataFrame(rows)
+    return out
+
+
+def steering_reduction(tables: dict[int, pd.DataFrame]) -> pd.DataFrame:
+    """Reduction of the average steering-wheel angle of stplan against each baseline [%].
+
+    100 * (baseline - stplan) / baseline, per case; positive = stplan steers less. The
+    paper's own figure (ours vs Sigmoid) is the last column.
+    """
+    label = paper.METRICS["avg_steer_deg"]
+    rows = []
+    for case, t in tables.items():
+        r = t[t["metric"] == label]
+        if r.empty or "stplan" not in t.columns:
+            continue
+        ours = float(r["stplan"].iloc[0])
+        row = {"case": case}
+        for b in BASELINES:
+            if b in t.columns:
+                base = float(r[b].iloc[0])
+                row[f"vs {b} [%]"] = 100.0 * (base - ours) / base if base else float("nan")
+        row["paper: ours vs Sigmoid [%]"] = paper.paper_steering_reduction_pct(case)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def write_case_outputs(out: Path, wide: pd.DataFrame | None = None) -> tuple[list[Path], pd.DataFrame | None]:
+    """Tables and figures of a finished case-study batch folder ``out``."""
+    from analysis.figures import case_figure, save
+    from analysis.tables import read_wide, write_table
+
+    out = Path(out)
+    wide = read_wide(out) if wide is None else wide
+    tables = case_tables(wide)
+    written = []
+    for case, t in tables.items():
+        c = paper.CASES[case]
+        title = (f"Case study {case} (paper table {c['table']}): mu = {c['mu']}, payload {c['payload_t']:g} t, "
+                 f"{c['speed_kmh']:g} km/h")
+        write_table(t, out / "tables" / f"case{case}", title=title)
+        written.append(out / "tables" / f"case{case}.md")
+        runs = {}
+        sel = wide[wide["scenario"].map(lambda s: _case_of(str(s)) == case)] if "scenario" in wide.columns else wide
+        for _, row in sel.iterrows():
+            ts = out / "runs" / row["run_id"] / "timeseries.parquet"
+            if row.get("finished", 0) > 0 and ts.is_file():
+                runs[str(row["planner"])] = pd.read_parquet(ts)
+        if runs:
+            fig_title = (f"Case study {case} (cf. paper figure {c['figure']}): mu = {c['mu']}, "
+                         f"{c['payload_t']:g} t, {c['speed_kmh']:g} km/h")
+            save(case_figure(runs, fig_title), out / "figures" / f"case{case}")
+    red = steering_reduction(tables) if tables else None
+    if red is not None and not red.empty:
+        write_table(red, out / "tables" / "steering_reduction",
+                    title="Reduction of the average steering-wheel angle by stplan [%] (paper claims 15-25 %)")
+        written.append(out / "tables" / "steering_reduction.md")
+    else:
+        red = None
+    return written, red
+
+
+def run_case_studies(
+    out: str | Path,
+    planners=DEFAULT_PLANNERS,
+    cases=(1, 2, 3, 4),
+    workers: int | None = None,
+    scenario_dir: str | Path | None = None,
+    resume: bool = False,
+    extra: dict | None = None,
+    progress: bool = True,
+    scheduler: str | None = None,
+) -> CaseStudyResult:
+    """Run the case studies and write their tables and figures into ``out``.
+
+    Parameters
+    ----------
+    out : path
+        Results folder (a batch folder plus ``tables/`` and ``figures/``).
+    planners : sequence of str
+    cases : sequence of int
+        Case numbers (1-4, paper table 4).
+    workers : int, optional
+    scenario_dir : path, optional
+        Folder holding ``case1.toml`` .. ``case4.toml`` (default: the shipped ``scenarios/``).
+    resume : bool
+    extra : dict, optional
+        Overrides applied to every run (e.g. ``{"simulation.lateral_mode": "fast"}``).
+    progress : bool
+    scheduler : str, optional
+        Dask scheduler address.
+
+    Returns
+    -------
+    CaseStudyResult
+    """
+    from analysis.tables import to_markdown
+
+    sdir = Path(scenario_dir) if scenario_dir else default_scenario_dir()
+    bad = [c for c in cases if c not in paper.CASES]
+    if bad:
+        raise InputError(f"case {bad[0]} does not exist (the paper has cases 1-4)")
+    files = [sdir / f"case{c}.toml" for c in cases]
+    sweep = sweep_from_dict(
+        {
+            "name": "case-studies",
+            "description": "paper section 6: case studies 1-4 (table 4) with every planner",
+            "axes": {"scenario": [str(f) for f in files], "planner.name": list(planners)},
+            "fixed": dict(extra or {}),
+            "seed_from_scenario": True,
+        },
+        # a virtual sweep file in the scenario folder: scenario labels (and so run ids) are "case1.toml", ...
+        path=sdir.resolve() / "case_studies.sweep.toml",
+        where="case studies",
+    )
+    outcome = run_batch(sweep, out, workers=workers, resume=resume, progress=progress, kind="case-studies", scheduler=scheduler)
+    tables, red = write_case_outputs(Path(out))
+    md = to_markdown(red) if red is not None else ""
+    return CaseStudyResult(out=Path(out), outcome=outcome, tables=tables, reduction=red, reduction_markdown=md)
