@@ -1,0 +1,67 @@
+"""``stplan simulate``: run one scenario in SUMO with the truck's planner and roll model in the loop."""
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from stplan.errors import SimulationError
+
+from .scenario import LATERAL_MODES, PLANNERS
+
+__all__ = ["simulate"]
+
+
+@click.command("simulate")
+@click.argument("scenario_file", metavar="SCENARIO.toml", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Run folder to write (replaced if it exists).")
+@click.option("--planner", type=click.Choice(PLANNERS), default=None, help="Override the scenario's planner.")
+@click.option("--lateral-mode", type=click.Choice(LATERAL_MODES), default=None,
+              help="sublane: SUMO sees the straddling truck (default of the scenario files); fast: moveToXY, ~10x cheaper.")
+@click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=None, help="Override the SUMO seed.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override any scenario key, e.g. --set traffic.flow_veh_h_lane=800 (TOML value syntax).")
+@click.option("--gui", is_flag=True, help="Run with sumo-gui over traci (needs a display).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def simulate(scenario_file, out_dir, planner, lateral_mode, seed, sets, gui, as_json, quiet):
+    """Run SCENARIO.toml in SUMO and write the run folder OUT.
+
+    The folder holds timeseries.parquet (one row per step), events.jsonl, summary.json,
+    the resolved scenario.toml and versions.json. A failed run still writes its folder
+    (summary.json says "status": "failed" and why) and exits with code 1.
+    """
+    import tomllib
+
+    from . import load_scenario, run_scenario
+
+    overrides = {}
+    for item in sets:
+        if "=" not in item:
+            raise click.BadParameter(f"{item!r} is not KEY=VALUE", param_hint="--set")
+        key, text = item.split("=", 1)
+        try:
+            overrides[key.strip()] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            overrides[key.strip()] = text  # a bare string
+    if planner:
+        overrides["planner.name"] = planner
+    if lateral_mode:
+        overrides["simulation.lateral_mode"] = lateral_mode
+    if seed is not None:
+        overrides["simulation.seed"] = seed
+    sc = load_scenario(scenario_file, overrides)
+    summary = run_scenario(sc, out_dir, progress=not quiet and not as_json, gui=gui)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2, default=str))
+    else:
+        keys = ("status", "planner", "lateral_mode", "lane_change_executed", "collisions", "ltr_max",
+                "avg_curvature", "avg_steer_deg", "avg_yaw_rate_deg_s", "avg_lat_acc_g", "min_gap_m", "time_loss_s")
+        parts = []
+        for k in keys:
+            v = summary.get(k)
+            parts.append(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}")
+        click.echo(f"{out_dir}: " + " ".join(parts), err=True)
+    if summary.get("status") != "ok":
+        raise SimulationError(f"run failed ({out_dir}/summary.json): {summary.get('error')}")

@@ -1,0 +1,108 @@
+"""Ego control: putting the roll model's pose back into SUMO, in two lateral modes.
+
+``sublane`` (default; SUMO started with ``--lateral-resolution``): SUMO moves the ego
+itself, so the lane-change model gives it a shadow lane, target-lane followers brake for
+the straddling truck and side contact is detected (notes/sumo.md §2.3, the "hybrid"
+control). Each step, before ``simulationStep``, with the pose the roll model reaches at
+t + dt:
+
+* longitudinal: speed mode 32 (all checks off) and ``setSpeed((x_ref - x) / dt)``,
+* lateral: ``changeSublane(y_ref - y)`` with lane-change mode 0, a large ``maxSpeedLat``
+  and ``lcAccelLat`` and ``latAlignment="arbitrary"`` (set in the vType and again here).
+
+Measured in the notes: 0.000 m longitudinal and <= 0.010 m lateral tracking error. SUMO
+computes the ego's heading from its lateral speed; the roll model's yaw cannot be forced.
+
+``fast``: ``moveToXY(keepRoute=2)`` of the front bumper without sublanes, ~11x cheaper,
+but other vehicles see the truck only in the lane of its front-bumper centre (the
+straddle is invisible until the centre crosses the line).
+
+When the truck is not manoeuvring SUMO drives it (``cruise``): speed mode 31 and
+``setSpeed(v)``, so SUMO's car following keeps it safe behind any leader; ``hold`` keeps a
+speed exactly (speed mode 32) while the truck approaches a slower leader at constant
+speed, as in the paper.
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = ["EgoControl", "navigation_angle_deg"]
+
+SPEED_MODE_DEFAULT = 31  # all checks on (safe speed, max accel/decel, right of way, red light)
+SPEED_MODE_OFF = 32  # all checks off; bit 5 = disregard right of way inside junctions
+
+
+def navigation_angle_deg(heading_rad: float) -> float:
+    """SUMO angle (0 = north, clockwise, degrees) of a mathematical heading (0 = +x, ccw)."""
+    return (90.0 - math.degrees(heading_rad)) % 360.0
+
+
+class EgoControl:
+    """Commands to the ego vehicle.
+
+    Parameters
+    ----------
+    api
+        ``libsumo`` or ``traci``.
+    ego_id
+        Vehicle id.
+    lateral_mode
+        ``"sublane"`` or ``"fast"``.
+    step
+        SUMO step length [s].
+    sumo_driven
+        The ``sumo`` planner: SUMO's own lane-change model drives the truck; only the
+        cruise speed is set.
+    """
+
+    def __init__(self, api, ego_id: str, lateral_mode: str, step: float, sumo_driven: bool = False):
+        self.api = api
+        self.ego = ego_id
+        self.mode = lateral_mode
+        self.step = float(step)
+        self.sumo_driven = sumo_driven
+        self._speed_mode: int | None = None
+
+    def setup(self) -> None:
+        """One-off settings once the ego is on the road."""
+        v = self.api.vehicle
+        if self.sumo_driven:
+            return
+        v.setLaneChangeMode(self.ego, 0)  # no autonomous lane changes; TraCI requests still execute
+        if self.mode == "sublane":
+            v.setMaxSpeedLat(self.ego, 10.0)
+            v.setParameter(self.ego, "laneChangeModel.lcAccelLat", "100")
+            v.setLateralAlignment(self.ego, "arbitrary")
+        self._set_speed_mode(SPEED_MODE_DEFAULT)
+
+    def _set_speed_mode(self, mode: int) -> None:
+        if mode != self._speed_mode:
+            self.api.vehicle.setSpeedMode(self.ego, mode)
+            self._speed_mode = mode
+
+    def cruise(self, speed: float) -> None:
+        """SUMO drives: desired ``speed`` [m/s], limited by SUMO's car following."""
+        if self.sumo_driven:
+            return
+        self._set_speed_mode(SPEED_MODE_DEFAULT)
+        self.api.vehicle.setSpeed(self.ego, float(speed))
+
+    def hold(self, speed: float) -> None:
+        """Keep ``speed`` [m/s] exactly (no car-following limit) for the next step."""
+        self._set_speed_mode(SPEED_MODE_OFF)
+        self.api.vehicle.setSpeed(self.ego, float(speed))
+
+    def put_pose(self, x_now: float, y_now: float, x_front: float, y_front: float, heading: float) -> None:
+        """Bring SUMO's ego front bumper to ``(x_front, y_front)`` [m] at the end of the next step.
+
+        ``x_now, y_now`` are SUMO's current front-bumper position, ``heading`` the tractor's
+        heading [rad] (used by ``fast`` mode only; sublane SUMO derives its own angle).
+        """
+        v = self.api.vehicle
+        self._set_speed_mode(SPEED_MODE_OFF)
+        if self.mode == "sublane":
+            v.setSpeed(self.ego, max(0.0, (x_front - x_now) / self.step))
+            v.changeSublane(self.ego, float(y_front - y_now))
+        else:
+            v.setSpeed(self.ego, max(0.0, (x_front - x_now) / self.step))
+            v.moveToXY(self.ego, "", -1, float(x_front), float(y_front), navigation_angle_deg(heading), 2)

@@ -1,0 +1,124 @@
+"""Traffic demand: vehicle types, background flows per lane, ego and scripted vehicles.
+
+Background traffic is one SUMO flow per lane with a car / truck type distribution,
+Poisson arrivals (``period="exp(rate)"``, so seeds change the headways, not only the type
+draws) and ``departSpeed="avg"``: with the SUMO default ``departSpeed=0`` the insertion
+caps near 1144 veh/h/lane whatever flow is asked (notes/sumo.md §6). SUMO's own trucks
+are vClass ``trailer`` (16.5 m semitrailer combinations).
+
+The ego and the scripted vehicles are not in the route file: the loop adds them with
+TraCI after the warm-up (:func:`ego_vtype_xml` describes the ego type). The ego type has
+``speedFactor=1`` and a ``maxSpeed`` above any planned speed, because SUMO clamps the speed
+it reports for a TraCI-moved vehicle to ``min(maxSpeed, laneSpeed * speedFactor)``
+(notes/sumo.md §2.1); its longitudinal model uses the paper's eq 6 emergency deceleration
+(8 m/s^2) and no driver imperfection (an automated truck).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from stplan.io import atomic_write_text
+
+from .network import EDGE_ID, Network
+from .scenario import Scenario
+
+__all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id"]
+
+ROUTE_ID = "r_hw"
+EGO_ID = "ego"
+EGO_TYPE = "ego_semi"
+
+
+@dataclass(frozen=True)
+class EgoGeometry:
+    """SUMO footprint of the ego (one rectangle behind the front bumper, notes/sumo.md §5)."""
+
+    length: float = 16.5  # overall length, tractor front bumper to trailer rear [m]
+    width: float = 2.55  # [m]
+    front_to_rear_axle: float = 5.0  # front bumper to tractor rear-axle (drive tandem) centre [m]
+
+
+def scripted_type_id(kind: str) -> str:
+    return f"scripted_{kind}"
+
+
+def _sublane_attrs(sc: Scenario, *, ego: bool) -> str:
+    if sc.simulation.lateral_mode != "sublane":
+        return ""
+    if ego and sc.planner.name != "sumo":
+        # the bridge moves the ego laterally itself (changeSublane each step): no lag
+        return ' latAlignment="arbitrary" maxSpeedLat="10" lcAccelLat="100" lcSublane="0"'
+    return ' latAlignment="center"'
+
+
+def ego_vtype_xml(sc: Scenario, geom: EgoGeometry) -> str:
+    """``<vType>`` of the ego tractor-semitrailer."""
+    sumo_driven = sc.planner.name == "sumo"
+    # a SUMO-driven ego gets its cruise speed as maxSpeed; a bridge-driven one a cap above
+    # any commanded speed (SUMO would otherwise clip the speed it reports, notes §2.1)
+    max_speed = sc.ego.speed_mps if sumo_driven else max(40.0, sc.ego.speed_mps + 5.0)
+    return (
+        f'    <vType id="{EGO_TYPE}" vClass="trailer" length="{geom.length:.3f}" width="{geom.width:.3f}" '
+        f'minGap="2.5" maxSpeed="{max_speed:.4f}" speedFactor="1" speedDev="0" sigma="0" '
+        'accel="1.1" decel="4.0" emergencyDecel="8.0" tau="1.0" '
+        'guiShape="truck/semitrailer" color="1,0.4,0"'
+        f'{_sublane_attrs(sc, ego=True)}/>\n'
+    )
+
+
+def write_routes(path: Path, sc: Scenario, net: Network, geom: EgoGeometry) -> Path:
+    """Write the route file (types, route, background flows) for ``sc``.
+
+    Parameters
+    ----------
+    path
+        Target ``.rou.xml``.
+    sc
+        Scenario.
+    net
+        The built network (its lane count).
+    geom
+        Ego footprint.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    t = sc.traffic
+    sub = _sublane_attrs(sc, ego=False)
+    overtake = ' lcOvertakeRight="1"' if t.overtake_right else ""
+    truck_vmax = t.truck_max_speed_kmh / 3.6
+    lines = ["<routes>\n"]
+    lines.append(
+        f'    <vType id="bg_car" vClass="passenger" length="4.5" width="1.8" maxSpeed="55.56" '
+        f'speedFactor="{t.car_speed_factor}" speedDev="{t.car_speed_dev}" sigma="{t.sigma}" '
+        f'probability="{1.0 - t.truck_share:.6f}"{overtake}{sub}/>\n'
+    )
+    lines.append(
+        f'    <vType id="bg_truck" vClass="trailer" length="16.5" width="2.55" maxSpeed="{truck_vmax:.4f}" '
+        f'accel="1.0" decel="4.0" tau="1.2" speedDev="0.05" sigma="{t.sigma}" guiShape="truck/semitrailer" '
+        f'probability="{t.truck_share:.6f}"{sub}/>\n'
+    )
+    lines.append('    <vTypeDistribution id="bg_mix" vTypes="bg_car bg_truck"/>\n')
+    # scripted vehicles: no driver noise, exact speed, their own lane (lane changes are
+    # switched off by the loop once they are on the road)
+    lines.append(f'    <vType id="{scripted_type_id("car")}" vClass="passenger" length="4.5" width="1.8" '
+                 f'maxSpeed="55.56" speedFactor="1" speedDev="0" sigma="0" color="0,0.6,1"{sub}/>\n')
+    lines.append(f'    <vType id="{scripted_type_id("truck")}" vClass="trailer" length="16.5" width="2.55" '
+                 f'maxSpeed="40" speedFactor="1" speedDev="0" sigma="0" accel="1.0" decel="4.0" '
+                 f'guiShape="truck/semitrailer" color="0,0.6,1"{sub}/>\n')
+    lines.append(ego_vtype_xml(sc, geom))
+    lines.append(f'    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>\n')
+    if t.flow_veh_h_lane > 0:
+        end = t.warmup_s + sc.simulation.duration_s + 60.0
+        rate = t.flow_veh_h_lane / 3600.0
+        for lane in range(net.lanes):
+            lines.append(
+                f'    <flow id="bg{lane}" type="bg_mix" route="{ROUTE_ID}" begin="0" end="{end:.2f}" '
+                f'period="exp({rate:.8f})" departLane="{lane}" departSpeed="avg" departPos="base"/>\n'
+            )
+    lines.append("</routes>\n")
+    atomic_write_text(path, "".join(lines))
+    return Path(path)

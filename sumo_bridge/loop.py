@@ -1,0 +1,898 @@
+"""The co-simulation loop: SUMO traffic, the stplan planner and the embedded roll model.
+
+Every SUMO step (default 0.05 s):
+
+1. **observe** the per-lane leader and follower of the ego (context subscription,
+   :mod:`sumo_bridge.observe`), relative to the fixed ORIGIN and TARGET lanes;
+2. **decide** (stplan.decision, eq 1-7) while the truck is behind a slower leader in its
+   lane; the lane change is decided when ``E_steer > 0.5`` and the gap has come down to the
+   start distance ``D_sp`` (eq 7);
+3. **gap acceptance**: the target-lane leader gap must be at least ``D_safe(v_ego, v_lead)``
+   and the follower gap at least ``D_safe(v_follower, v_ego)`` (eq 6). If not, the change is
+   *postponed*: it stays decided, SUMO's car following takes the truck's speed over (it
+   brakes behind the leader), and the change starts as soon as the gaps are accepted;
+4. **plan** at that moment (:class:`stplan.planner.Planner` for ``stplan`` and
+   ``stplan-unconstrained``, the baseline paths for ``sigmoid`` and ``quintic``), translate
+   the canonical path to the truck's rear-axle position on the origin-lane centre (mirrored
+   for a change to the right);
+5. **track + roll**: :meth:`stplan.vehicle.TruckModel.advance` (driver + yaw-roll model in
+   fixed 5 ms substeps) at the constant speed the manoeuvre started with;
+6. **inject** the tractor's front-bumper pose into SUMO (:mod:`sumo_bridge.control`:
+   ``setSpeed`` + ``changeSublane`` in sublane mode, ``moveToXY`` in fast mode);
+7. **record** one row per step, poll collisions every step.
+
+Longitudinal policy of the truck (the paper plans at constant speed): without a slower
+leader SUMO drives it at its cruise speed (``cruise``: car following on); behind a slower
+leader it *holds* its speed (as in the paper) until it changes lanes, or until the gap falls
+below the eq 6 safety distance without a decided change, when SUMO's car following takes
+over. During the manoeuvre the speed is constant. Afterwards the truck keeps its lane (no
+further lane changes) and its cruise speed.
+
+If the target lane closes during the manoeuvre (a vehicle in it comes closer than the
+safety distance), the truck aborts back to the origin lane when it is still mostly there
+and the origin lane is safe (a quintic path from its current reference state back to the
+origin centre line), otherwise it completes; both are logged. An aborted change may start
+again once the gaps are accepted (at most :data:`MAX_ATTEMPTS` attempts).
+
+The ``sumo`` planner: SUMO's own lane-change model (LC2013, or SL2015 in sublane mode;
+``--lanechange.duration`` in fast mode so that the change is continuous) moves the truck.
+Its LTR is obtained by **replay**: after the run, the rear-axle trajectory SUMO produced
+(front bumper minus the tractor's front-to-rear-axle distance along SUMO's heading) is
+resampled, lightly smoothed (:func:`sumo_bridge.paths.replay_path`) and tracked by the
+same driver and roll model at the speeds SUMO drove, step by step; the dynamic columns of
+the time series come from that replay. The replay does not feed back into SUMO (SUMO's
+truck is a rigid rectangle anyway).
+
+While the truck drives straight with a settled model (no lateral state), the roll model is
+not integrated: straight running is an exact equilibrium of the model (zero slip, roll,
+articulation), so the recorded values are the equilibrium values, and the co-simulation
+costs almost nothing beyond SUMO outside the manoeuvre.
+"""
+from __future__ import annotations
+
+import math
+import platform
+import sys
+import time as _time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stplan.errors import InputError, SimulationError, StplanError
+from stplan.units import G, mps_to_kmh, rad_to_deg
+
+from .control import EgoControl
+from .demand import EGO_ID, EGO_TYPE, ROUTE_ID, EgoGeometry, scripted_type_id, write_routes
+from .network import Network, build_network
+from .observe import NONE, Neighbour, Observer
+from .paths import quintic_transition, replay_path
+from .runfolder import RunFolder
+from .scenario import Scenario, dump_toml, scenario_to_dict
+from .session import SumoSession, first_error_line, sumo_version
+
+__all__ = ["run_scenario", "MAX_ATTEMPTS", "ego_geometry"]
+
+MAX_ATTEMPTS = 3  # lane-change attempts per run (an abort may be retried)
+SLOWER_MARGIN = 0.5  # a leader counts as slower below cruise speed minus this [m/s]
+END_LATERAL_TOL = 0.10  # lane change ends: rear axle within this of the goal centre line [m]
+END_YAW_TOL = math.radians(0.3)  # ... and |yaw rate| below this [rad/s]
+SETTLED = dict(ltr=2e-3, yaw=math.radians(0.02), steer=math.radians(0.01), y=0.01)  # model settled
+INSERT_TIMEOUT = 5.0  # simulated seconds to get the ego and scripted vehicles on the road [s]
+ROAD_END_MARGIN = 50.0  # stop when the ego's front is this close to the end of the road [m]
+
+
+def _vehicle(name: str):
+    """``stplan.vehicle.<name>`` (the package exports; falls back to its modules)."""
+    import importlib
+
+    pkg = importlib.import_module("stplan.vehicle")
+    if hasattr(pkg, name):
+        return getattr(pkg, name)
+    for mod in ("simulate", "params"):
+        m = importlib.import_module(f"stplan.vehicle.{mod}")
+        if hasattr(m, name):
+            return getattr(m, name)
+    raise ImportError(f"stplan.vehicle has no {name}")
+
+
+def ego_geometry(payload_kg: float) -> EgoGeometry:
+    """SUMO footprint of the ego from the vehicle parameters (overall length, width)."""
+    p = _vehicle("make_params")(payload_kg)
+    length = p.x_front + p.c + p.trailer_rear
+    return EgoGeometry(length=float(length), width=float(max(p.tractor_width, p.trailer_width)),
+                       front_to_rear_axle=float(p.x_front - p.x_rear))
+
+
+def _versions(extra: dict[str, Any]) -> dict[str, Any]:
+    import stplan
+
+    out = {"stplan": stplan.__version__, "sumo": sumo_version(), "python": platform.python_version(),
+           "numpy": np.__version__, "platform": platform.platform()}
+    try:
+        import pandas
+
+        out["pandas"] = pandas.__version__
+    except ImportError:
+        pass
+    try:
+        out["vehicle_model_hash"] = _vehicle("model_hash")()
+    except Exception:  # noqa: BLE001 - informational
+        pass
+    out.update(extra)
+    return out
+
+
+# --------------------------------------------------------------------------- planners
+class _PathSource:
+    """Gives the lane-change path of the scenario's planner for (mu, speed, payload, offset)."""
+
+    def __init__(self, sc: Scenario):
+        self.sc = sc
+        self.name = sc.planner.name
+        self.planner = None
+        self.boundary_name = ""
+        self.artefacts: dict[str, Any] = {}
+        if self.name in ("stplan", "stplan-unconstrained"):
+            from stplan.cluster import load_cluster
+            from stplan.planner import Planner
+
+            cluster = load_cluster(sc.planner.cluster or None)
+            self.artefacts["cluster"] = {k: cluster.metadata.get(k) for k in ("hash", "created", "settings", "version") if k in cluster.metadata}
+            if self.name == "stplan-unconstrained":
+                boundary = "unconstrained"
+            else:
+                boundary = sc.planner.boundary
+                if boundary == "auto":
+                    boundary = "surrogate" if _surrogate_available(sc.planner.surrogate) else "physics"
+            kwargs = {}
+            if boundary == "surrogate" and sc.planner.surrogate:
+                kwargs["model"] = _load_surrogate(sc.planner.surrogate)
+            from stplan.planner import make_boundary
+
+            self.boundary_name = boundary
+            self.planner = Planner(cluster=cluster, boundary=make_boundary(boundary, **kwargs))
+            self.cluster_offset = float(cluster.lateral_offset)
+
+    def plan(self, mu: float, speed: float, payload_kg: float, offset: float):
+        """Return ``(path in the canonical frame, plan dict for the events)``; path None if infeasible."""
+        if self.planner is not None:
+            base = self.cluster_offset
+            use = math.copysign(base, offset)
+            plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=use)
+            info = plan.to_dict()
+            path = plan.chosen_path
+            if path is not None and not math.isclose(abs(offset), base, rel_tol=1e-6, abs_tol=1e-6):
+                # another lane width: keep the chosen shape and scale it laterally
+                from stplan.path import ReferencePath
+
+                path = ReferencePath.from_xy(path.x, path.y * (offset / use), name=path.name,
+                                             params={**path.params, "lateral_scale": offset / use})
+            return path, info
+        from stplan import baselines
+
+        fn = getattr(baselines, f"{self.name}_path")
+        path = fn(speed=speed, lateral_offset=offset)
+        return path, {"boundary": "none", "chosen": 0, "path": path.summary()}
+
+
+def _surrogate_available(path: str) -> bool:
+    if path:
+        return Path(path).exists()
+    try:
+        from stplan.stability import shipped_model_available
+    except ImportError:
+        return False
+    try:
+        return bool(shipped_model_available())
+    except Exception:  # noqa: BLE001 - a broken artefact means "not available" here
+        return False
+
+
+def _load_surrogate(path: str):
+    from stplan.stability import load_surrogate
+
+    return load_surrogate(path)
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass
+class _Manoeuvre:
+    kind: str  # "lane_change" or "abort"
+    path: Any  # world-frame ReferencePath of the rear axle
+    speed: float  # [m/s]
+    y_from: float  # origin centre line [m]
+    y_goal: float  # centre line the manoeuvre ends on [m]
+    t_start: float
+    x_start: float
+    ended: float | None = None
+
+
+class _Run:
+    def __init__(self, sc: Scenario, folder: RunFolder, progress: bool, gui: bool):
+        self.sc = sc
+        self.folder = folder
+        self.progress = progress
+        self.gui = gui
+        self.rows: list[dict[str, Any]] = []
+        self.summary_extra: dict[str, Any] = {}
+        self.collisions: list[dict[str, Any]] = []
+        self.other_collisions = 0
+        self.decision_event: dict[str, Any] | None = None
+        self.plan_info: dict[str, Any] | None = None
+        self.lc_start: dict[str, Any] | None = None
+        self.lc_end: dict[str, Any] | None = None
+        self.aborts: list[dict[str, Any]] = []
+        self.postponed: list[dict[str, Any]] = []
+        self.closed_events: list[dict[str, Any]] = []
+        self.t_depart = math.nan
+        self.x_depart = math.nan
+        self.end_reason = ""
+        self.wall = {}
+
+    # ------------------------------------------------------------------ set-up
+    def _sumo_args(self, net: Network, routes: Path) -> list[str]:
+        sc, sim = self.sc, self.sc.simulation
+        args = [
+            "-n", str(net.net_file), "-r", str(routes),
+            "--step-length", f"{sim.step_s}", "--seed", str(sim.seed), "--begin", "0",
+            "--collision.action", "warn", "--collision.mingap-factor", "0",
+            "--time-to-teleport", "-1", "--no-step-log", "true", "--duration-log.disable", "true",
+            "--default.speeddev", "0",
+        ]
+        if sim.lateral_mode == "sublane":
+            args += ["--lateral-resolution", f"{sim.lateral_resolution_m}"]
+        elif sc.planner.name == "sumo":
+            args += ["--lanechange.duration", f"{sim.sumo_lc_duration_s}"]
+        if sc.outputs.fcd:
+            args += ["--fcd-output", str(self.folder.dir / "fcd.parquet"), "--fcd-output.acceleration", "true"]
+            if sc.outputs.fcd_period_s:
+                args += ["--device.fcd.period", f"{sc.outputs.fcd_period_s}"]
+        return args
+
+    def execute(self) -> dict[str, Any]:
+        sc = self.sc
+        t0 = _time.perf_counter()
+        self.net = net = build_network(sc.road)
+        self.geom = ego_geometry(sc.ego.payload_kg)
+        routes = write_routes(self.folder.dir / "routes.rou.xml", sc, net, self.geom)
+        self.paths = _PathSource(sc) if sc.planner.name != "sumo" else None
+        self.wall["setup_s"] = _time.perf_counter() - t0
+        log = self.folder.dir / "sumo.log"
+        self.log = log
+        with SumoSession(self._sumo_args(net, routes), gui=self.gui, log=log) as api:
+            self.api = api
+            t1 = _time.perf_counter()
+            self._warmup()
+            self.wall["warmup_s"] = _time.perf_counter() - t1
+            self._insert()
+            t2 = _time.perf_counter()
+            self._main_loop()
+            self.wall["loop_s"] = _time.perf_counter() - t2
+        if sc.planner.name == "sumo":
+            self._replay()
+        return self._summarise()
+
+    def _warmup(self) -> None:
+        api, sc = self.api, self.sc
+        n = int(round(sc.traffic.warmup_s / sc.simulation.step_s)) if sc.traffic.flow_veh_h_lane > 0 else 0
+        for _ in range(n):
+            api.simulationStep()
+        self._poll_collisions(count_only=True)
+
+    def _clear_zone(self, lane: int, front: float, length: float) -> list[str]:
+        """Remove background vehicles where a scripted vehicle or the ego is inserted."""
+        api, net = self.api, self.net
+        lo_y, hi_y = net.lane_bounds(lane)
+        removed = []
+        for vid in api.vehicle.getIDList():
+            if not vid.startswith("bg"):
+                continue
+            x, y = api.vehicle.getPosition(vid)
+            vlen = api.vehicle.getLength(vid)
+            w = api.vehicle.getWidth(vid)
+            if y + w / 2 <= lo_y or y - w / 2 >= hi_y:
+                continue
+            # keep a margin of a safe following distance behind and a little ahead
+            if x > front - length - 60.0 and x - vlen < front + 40.0:
+                api.vehicle.remove(vid)
+                removed.append(vid)
+        return removed
+
+    def _insert(self) -> None:
+        api, sc, net = self.api, self.sc, self.net
+        t = api.simulation.getTime()
+        removed = self._clear_zone(sc.ego.lane, sc.ego.depart_pos_m, self.geom.length)
+        api.vehicle.add(EGO_ID, ROUTE_ID, typeID=EGO_TYPE, depart="now", departLane=str(sc.ego.lane),
+                        departPos=f"{sc.ego.depart_pos_m:.3f}", departSpeed=f"{sc.ego.speed_mps:.4f}")
+        for v in sc.vehicles:
+            length = v.length_m or (4.5 if v.type == "car" else 16.5)
+            front = sc.ego.depart_pos_m + v.offset_m
+            removed += self._clear_zone(v.lane, front, length)
+            typ = scripted_type_id(v.type)
+            if v.length_m:
+                typ_len = f"{typ}_{v.id}"
+                api.vehicletype.copy(typ, typ_len)
+                api.vehicletype.setLength(typ_len, float(v.length_m))
+                typ = typ_len
+            api.vehicle.add(v.id, ROUTE_ID, typeID=typ, depart="now", departLane=str(v.lane),
+                            departPos=f"{front:.3f}", departSpeed=f"{v.speed_mps:.4f}")
+        if removed:
+            self.folder.event("insertion_zone_cleared", t, removed=removed)
+        wanted = {EGO_ID, *(v.id for v in sc.vehicles)}
+        deadline = t + INSERT_TIMEOUT
+        while True:
+            api.simulationStep()
+            self._poll_collisions()
+            present = set(api.vehicle.getIDList())
+            if wanted <= present:
+                break
+            if api.simulation.getTime() >= deadline:
+                missing = sorted(wanted - present)
+                raise SimulationError(f"SUMO could not insert {', '.join(missing)} within {INSERT_TIMEOUT:.0f} s (occupied departure position?)")
+        for v in sc.vehicles:
+            api.vehicle.setLaneChangeMode(v.id, 0)
+            api.vehicle.setSpeed(v.id, v.speed_mps)
+        self.t_depart = api.simulation.getTime()
+        self.observer = Observer(api, net, EGO_ID, sc.simulation.sensing_range_m)
+        self.observer.subscribe()
+        self.control = EgoControl(api, EGO_ID, sc.simulation.lateral_mode, sc.simulation.step_s,
+                                  sumo_driven=sc.planner.name == "sumo")
+        self.control.setup()
+        self.control.cruise(sc.ego.speed_mps)
+        x, y = api.vehicle.getPosition(EGO_ID)
+        self.x_depart = x
+        self.folder.event("ego_inserted", self.t_depart, x=x, y=y, lane=sc.ego.lane, speed=api.vehicle.getSpeed(EGO_ID),
+                          sumo_length=self.geom.length, sumo_width=self.geom.width)
+
+    # ------------------------------------------------------------------ collisions
+    def _poll_collisions(self, count_only: bool = False) -> int:
+        cols = self.api.simulation.getCollisions()
+        n_new = 0
+        t = self.api.simulation.getTime()
+        current = set()
+        for c in cols:
+            pair = (c.collider, c.victim)
+            current.add(pair)
+            if pair in getattr(self, "_col_pairs", set()):
+                continue  # the same contact, still overlapping
+            if EGO_ID in pair and not count_only:
+                rec = {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane, "pos": c.pos,
+                       "collider_speed": c.colliderSpeed, "victim_speed": c.victimSpeed}
+                self.collisions.append({"time": t, **rec})
+                self.folder.event("collision", t, **rec)
+                n_new += 1
+            else:
+                self.other_collisions += 1
+        self._col_pairs = current
+        return n_new
+
+    # ------------------------------------------------------------------ main loop
+    def _main_loop(self) -> None:
+        api, sc, net = self.api, self.sc, self.net
+        sim = sc.simulation
+        dt = sim.step_s
+        mu, payload = sc.ego.mu, sc.ego.payload_kg
+        v_cruise = sc.ego.speed_mps
+        origin, target = sc.ego.lane, sc.target_lane
+        y_origin, y_target = net.lane_centres_y[origin], net.lane_centres_y[target]
+        offset = y_target - y_origin
+        d_fr = self.geom.front_to_rear_axle
+        bridge = sc.planner.name != "sumo"
+
+        from stplan.decision import decide, safety_distance
+
+        self._safety_distance = safety_distance
+        truck = None
+        if bridge:
+            truck = _vehicle("TruckModel")(payload_kg=payload, mu=mu)
+        self.truck = truck
+
+        state = "cruise"
+        latched = False
+        attempts = 0
+        cooldown_until = -math.inf
+        man: _Manoeuvre | None = None
+        active = False  # the roll model is being integrated (not settled straight)
+        done = False
+        closed_logged = False
+        t_done = math.nan
+        st = None
+        n_steps = int(math.ceil(sim.duration_s / dt))
+        scripted_changes = sorted((v.change_at_s, v.id, v.change_to_kmh / 3.6) for v in sc.vehicles if v.change_at_s >= 0)
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_steps, desc=f"{sc.name} [{sc.planner.name}, {sim.lateral_mode}]", unit="step",
+                       file=sys.stderr, leave=False, mininterval=0.5)
+        self.sumo_lat: list[tuple[float, float, float, float, float]] = []  # sumo planner: t, x, y, angle, speed
+
+        for _ in range(n_steps):
+            t = api.simulation.getTime()
+            while scripted_changes and t - self.t_depart >= scripted_changes[0][0]:
+                _, vid, v_new = scripted_changes.pop(0)
+                if vid in api.vehicle.getIDList():
+                    api.vehicle.setSpeed(vid, v_new)
+                    self.folder.event("scripted_speed_change", t, vehicle=vid, speed=v_new)
+            try:
+                obs = self.observer.observe()
+            except Exception as exc:  # the ego left the simulation
+                raise SimulationError(f"the ego left the simulation at t = {t:.2f} s ({' '.join(str(exc).split())})") from None
+            if obs.x > net.length - ROAD_END_MARGIN:
+                self.end_reason = "road_end"
+                break
+            if done and t - t_done >= sim.after_change_s:
+                self.end_reason = "after_change"
+                break
+
+            lead = obs.leader(origin if not done else target)
+            slower = (not done) and lead.present and lead.speed < v_cruise - SLOWER_MARGIN
+            dec = None
+            if slower and obs.speed > 0.0:
+                dec = decide(mu, obs.speed, lead.speed, lead.gap, obs.accel, lead.accel)
+
+            ref_y = math.nan
+            if bridge:
+                if state in ("cruise", "approach", "pending"):
+                    if not slower:
+                        if latched:
+                            self.folder.event("decision_cancelled", t, reason="no slower leader in the lane")
+                            latched = False
+                        state = "cruise"
+                    else:
+                        if (not latched and dec is not None and dec.change and lead.gap <= dec.D_sp
+                                and attempts < MAX_ATTEMPTS and t >= cooldown_until):
+                            latched = True
+                            ev = dict(E_r=dec.E_r, E_ra=dec.E_ra, E_steer=dec.E_steer, D_safe=dec.D_safe, D_sp=dec.D_sp,
+                                      gap=lead.gap, leader=lead.id, v_ego=obs.speed, v_leader=lead.speed, x=obs.x)
+                            self.folder.event("decision", t, **ev)
+                            if self.decision_event is None:
+                                self.decision_event = {"time": t, **ev}
+                        if latched:
+                            ok, info = self._gap_acceptance(obs, target)
+                            if ok:
+                                man = self._start(obs, t, origin, y_origin, y_target, offset, d_fr, info)
+                                if man is None:
+                                    latched = False
+                                    attempts += 1
+                                    cooldown_until = t + 2.0
+                                    state = "cruise"
+                                else:
+                                    state = "lane_change"
+                                    attempts += 1
+                                    active = True
+                                    closed_logged = False
+                            else:
+                                if state != "pending":
+                                    self.folder.event("lane_change_postponed", t, **info)
+                                    self.postponed.append({"time": t, **info})
+                                state = "pending"
+                        else:
+                            state = "cruise" if (dec is None or lead.gap < dec.D_safe) else "approach"
+
+                if state == "lane_change" and not closed_logged:
+                    unsafe, info = self._target_unsafe(obs, target, man.speed)
+                    if unsafe:
+                        progress = (self._rear_y(st, obs, d_fr) - y_origin) / offset if st is not None else 0.0
+                        origin_ok, oinfo = self._origin_safe(obs, origin, man.speed)
+                        if progress < 0.5 and origin_ok:
+                            man = self._abort(t, st, man, y_origin)
+                            self.folder.event("lane_change_abort", t, progress=progress, **info, **oinfo)
+                            self.aborts.append({"time": t, "progress": progress, **info})
+                            state = "abort"
+                        else:
+                            self.folder.event("target_lane_closed", t, progress=progress, action="complete", **info, **oinfo)
+                            self.closed_events.append({"time": t, "progress": progress, **info})
+                        closed_logged = True
+
+                if state in ("lane_change", "abort") or (done and active):
+                    speed = man.speed
+                    st = truck.advance(dt, speed)
+                    if st.status != "ok":
+                        self.folder.event("vehicle_model_terminal", t + dt, status=st.status)
+                        raise SimulationError(f"roll model ended with status {st.status!r} at t = {t + dt:.2f} s")
+                    self.control.put_pose(obs.x, obs.y, st.front_x, st.front_y, st.heading)
+                    ref_y = float(man.path.y_at(st.x))
+                    if man.ended is None and st.x >= man.path.x[-1] and abs(st.y - man.y_goal) < END_LATERAL_TOL \
+                            and abs(st.yaw_rate) < END_YAW_TOL:
+                        man.ended = t + dt
+                        ev = dict(x=st.x, y=st.y, front_x=st.front_x, lane=target if man.kind == "lane_change" else origin,
+                                  duration=man.ended - man.t_start, distance=st.x - man.x_start)
+                        if man.kind == "lane_change":
+                            self.folder.event("lane_change_end", man.ended, **ev)
+                            self.lc_end = {"time": man.ended, **ev}
+                            done = True
+                            t_done = man.ended
+                            state = "done"
+                        else:
+                            self.folder.event("abort_end", man.ended, **ev)
+                            state = "cruise"
+                            cooldown_until = t + 1.0
+                    if man.ended is not None and self._settled(st, man.y_goal):
+                        active = False
+                elif state == "approach":
+                    self.control.hold(min(v_cruise, obs.speed + 1.1 * dt))
+                else:
+                    self.control.cruise(v_cruise)
+            api.simulationStep()
+            self._poll_collisions()
+            # ---- record (state at t + dt)
+            if bridge and not active:
+                ex, ey = api.vehicle.getPosition(EGO_ID)
+                kin = dict(x=ex - d_fr, y=ey, heading=0.0, front_x=ex, front_y=ey, speed=api.vehicle.getSpeed(EGO_ID))
+            else:
+                kin = None
+            self._record(t + dt, obs, dec, state if bridge else "sumo", st if (bridge and active) else None, kin,
+                         origin, target, ref_y, man)
+            if not bridge:
+                ex, ey = api.vehicle.getPosition(EGO_ID)
+                self.sumo_lat.append((t + dt, ex, ey, api.vehicle.getAngle(EGO_ID), api.vehicle.getSpeed(EGO_ID)))
+                self._detect_sumo_change(t + dt, ex, ey, y_origin, y_target, dec, lead)
+                if self.lc_end is not None and not done:
+                    done = True
+                    t_done = self.lc_end["time"]
+            if bar is not None:
+                bar.update(1)
+        else:
+            self.end_reason = "duration"
+        if bar is not None:
+            bar.close()
+        self.t_end = api.simulation.getTime()
+        try:
+            self.x_end = api.vehicle.getPosition(EGO_ID)[0]
+        except Exception:  # noqa: BLE001
+            self.x_end = math.nan
+        self.folder.event("end", self.t_end, reason=self.end_reason)
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _rear_y(st, obs, d_fr) -> float:
+        return st.y if st is not None else obs.y
+
+    def _settled(self, st, y_goal: float) -> bool:
+        s = SETTLED
+        return (max(abs(st.ltr_tractor), abs(st.ltr_trailer), abs(st.ltr_total)) < s["ltr"]
+                and abs(st.yaw_rate) < s["yaw"] and abs(st.yaw_rate_trailer) < s["yaw"]
+                and abs(st.steer) < s["steer"] and abs(st.y - y_goal) < s["y"] and abs(st.articulation) < s["steer"])
+
+    def _gap_acceptance(self, obs, target: int) -> tuple[bool, dict[str, Any]]:
+        """Target-lane leader and follower against the eq 6 safety distance."""
+        v = obs.speed
+        tl, tf = obs.leader(target), obs.follower(target)
+        need_l = self._safety_distance(v, tl.speed) if tl.present else 0.0
+        need_f = self._safety_distance(tf.speed, v) if tf.present else 0.0
+        ok_l = (not tl.present) or tl.gap >= need_l
+        ok_f = (not tf.present) or tf.gap >= need_f
+        info = dict(target_leader=tl.id, target_leader_gap=tl.gap, target_leader_needed=need_l,
+                    target_follower=tf.id, target_follower_gap=tf.gap, target_follower_needed=need_f,
+                    accepted=bool(ok_l and ok_f))
+        if not ok_l:
+            info["reason"] = f"target-lane leader {tl.id} at {tl.gap:.1f} m < {need_l:.1f} m"
+        elif not ok_f:
+            info["reason"] = f"target-lane follower {tf.id} at {tf.gap:.1f} m < {need_f:.1f} m"
+        return ok_l and ok_f, info
+
+    def _target_unsafe(self, obs, target: int, v: float) -> tuple[bool, dict[str, Any]]:
+        ok, info = self._gap_acceptance(obs, target)
+        return (not ok), info
+
+    def _origin_safe(self, obs, origin: int, v: float) -> tuple[bool, dict[str, Any]]:
+        ol, of = obs.leader(origin), obs.follower(origin)
+        need_l = self._safety_distance(v, ol.speed) if ol.present else 0.0
+        need_f = self._safety_distance(of.speed, v) if of.present else 0.0
+        ok = ((not ol.present) or ol.gap >= need_l) and ((not of.present) or of.gap >= need_f)
+        return ok, dict(origin_leader_gap=ol.gap, origin_leader_needed=need_l, origin_follower_gap=of.gap,
+                        origin_follower_needed=need_f, origin_safe=ok)
+
+    def _start(self, obs, t, origin, y_origin, y_target, offset, d_fr, accept_info) -> _Manoeuvre | None:
+        sc = self.sc
+        speed = obs.speed
+        t_plan = _time.perf_counter()
+        try:
+            path, info = self.paths.plan(sc.ego.mu, speed, sc.ego.payload_kg, offset)
+        except InputError as exc:
+            raise SimulationError(f"planning failed at t = {t:.2f} s: {exc}") from None
+        plan_s = _time.perf_counter() - t_plan
+        self.folder.event("plan", t, planner=sc.planner.name, boundary=getattr(self.paths, "boundary_name", "") or "none",
+                          speed=speed, mu=sc.ego.mu, payload_kg=sc.ego.payload_kg, lateral_offset=offset,
+                          compute_s=plan_s, plan=info)
+        self.wall["plan_s"] = self.wall.get("plan_s", 0.0) + plan_s
+        if path is None:
+            self.folder.event("plan_infeasible", t, reason="no candidate path inside the roll-stability boundary")
+            self.summary_extra["plan_infeasible"] = True
+            return None
+        x_rear = obs.x - d_fr
+        world = path.translated(x_rear, y_origin)
+        self.truck.reset(x_rear, obs.y, 0.0, speed)
+        self.truck.set_path(world)
+        self.plan_info = {"path": path, "info": info, "compute_s": plan_s}
+        ev = dict(x=obs.x, rear_x=x_rear, y=obs.y, lane=origin, target_lane=sc.target_lane, speed=speed,
+                  gap_leader=obs.leader(origin).gap, path=path.summary(), **accept_info)
+        self.folder.event("lane_change_start", t, **ev)
+        if self.lc_start is None:
+            self.lc_start = {"time": t, **ev}
+        return _Manoeuvre("lane_change", world, speed, y_origin, y_target, t, x_rear)
+
+    def _abort(self, t, st, man: _Manoeuvre, y_origin: float) -> _Manoeuvre:
+        """Quintic from the truck's current reference state back to the origin centre line."""
+        x0 = st.x
+        path = man.path
+        y0 = float(path.y_at(x0))
+        slope = math.tan(float(path.heading_at(x0)))
+        curv = float(path.curvature_at(x0)) * (1.0 + slope * slope) ** 1.5
+        length = max(3.0 * man.speed, 40.0)
+        back = quintic_transition(x0, y0, slope, curv, y_origin, length)
+        self.truck.set_path(back)
+        return _Manoeuvre("abort", back, man.speed, man.y_goal, y_origin, t, x0)
+
+    def _detect_sumo_change(self, t, x, y, y_origin, y_target, dec, lead) -> None:
+        """The ``sumo`` planner: lane-change start/end from SUMO's lateral motion."""
+        if self.lc_start is None and abs(y - y_origin) > 0.05:
+            ev = dict(x=x, y=y, lane=self.sc.ego.lane, target_lane=self.sc.target_lane, by="sumo",
+                      speed=self.sumo_lat[-1][4], gap_leader=lead.gap if lead is not NONE else math.inf)
+            if dec is not None:
+                ev.update(E_steer=dec.E_steer, D_sp=dec.D_sp, D_safe=dec.D_safe)
+            self.folder.event("lane_change_start", t, **ev)
+            self.lc_start = {"time": t, **ev}
+        elif self.lc_start is not None and self.lc_end is None and abs(y - y_target) < 0.05:
+            ev = dict(x=x, y=y, lane=self.sc.target_lane, by="sumo", duration=t - self.lc_start["time"],
+                      distance=x - self.lc_start["x"])
+            self.folder.event("lane_change_end", t, **ev)
+            self.lc_end = {"time": t, **ev}
+
+    # ------------------------------------------------------------------ rows
+    def _record(self, t, obs, dec, state, st, kin, origin, target, ref_y, man) -> None:
+        row: dict[str, Any] = {"time": t, "state": state}
+        if st is not None:
+            row.update(x=st.x, y=st.y, heading=st.heading, front_x=st.front_x, front_y=st.front_y,
+                       speed=st.speed, steer=st.steer, steer_wheel_deg=rad_to_deg(st.steer_wheel),
+                       yaw_rate=st.yaw_rate, yaw_rate_trailer=st.yaw_rate_trailer, lat_acc=st.ay_tractor,
+                       lat_acc_trailer=st.ay_trailer, articulation=st.articulation, roll_tractor=st.roll_tractor,
+                       roll_trailer=st.roll_trailer, ltr_tractor=st.ltr_tractor, ltr_trailer=st.ltr_trailer,
+                       ltr_total=st.ltr_total, ltr_rear_axle=st.ltr_rear_axle, ltr_max_abs=st.ltr_max_abs,
+                       wheel_lift=st.wheel_lift, cross_track=st.cross_track, trailer_x=st.trailer_x, trailer_y=st.trailer_y)
+        elif kin is not None:
+            row.update(kin)
+            row.update(steer=0.0, steer_wheel_deg=0.0, yaw_rate=0.0, yaw_rate_trailer=0.0, lat_acc=0.0,
+                       lat_acc_trailer=0.0, articulation=0.0, roll_tractor=0.0, roll_trailer=0.0, ltr_tractor=0.0,
+                       ltr_trailer=0.0, ltr_total=0.0, ltr_rear_axle=0.0, ltr_max_abs=0.0, wheel_lift=False,
+                       cross_track=0.0, trailer_x=math.nan, trailer_y=kin["y"])
+        row["ref_y"] = ref_y
+        row["sumo_speed"] = math.nan  # filled below
+        row["lane"] = obs.lane
+        row["obs_x"], row["obs_y"], row["obs_speed"], row["obs_accel"] = obs.x, obs.y, obs.speed, obs.accel
+        if dec is not None:
+            row.update(E_r=dec.E_r, E_ra=dec.E_ra, E_steer=dec.E_steer, D_safe=dec.D_safe, D_sp=dec.D_sp, change=bool(dec.change))
+        else:
+            row.update(E_r=math.nan, E_ra=math.nan, E_steer=math.nan, D_safe=math.nan, D_sp=math.nan, change=False)
+        for tag, lane in (("origin", origin), ("target", target)):
+            for role, nb in (("leader", obs.leader(lane)), ("follower", obs.follower(lane))):
+                row[f"{tag}_{role}_id"] = nb.id
+                row[f"{tag}_{role}_gap"] = nb.gap if nb.present else math.nan
+                row[f"{tag}_{role}_speed"] = nb.speed
+                row[f"{tag}_{role}_accel"] = nb.accel
+        # minimum gap to anything in the lanes the ego's body overlaps
+        w2 = self.geom.width / 2.0
+        gaps = []
+        for lane in range(self.net.lanes):
+            lo, hi = self.net.lane_bounds(lane)
+            if min(obs.y + w2, hi) - max(obs.y - w2, lo) > 0.05:
+                for nb in (obs.leader(lane), obs.follower(lane)):
+                    if nb.present:
+                        gaps.append(nb.gap)
+        row["min_gap"] = min(gaps) if gaps else math.nan
+        row["n_neighbours"] = obs.n_vehicles
+        self.rows.append(row)
+
+    # ------------------------------------------------------------------ sumo planner replay
+    def _replay(self) -> None:
+        """Track SUMO's own lane change with the driver + roll model (see the module docstring)."""
+        if not self.sumo_lat or len(self.sumo_lat) < 8:
+            return
+        TruckModel = _vehicle("TruckModel")
+        sc = self.sc
+        d_fr = self.geom.front_to_rear_axle
+        arr = np.array(self.sumo_lat)
+        t, xf, yf, ang, v = arr.T
+        heading = np.radians(90.0 - ang)
+        xr = xf - d_fr * np.cos(heading)
+        yr = yf - d_fr * np.sin(heading)
+        # run-in: straight line before the first sample so the preview has something to see
+        pre_x = np.linspace(xr[0] - 60.0, xr[0] - 0.5, 30)
+        path = replay_path(np.concatenate([pre_x, xr]), np.concatenate([np.full(30, yr[0]), yr]))
+        truck = TruckModel(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu)
+        truck.reset(float(xr[0]), float(yr[0]), 0.0, max(float(v[0]), 1.0))
+        truck.set_path(path)
+        self.replay_path = path
+        # rows: one per step, aligned with sumo_lat
+        for i, row in enumerate(self.rows):
+            if i >= len(t):
+                break
+            st = truck.advance(sc.simulation.step_s, max(float(v[i]), 1.0))
+            if st.status != "ok":
+                self.summary_extra["replay_status"] = st.status
+                break
+            row.update(x=st.x, y=st.y, heading=st.heading, front_x=st.front_x, front_y=st.front_y, speed=st.speed,
+                       steer=st.steer, steer_wheel_deg=rad_to_deg(st.steer_wheel), yaw_rate=st.yaw_rate,
+                       yaw_rate_trailer=st.yaw_rate_trailer, lat_acc=st.ay_tractor, lat_acc_trailer=st.ay_trailer,
+                       articulation=st.articulation, roll_tractor=st.roll_tractor, roll_trailer=st.roll_trailer,
+                       ltr_tractor=st.ltr_tractor, ltr_trailer=st.ltr_trailer, ltr_total=st.ltr_total,
+                       ltr_rear_axle=st.ltr_rear_axle, ltr_max_abs=st.ltr_max_abs, wheel_lift=st.wheel_lift,
+                       cross_track=st.cross_track, trailer_x=st.trailer_x, trailer_y=st.trailer_y,
+                       ref_y=float(path.y_at(st.x)), sumo_x=xf[i], sumo_y=yf[i], sumo_angle=ang[i])
+
+    # ------------------------------------------------------------------ summary
+    def _summarise(self) -> dict[str, Any]:
+        import pandas as pd
+
+        sc = self.sc
+        df = pd.DataFrame(self.rows)
+        self.df = df
+        out: dict[str, Any] = {}
+        executed = self.lc_start is not None and self.lc_end is not None
+        t_s = self.lc_start["time"] if self.lc_start else math.nan
+        t_e = self.lc_end["time"] if self.lc_end else math.nan
+        win = df[(df["time"] >= t_s) & (df["time"] <= t_e)] if executed and len(df) else df.iloc[0:0]
+        path_curv = math.nan
+        if sc.planner.name == "sumo":
+            rp = getattr(self, "replay_path", None)
+            if rp is not None and executed:
+                xs = np.linspace(self.lc_start["x"] - self.geom.front_to_rear_axle, self.lc_end["x"] - self.geom.front_to_rear_axle, 400)
+                path_curv = float(np.mean(np.abs(rp.curvature_at(xs))))
+        elif self.plan_info is not None:
+            path_curv = float(self.plan_info["path"].mean_abs_curvature)
+
+        def _mean_abs(col, scale=1.0):
+            return float(np.mean(np.abs(win[col].to_numpy(dtype=float))) * scale) if len(win) else math.nan
+
+        ltr_cols = ["ltr_tractor", "ltr_trailer", "ltr_total"]
+        ltr_max = math.nan
+        ltr_bound_by = ""
+        if len(df) and "ltr_max_abs" in df:
+            vals = df[ltr_cols].abs().max()
+            ltr_max = float(min(vals.max(), 1.0))
+            ltr_bound_by = str(vals.idxmax()).replace("ltr_", "")
+        min_gap = float(np.nanmin(df["min_gap"])) if len(df) and df["min_gap"].notna().any() else math.nan
+        dist = (self.x_end - self.x_depart) if math.isfinite(self.x_end) else math.nan
+        travel = self.t_end - self.t_depart
+        time_loss = travel - dist / sc.ego.speed_mps if math.isfinite(dist) else math.nan
+        out.update(
+            planner=sc.planner.name,
+            boundary=getattr(self.paths, "boundary_name", "") if self.paths is not None else "none",
+            lateral_mode=sc.simulation.lateral_mode,
+            seed=sc.simulation.seed,
+            mu=sc.ego.mu, payload_t=sc.ego.payload_t, speed_kmh=sc.ego.speed_kmh,
+            flow_veh_h_lane=sc.traffic.flow_veh_h_lane,
+            lane_change_executed=bool(executed),
+            lane_change_decided=self.decision_event is not None,
+            collisions=len(self.collisions),
+            collisions_other=self.other_collisions,
+            ltr_max=ltr_max,
+            ltr_bound_by=ltr_bound_by,
+            ltr_max_window=float(min(win[ltr_cols].abs().max().max(), 1.0)) if len(win) else math.nan,
+            ltr_rear_axle_max=float(df["ltr_rear_axle"].abs().max()) if len(df) and "ltr_rear_axle" in df else math.nan,
+            wheel_lift=bool(df["wheel_lift"].any()) if len(df) and "wheel_lift" in df else False,
+            avg_curvature=path_curv,
+            avg_steer_deg=_mean_abs("steer_wheel_deg"),
+            avg_yaw_rate_deg_s=_mean_abs("yaw_rate", 180.0 / math.pi),
+            avg_lat_acc_g=_mean_abs("lat_acc", 1.0 / G),
+            max_cross_track_m=float(np.abs(win["cross_track"]).max()) if len(win) else math.nan,
+            min_gap_m=min_gap,
+            decision_time_s=self.decision_event["time"] - self.t_depart if self.decision_event else math.nan,
+            decision_gap_m=self.decision_event["gap"] if self.decision_event else math.nan,
+            decision_E_steer=self.decision_event["E_steer"] if self.decision_event else math.nan,
+            decision_D_sp_m=self.decision_event["D_sp"] if self.decision_event else math.nan,
+            lane_change_start_time_s=t_s - self.t_depart if self.lc_start else math.nan,
+            lane_change_start_x_m=self.lc_start["x"] if self.lc_start else math.nan,
+            lane_change_start_gap_m=self.lc_start.get("gap_leader", math.nan) if self.lc_start else math.nan,
+            lane_change_start_speed_kmh=mps_to_kmh(self.lc_start["speed"]) if self.lc_start else math.nan,
+            lane_change_end_time_s=t_e - self.t_depart if self.lc_end else math.nan,
+            lane_change_end_x_m=self.lc_end["x"] if self.lc_end else math.nan,
+            lane_change_duration_s=(t_e - t_s) if executed else math.nan,
+            lane_change_distance_m=(self.lc_end["x"] - self.lc_start["x"]) if executed else math.nan,
+            decision_to_end_s=(t_e - self.decision_event["time"]) if executed and self.decision_event else math.nan,
+            postponed=len(self.postponed),
+            postponed_s=(t_s - self.postponed[0]["time"]) if self.postponed and self.lc_start else (
+                (self.t_end - self.postponed[0]["time"]) if self.postponed else 0.0),
+            aborted=len(self.aborts),
+            target_lane_closed=len(self.closed_events),
+            time_loss_s=time_loss,
+            simulated_s=travel,
+            steps=len(df),
+            end_reason=self.end_reason,
+            t_depart_s=self.t_depart,
+        )
+        if self.plan_info is not None:
+            info = self.plan_info["info"]
+            out["plan_chosen"] = info.get("chosen")
+            out["plan_compute_s"] = self.plan_info["compute_s"]
+            cands = info.get("candidates") or []
+            if cands:
+                out["plan_feasible"] = int(sum(1 for c in cands if c.get("feasible")))
+                out["plan_candidates"] = len(cands)
+                ch = info.get("chosen")
+                if ch is not None:
+                    out["plan_ltr_predicted"] = cands[ch].get("ltr_max")
+                    out["plan_ratio"] = cands[ch].get("ratio")
+            out["path_length_m"] = float(self.plan_info["path"].length)
+            out["path_x_length_m"] = float(self.plan_info["path"].x_length)
+        out.update(self.summary_extra)
+        out["wall_s"] = dict(self.wall)
+        return out
+
+
+def _failed_summary(sc: Scenario, error: str, kind: str) -> dict[str, Any]:
+    return {"planner": sc.planner.name, "lateral_mode": sc.simulation.lateral_mode, "seed": sc.simulation.seed,
+            "status": "failed", "error": error, "error_type": kind, "lane_change_executed": False,
+            "collisions": None, "ltr_max": None, "avg_curvature": None, "avg_steer_deg": None,
+            "avg_yaw_rate_deg_s": None, "avg_lat_acc_g": None, "min_gap_m": None}
+
+
+def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False, *, gui: bool = False,
+                 raise_on_error: bool = False) -> dict[str, Any]:
+    """Run one scenario in SUMO and write its run folder.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`sumo_bridge.load_scenario`.
+    out_dir : path
+        Run folder to write (replaced if it exists; built in ``<out_dir>.partial`` and
+        renamed at the end, see :mod:`sumo_bridge.runfolder`).
+    progress : bool
+        Show a tqdm progress bar on stderr.
+    gui : bool
+        Run with traci + sumo-gui instead of libsumo (needs a display).
+    raise_on_error : bool
+        Raise :class:`stplan.errors.SimulationError` after writing the folder of a failed
+        run, instead of returning its summary.
+
+    Returns
+    -------
+    dict
+        The summary (also in ``summary.json``): ``status`` ("ok" or "failed", with
+        ``error``), ``planner``, ``lane_change_executed``, ``collisions``, ``ltr_max``,
+        ``avg_curvature``, ``avg_steer_deg``, ``avg_yaw_rate_deg_s``, ``avg_lat_acc_g``,
+        ``min_gap_m``, decision / lane-change times and positions, ``time_loss_s``, ...
+    """
+    if not isinstance(scenario, Scenario):
+        raise InputError(f"run_scenario needs a Scenario (from load_scenario), got {type(scenario).__name__}")
+    folder = RunFolder(out_dir)
+    run = _Run(scenario, folder, progress, gui)
+    folder.write_text("scenario.toml", dump_toml(scenario_to_dict(scenario)))
+    t0 = _time.perf_counter()
+    error: StplanError | None = None
+    try:
+        summary = run.execute()
+        summary = {"status": "ok", **summary}
+    except StplanError as exc:
+        error = exc
+        summary = _failed_summary(scenario, " ".join(str(exc).split()), type(exc).__name__)
+    except Exception as exc:  # SUMO (TraCIException, FatalTraCIError) or a bug: recorded, not lost
+        detail = first_error_line(getattr(run, "log", None)) or f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        error = SimulationError(f"simulation failed: {detail}")
+        summary = _failed_summary(scenario, str(error), type(exc).__name__)
+        summary["traceback"] = traceback.format_exc(limit=8)
+    summary["wall_time_s"] = _time.perf_counter() - t0
+    summary["run_dir"] = str(Path(out_dir))
+    summary["scenario"] = scenario.name
+    try:
+        if run.rows:
+            import pandas as pd
+
+            df = getattr(run, "df", None)
+            folder.write_table("timeseries.parquet", df if df is not None else pd.DataFrame(run.rows))
+        paths = getattr(run, "paths", None)
+        folder.write_json("versions.json", _versions({"artefacts": paths.artefacts} if paths is not None else {}))
+    except Exception as exc:  # noqa: BLE001 - writing outputs failed: say so in the summary
+        if summary.get("status") == "ok":
+            summary = {**summary, "status": "failed", "error": f"writing outputs failed: {exc}"}
+            error = SimulationError(summary["error"])
+    finally:
+        folder.finish(summary)
+    if error is not None and raise_on_error:
+        raise error if isinstance(error, StplanError) else SimulationError(str(error))
+    return summary

@@ -1,0 +1,177 @@
+"""Neighbour observation: per-lane leader and follower of the ego from a context subscription.
+
+SUMO's ``getLeader`` / ``getNeighbors`` are relative to the lane that holds the ego's
+front-bumper centre and ignore vehicles that only partly occupy a lane (notes/sumo.md §3),
+so "current lane" and "target lane" would swap in the middle of a lane change. Instead one
+context subscription returns every vehicle within the sensing radius (position, speed,
+acceleration), and this module sorts them into lanes itself: a vehicle belongs to every
+lane its body overlaps laterally (a straddling vehicle counts in both), so the leader and
+follower of the ORIGIN and TARGET lanes stay well defined during the whole manoeuvre.
+
+Gaps are bumper to bumper along the road (x): leader gap = leader rear - ego front,
+follower gap = ego rear - follower front. A vehicle alongside the ego overlaps it
+longitudinally and has a negative gap (it blocks the lane).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import traci.constants as tc
+
+from .network import Network
+
+__all__ = ["NONE", "Neighbour", "Observation", "Observer", "sort_into_lanes"]
+
+_VARS = [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION]
+_LANE_OVERLAP = 0.05  # lateral overlap that makes a vehicle occupy a lane [m]
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """Leader or follower in one lane (``id == ""``: none within the sensing range)."""
+
+    id: str
+    gap: float  # bumper-to-bumper gap [m]; inf if none; negative if overlapping
+    speed: float  # [m/s]; nan if none
+    accel: float  # [m/s^2]; nan if none
+
+    @property
+    def present(self) -> bool:
+        return bool(self.id)
+
+
+NONE = Neighbour("", math.inf, math.nan, math.nan)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the ego sees after a SUMO step."""
+
+    time: float  # [s]
+    x: float  # SUMO front-bumper centre x [m]
+    y: float  # SUMO front-bumper centre y [m]
+    speed: float  # [m/s]
+    accel: float  # [m/s^2]
+    lane: int  # SUMO lane index (lane of the front-bumper centre)
+    leaders: tuple[Neighbour, ...]  # per lane index
+    followers: tuple[Neighbour, ...]  # per lane index
+    n_vehicles: int  # other vehicles within the sensing radius
+
+    def leader(self, lane: int) -> Neighbour:
+        return self.leaders[lane] if 0 <= lane < len(self.leaders) else NONE
+
+    def follower(self, lane: int) -> Neighbour:
+        return self.followers[lane] if 0 <= lane < len(self.followers) else NONE
+
+
+def sort_into_lanes(
+    net: Network,
+    ego_front_x: float,
+    ego_length: float,
+    others: list[tuple[str, float, float, float, float, float, float]],
+) -> tuple[tuple[Neighbour, ...], tuple[Neighbour, ...]]:
+    """Per-lane nearest leader and follower.
+
+    Parameters
+    ----------
+    net
+        Lane geometry.
+    ego_front_x, ego_length
+        Ego front-bumper x and SUMO length [m].
+    others
+        ``(id, front_x, centre_y, length, width, speed, accel)`` of the other vehicles.
+
+    Returns
+    -------
+    leaders, followers
+        One :class:`Neighbour` per lane index.
+    """
+    n = net.lanes
+    bounds = [net.lane_bounds(i) for i in range(n)]
+    lead = [NONE] * n
+    foll = [NONE] * n
+    ego_rear = ego_front_x - ego_length
+    for vid, fx, y, length, width, speed, accel in others:
+        lo, hi = y - width / 2.0, y + width / 2.0
+        ahead = fx > ego_front_x
+        gap = (fx - length - ego_front_x) if ahead else (ego_rear - fx)
+        for lane in range(n):
+            blo, bhi = bounds[lane]
+            if min(hi, bhi) - max(lo, blo) <= _LANE_OVERLAP:
+                continue
+            if ahead:
+                if gap < lead[lane].gap:
+                    lead[lane] = Neighbour(vid, gap, speed, accel)
+            elif gap < foll[lane].gap:
+                foll[lane] = Neighbour(vid, gap, speed, accel)
+    return tuple(lead), tuple(foll)
+
+
+class Observer:
+    """Context subscription around the ego and the per-lane sorting.
+
+    Parameters
+    ----------
+    api
+        ``libsumo`` or ``traci``.
+    net
+        Lane geometry.
+    ego_id
+        Id of the ego.
+    radius
+        Sensing radius of the subscription [m].
+    """
+
+    def __init__(self, api, net: Network, ego_id: str, radius: float):
+        self.api = api
+        self.net = net
+        self.ego_id = ego_id
+        self.radius = float(radius)
+        self._dims: dict[str, tuple[float, float]] = {}
+        self.ego_length = 0.0
+
+    def subscribe(self) -> None:
+        """Start the context subscription (call once the ego is on the road)."""
+        v = self.api.vehicle
+        v.subscribeContext(self.ego_id, tc.CMD_GET_VEHICLE_VARIABLE, self.radius, _VARS)
+        v.subscribe(self.ego_id, [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_LANE_INDEX])
+        self.ego_length = float(v.getLength(self.ego_id))
+
+    def _dim(self, vid: str) -> tuple[float, float]:
+        d = self._dims.get(vid)
+        if d is None:
+            d = (float(self.api.vehicle.getLength(vid)), float(self.api.vehicle.getWidth(vid)))
+            self._dims[vid] = d
+        return d
+
+    def forget(self, ids) -> None:
+        """Drop cached dimensions of vehicles that left the simulation."""
+        for vid in ids:
+            self._dims.pop(vid, None)
+
+    def observe(self) -> Observation:
+        """Observation of the current step (values after the last ``simulationStep``)."""
+        v = self.api.vehicle
+        own = v.getSubscriptionResults(self.ego_id)
+        ctx = v.getContextSubscriptionResults(self.ego_id) or {}
+        ex, ey = own[tc.VAR_POSITION]
+        others = []
+        for vid, res in ctx.items():
+            if vid == self.ego_id:
+                continue
+            length, width = self._dim(vid)
+            px, py = res[tc.VAR_POSITION]
+            others.append((vid, px, py, length, width, res[tc.VAR_SPEED], res[tc.VAR_ACCELERATION]))
+        leaders, followers = sort_into_lanes(self.net, ex, self.ego_length, others)
+        return Observation(
+            time=float(self.api.simulation.getTime()),
+            x=float(ex),
+            y=float(ey),
+            speed=float(own[tc.VAR_SPEED]),
+            accel=float(own[tc.VAR_ACCELERATION]),
+            lane=int(own[tc.VAR_LANE_INDEX]),
+            leaders=leaders,
+            followers=followers,
+            n_vehicles=len(others),
+        )

@@ -1,0 +1,95 @@
+"""Reference paths the loop builds itself: abort manoeuvres and the replay of SUMO's lane change.
+
+Both are plain geometry (no SUMO): an abort path is a quintic y(x) that starts where the
+truck's reference is (position, slope and curvature continuous, so the driver sees no
+step) and ends on the origin-lane centre with zero slope and curvature — the
+Werling-style lateral polynomial, here with non-zero start conditions, which no library
+call gives directly. The replay path turns the trajectory SUMO's lane-change model
+produced into a smooth reference the driver model can track.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from stplan.path import ReferencePath
+
+__all__ = ["quintic_transition", "replay_path"]
+
+
+def quintic_transition(x0: float, y0: float, slope0: float, curv0: float, y1: float, length: float,
+                       spacing: float = 0.25, name: str = "abort") -> ReferencePath:
+    """Quintic ``y(x)`` from ``(x0, y0)`` with slope ``slope0`` and ``y'' = curv0`` to ``(x0 + length, y1)``, flat.
+
+    Parameters
+    ----------
+    x0, y0
+        Start point [m].
+    slope0
+        dy/dx at the start [-].
+    curv0
+        d2y/dx2 at the start [1/m] (the curvature for small slopes).
+    y1
+        End lateral position [m] (reached with zero slope and curvature).
+    length
+        Longitudinal length [m], > 0.
+    spacing
+        Sample spacing [m].
+
+    Returns
+    -------
+    ReferencePath
+    """
+    L = float(length)
+    # y(s) = c0 + c1 s + c2 s^2 + c3 s^3 + c4 s^4 + c5 s^5 on s in [0, L]
+    c0, c1, c2 = y0, slope0, curv0 / 2.0
+    a = np.array([[L**3, L**4, L**5], [3 * L**2, 4 * L**3, 5 * L**4], [6 * L, 12 * L**2, 20 * L**3]])
+    b = np.array([y1 - (c0 + c1 * L + c2 * L**2), -(c1 + 2 * c2 * L), -2 * c2])
+    c3, c4, c5 = np.linalg.solve(a, b)
+    n = max(int(np.ceil(L / spacing)), 6) + 1
+    s = np.linspace(0.0, L, n)
+    y = c0 + c1 * s + c2 * s**2 + c3 * s**3 + c4 * s**4 + c5 * s**5
+    dy = c1 + 2 * c2 * s + 3 * c3 * s**2 + 4 * c4 * s**3 + 5 * c5 * s**4
+    ddy = 2 * c2 + 6 * c3 * s + 12 * c4 * s**2 + 20 * c5 * s**3
+    return ReferencePath.from_function(x0 + s, y, dy, ddy, name=name,
+                                       params={"x0": x0, "y0": y0, "slope0": slope0, "curv0": curv0, "y1": y1, "length": L})
+
+
+def replay_path(x: np.ndarray, y: np.ndarray, smooth_m: float = 10.0, spacing: float = 0.5) -> ReferencePath:
+    """Smooth reference ``y(x)`` through a recorded trajectory (rear-axle points).
+
+    SUMO's lateral motion is piecewise-constant lateral acceleration (sublane model,
+    ``lcAccelLat``) or piecewise-constant lateral speed (``--lanechange.duration``); no
+    steered vehicle follows its kinks exactly. The trajectory is resampled uniformly in x
+    and smoothed with a centred moving average of ``smooth_m`` metres (edge values held),
+    then interpolated by a quintic spline (:meth:`ReferencePath.from_xy`).
+
+    Parameters
+    ----------
+    x, y
+        Recorded positions [m]; x must be non-decreasing overall (a standing vehicle's
+        repeated x values are dropped).
+    smooth_m
+        Moving-average window along x [m]; 0 = none.
+    spacing
+        Resampling step [m].
+
+    Returns
+    -------
+    ReferencePath
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    keep = np.concatenate([[True], np.diff(x) > 1e-6])
+    x, y = x[keep], y[keep]
+    order = np.argsort(x, kind="stable")
+    x, y = x[order], y[order]
+    grid = np.arange(x[0], x[-1] + 1e-9, spacing)
+    if grid.size < 8:
+        grid = np.linspace(x[0], x[0] + max(x[-1] - x[0], 4.0), 8)
+    yg = np.interp(grid, x, y)
+    w = int(round(smooth_m / spacing))
+    if w >= 3:
+        pad = w // 2
+        padded = np.concatenate([np.full(pad, yg[0]), yg, np.full(w - 1 - pad, yg[-1])])
+        yg = np.convolve(padded, np.ones(w) / w, mode="valid")
+    return ReferencePath.from_xy(grid, yg, name="sumo", params={"smooth_m": smooth_m, "spacing": spacing})

@@ -1,0 +1,443 @@
+"""Scenario files: TOML schema, validation, dotted-key overrides, resolved output.
+
+A scenario file describes one co-simulation run: the road, the background traffic, the
+ego tractor-semitrailer (road friction, payload, cruise speed), scripted surrounding
+vehicles (the slower lead vehicle of the case studies, target-lane vehicles at given
+offsets), the planner and the simulation settings. Units at this edge are the ones a
+traffic researcher writes (km/h, t, s, m); every field that is not SI carries its unit in
+its name (``speed_kmh``, ``payload_t``) and the SI values are exposed as properties.
+
+Validation is strict, because a silently ignored typo in a batch of a thousand runs is the
+worst kind of error: unknown keys, wrong types and out-of-range values raise
+:class:`stplan.errors.InputError` whose one-line message names the dotted key
+(``ego.mu = 1.7 is out of range [0.05, 1.2]``). The CLI turns it into exit code 2.
+
+The schema is declared once, on the frozen dataclasses below (``field(metadata=...)``);
+the loader, the override mechanism and the TOML writer all read it, so they cannot drift
+apart. A TOML *writer* is not in the standard library and none is installed, so
+:func:`dump_toml` is a small hand-written one that covers exactly this schema (tables of
+scalars and arrays of tables).
+
+Example
+-------
+>>> sc = load_scenario("scenarios/case1.toml", {"planner.name": "sigmoid", "simulation.seed": 3})
+>>> sc.ego.speed_mps
+27.77...
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from stplan.errors import InputError
+from stplan.units import kmh_to_mps, t_to_kg
+
+__all__ = [
+    "PLANNERS",
+    "LATERAL_MODES",
+    "RoadConfig",
+    "TrafficConfig",
+    "EgoConfig",
+    "ScriptedVehicle",
+    "PlannerConfig",
+    "SimulationConfig",
+    "OutputConfig",
+    "Scenario",
+    "load_scenario",
+    "scenario_from_dict",
+    "scenario_to_dict",
+    "dump_toml",
+    "apply_overrides",
+]
+
+#: Planners the loop knows. ``stplan`` = path cluster + stability boundary (surrogate when
+#: a trained surrogate is available, else the physics boundary) + cost;
+#: ``stplan-unconstrained`` = the same without the roll-stability boundary (ablation);
+#: ``sigmoid`` / ``quintic`` = baseline paths tracked by the same driver and roll model;
+#: ``sumo`` = SUMO's own lane-change model moves the truck, its motion is replayed through
+#: the roll model afterwards.
+PLANNERS = ("stplan", "stplan-unconstrained", "sigmoid", "quintic", "sumo")
+LATERAL_MODES = ("sublane", "fast")
+
+
+def _f(default, lo=None, hi=None, *, doc="", choices=None, kind=None, lo_open=False):
+    """A schema field: default, inclusive range [lo, hi] (``lo_open``: lo excluded), choices."""
+    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc, "choices": choices, "kind": kind, "lo_open": lo_open})
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """A straight one-way highway built by netconvert."""
+
+    length_m: float = _f(3000.0, 300.0, 50000.0, doc="road length [m]")
+    lanes: int = _f(3, 2, 6, doc="number of lanes (lane 0 is the rightmost)")
+    lane_width_m: float = _f(3.75, 2.5, 5.0, doc="lane width [m]")
+    speed_limit_kmh: float = _f(120.0, 30.0, 250.0, doc="lane speed limit [km/h]")
+
+    @property
+    def speed_limit_mps(self) -> float:  # [m/s]
+        return kmh_to_mps(self.speed_limit_kmh)
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """Background traffic: one SUMO flow per lane with a car / truck mix."""
+
+    flow_veh_h_lane: float = _f(0.0, 0.0, 2600.0, doc="background flow per lane [veh/h/lane]; 0 = none")
+    truck_share: float = _f(0.15, 0.0, 1.0, doc="share of SUMO trucks (vClass trailer) in the flow [-]")
+    warmup_s: float = _f(60.0, 0.0, 3600.0, doc="time the background traffic runs before the ego enters [s]")
+    car_speed_factor: float = _f(1.0, 0.5, 1.5, doc="mean desired speed of cars / lane limit [-]")
+    car_speed_dev: float = _f(0.1, 0.0, 0.5, doc="spread of the car speed factor [-]")
+    truck_max_speed_kmh: float = _f(90.0, 30.0, 130.0, doc="maximum speed of background trucks [km/h]")
+    sigma: float = _f(0.5, 0.0, 1.0, doc="Krauss driver imperfection of background vehicles [-]")
+    overtake_right: bool = _f(False, doc="let cars pass on the right (LC2013 lcOvertakeRight)")
+
+
+@dataclass(frozen=True)
+class EgoConfig:
+    """The automated tractor-semitrailer (paper table 4: mu, payload, speed)."""
+
+    mu: float = _f(0.6, 0.05, 1.2, doc="tyre-road friction coefficient [-]")
+    payload_t: float = _f(40.0, 0.0, 40.0, doc="semitrailer payload [t]")
+    speed_kmh: float = _f(100.0, 20.0, 130.0, doc="cruise speed [km/h]")
+    lane: int = _f(0, 0, 5, doc="departure lane index (0 = rightmost)")
+    depart_pos_m: float = _f(200.0, 20.0, 50000.0, doc="front-bumper position along the road at departure [m]")
+    change_direction: str = _f("left", choices=("left", "right"), doc="side of the lane change")
+
+    @property
+    def speed_mps(self) -> float:  # [m/s]
+        return kmh_to_mps(self.speed_kmh)
+
+    @property
+    def payload_kg(self) -> float:  # [kg]
+        return t_to_kg(self.payload_t)
+
+
+@dataclass(frozen=True)
+class ScriptedVehicle:
+    """A surrounding vehicle inserted with the ego at a fixed offset, driving at a fixed speed.
+
+    ``offset_m`` is the position of its front bumper relative to the ego's front bumper at
+    the ego's departure (positive = ahead). It keeps its lane (no lane changes) and drives
+    at ``speed_kmh`` as long as its own car following allows. With ``slow_at_s`` /
+    ``slow_to_kmh`` it changes speed once (``slow_decel_mps2``), e.g. a braking lead vehicle.
+    """
+
+    id: str = _f("", doc="vehicle id (unique, not 'ego')")
+    type: str = _f("car", choices=("car", "truck"), doc="car (passenger) or truck (vClass trailer)")
+    lane: int = _f(0, 0, 5, doc="lane index")
+    offset_m: float = _f(0.0, -2000.0, 2000.0, doc="front-bumper offset to the ego at departure [m]")
+    speed_kmh: float = _f(80.0, 0.0, 200.0, doc="speed [km/h]")
+    length_m: float = _f(0.0, 0.0, 30.0, doc="length [m]; 0 = the type default (4.5 car, 16.5 truck)")
+    change_at_s: float = _f(-1.0, -1.0, 3600.0, doc="time after the ego's departure of a speed change [s]; -1 = never")
+    change_to_kmh: float = _f(0.0, 0.0, 200.0, doc="speed after change_at_s [km/h]")
+
+    @property
+    def speed_mps(self) -> float:
+        return kmh_to_mps(self.speed_kmh)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Which lane-change planner drives the truck."""
+
+    name: str = _f("stplan", choices=PLANNERS, doc="planner")
+    boundary: str = _f("auto", choices=("auto", "surrogate", "physics"), doc="roll-stability boundary of the stplan planner")
+    cluster: str = _f("", doc="path-cluster artefact; empty = the shipped one")
+    surrogate: str = _f("", doc="surrogate artefact; empty = the shipped one")
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """SUMO and loop settings."""
+
+    step_s: float = _f(0.05, 0.005, 0.5, lo_open=False, doc="SUMO step length [s]")
+    duration_s: float = _f(90.0, 1.0, 36000.0, doc="maximum simulated time after the ego's departure [s]")
+    after_change_s: float = _f(10.0, 0.0, 3600.0, doc="simulated time kept after the lane change ends [s]")
+    lateral_mode: str = _f("sublane", choices=LATERAL_MODES, doc="sublane (straddle visible) or fast (moveToXY)")
+    lateral_resolution_m: float = _f(1.875, 0.1, 5.0, doc="sublane width of the SL2015 model [m]")
+    seed: int = _f(1, 0, 2**31 - 1, doc="SUMO random seed")
+    sensing_range_m: float = _f(200.0, 20.0, 1000.0, doc="radius of the ego's neighbour observation [m]")
+    sumo_lc_duration_s: float = _f(4.0, 0.5, 20.0, doc="lane-change duration of the 'sumo' planner in fast mode [s]")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """Optional outputs of a run folder."""
+
+    fcd: bool = _f(False, doc="write SUMO floating-car data of all vehicles as fcd.parquet")
+    fcd_period_s: float = _f(0.0, 0.0, 60.0, doc="FCD period [s]; 0 = every step")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario (see the module docstring for the file format)."""
+
+    name: str = _f("scenario", doc="scenario name")
+    description: str = _f("", doc="free text")
+    road: RoadConfig = field(default_factory=RoadConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+    ego: EgoConfig = field(default_factory=EgoConfig)
+    vehicles: tuple[ScriptedVehicle, ...] = ()
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    outputs: OutputConfig = field(default_factory=OutputConfig)
+    source: str = field(default="", compare=False, metadata={"internal": True})  # file it came from
+
+    def replace(self, **overrides: Any) -> "Scenario":
+        """Return a validated copy with dotted-key overrides (see :func:`apply_overrides`)."""
+        return scenario_from_dict(apply_overrides(scenario_to_dict(self), overrides), source=self.source)
+
+    @property
+    def target_lane(self) -> int:
+        """Lane index the ego changes to."""
+        return self.ego.lane + (1 if self.ego.change_direction == "left" else -1)
+
+
+_SECTIONS = {
+    "road": RoadConfig,
+    "traffic": TrafficConfig,
+    "ego": EgoConfig,
+    "planner": PlannerConfig,
+    "simulation": SimulationConfig,
+    "outputs": OutputConfig,
+}
+_TOP_SCALARS = ("name", "description")
+
+
+def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:
+    """Check type, range and choices of one value; return it converted (int -> float)."""
+    typ = f.type if isinstance(f.type, type) else {"float": float, "int": int, "str": str, "bool": bool}[f.type]
+    md = f.metadata
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise InputError(f"{key} must be true or false, got {value!r}")
+        return value
+    if typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise InputError(f"{key} must be an integer, got {value!r}")
+    elif typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{key} must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise InputError(f"{key} must be finite, got {value!r}")
+    elif typ is str:
+        if not isinstance(value, str):
+            raise InputError(f"{key} must be a string, got {value!r}")
+    lo, hi = md.get("lo"), md.get("hi")
+    if lo is not None and (value < lo or (md.get("lo_open") and value == lo)) or hi is not None and value > hi:
+        raise InputError(f"{key} = {value!r} is out of range [{lo}, {hi}]")
+    choices = md.get("choices")
+    if choices is not None and value not in choices:
+        raise InputError(f"{key} = {value!r} is not one of {', '.join(map(str, choices))}")
+    return value
+
+
+def _build(cls, raw: Any, prefix: str):
+    if not isinstance(raw, Mapping):
+        raise InputError(f"{prefix} must be a table, got {raw!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise InputError(f"unknown key {prefix}.{unknown[0]} (known: {', '.join(fields)})")
+    kwargs = {name: _check_value(f"{prefix}.{name}", fields[name], value) for name, value in raw.items()}
+    return cls(**kwargs)
+
+
+def scenario_from_dict(raw: Mapping[str, Any], source: str = "") -> Scenario:
+    """Validate a raw (TOML-shaped) dict and build a :class:`Scenario`.
+
+    Raises
+    ------
+    stplan.errors.InputError
+        Unknown key, wrong type, value out of range or inconsistent values; the message
+        names the dotted key.
+    """
+    if not isinstance(raw, Mapping):
+        raise InputError("a scenario must be a table")
+    known = set(_SECTIONS) | set(_TOP_SCALARS) | {"vehicles"}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise InputError(f"unknown key {unknown[0]} (known: {', '.join(sorted(known))})")
+    top = {f.name: f for f in dataclasses.fields(Scenario)}
+    kwargs: dict[str, Any] = {k: _check_value(k, top[k], raw[k]) for k in _TOP_SCALARS if k in raw}
+    for name, cls in _SECTIONS.items():
+        kwargs[name] = _build(cls, raw.get(name, {}), name)
+    vehicles_raw = raw.get("vehicles", [])
+    if not isinstance(vehicles_raw, list):
+        raise InputError(f"vehicles must be an array of tables ([[vehicles]]), got {vehicles_raw!r}")
+    kwargs["vehicles"] = tuple(_build(ScriptedVehicle, v, f"vehicles[{i}]") for i, v in enumerate(vehicles_raw))
+    sc = Scenario(**kwargs, source=str(source))
+    _check_consistency(sc)
+    return sc
+
+
+def _check_consistency(sc: Scenario) -> None:
+    """Cross-field checks (lanes exist, vehicles fit on the road, ids unique)."""
+    n = sc.road.lanes
+    if sc.ego.lane >= n:
+        raise InputError(f"ego.lane = {sc.ego.lane} does not exist on a road with road.lanes = {n}")
+    if not 0 <= sc.target_lane < n:
+        raise InputError(
+            f"ego.change_direction = {sc.ego.change_direction!r} leaves the road from lane {sc.ego.lane} (road.lanes = {n})"
+        )
+    if sc.ego.depart_pos_m >= sc.road.length_m - 100.0:
+        raise InputError(f"ego.depart_pos_m = {sc.ego.depart_pos_m} leaves less than 100 m of road (road.length_m = {sc.road.length_m})")
+    if sc.ego.speed_kmh > sc.road.speed_limit_kmh:
+        raise InputError(f"ego.speed_kmh = {sc.ego.speed_kmh} exceeds road.speed_limit_kmh = {sc.road.speed_limit_kmh}")
+    ids = set()
+    for i, v in enumerate(sc.vehicles):
+        key = f"vehicles[{i}]"
+        if not v.id or v.id == "ego" or not v.id.replace("_", "").replace("-", "").isalnum():
+            raise InputError(f"{key}.id = {v.id!r} must be a non-empty alphanumeric id other than 'ego'")
+        if v.id in ids:
+            raise InputError(f"{key}.id = {v.id!r} is used twice")
+        ids.add(v.id)
+        if v.lane >= n:
+            raise InputError(f"{key}.lane = {v.lane} does not exist on a road with road.lanes = {n}")
+        pos = sc.ego.depart_pos_m + v.offset_m
+        length = v.length_m or (4.5 if v.type == "car" else 16.5)
+        if pos - length < 0.0 or pos > sc.road.length_m:
+            raise InputError(f"{key}.offset_m = {v.offset_m} puts the vehicle off the road (front at {pos:.1f} m)")
+        if v.speed_kmh > sc.road.speed_limit_kmh * 1.5:
+            raise InputError(f"{key}.speed_kmh = {v.speed_kmh} is far above road.speed_limit_kmh")
+    if sc.simulation.lateral_resolution_m > sc.road.lane_width_m:
+        raise InputError("simulation.lateral_resolution_m must not exceed road.lane_width_m")
+    if sc.outputs.fcd_period_s and sc.outputs.fcd_period_s < sc.simulation.step_s:
+        raise InputError("outputs.fcd_period_s must be 0 or at least simulation.step_s")
+
+
+def _parse_key(key: str) -> list[str | int]:
+    """``"vehicles[0].speed_kmh"`` or ``"vehicles.0.speed_kmh"`` -> ``["vehicles", 0, "speed_kmh"]``."""
+    parts: list[str | int] = []
+    for token in key.replace("[", ".").replace("]", "").split("."):
+        if token == "":
+            raise InputError(f"bad override key {key!r}")
+        parts.append(int(token) if token.isdigit() else token)
+    return parts
+
+
+def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Return a deep copy of ``raw`` with dotted-key overrides applied.
+
+    Keys are ``section.field`` (``"traffic.flow_veh_h_lane"``), ``vehicles[i].field`` or a
+    top-level ``name``/``description``. Keys are checked against the schema, so a typo is
+    an :class:`InputError`, not a silently added entry.
+    """
+    import copy
+
+    out = copy.deepcopy(dict(raw))
+    for key, value in (overrides or {}).items():
+        parts = _parse_key(str(key))
+        head = parts[0]
+        if len(parts) == 1:
+            if head not in _TOP_SCALARS:
+                raise InputError(f"unknown override key {key!r}")
+            out[head] = value
+        elif head in _SECTIONS and len(parts) == 2:
+            names = {f.name for f in dataclasses.fields(_SECTIONS[head])}
+            if parts[1] not in names:
+                raise InputError(f"unknown override key {key!r} (known in {head}: {', '.join(sorted(names))})")
+            section = out.setdefault(head, {})
+            if not isinstance(section, dict):
+                raise InputError(f"{head} must be a table")
+            section[parts[1]] = value
+        elif head == "vehicles" and len(parts) == 3 and isinstance(parts[1], int):
+            vehicles = out.get("vehicles", [])
+            if parts[1] >= len(vehicles):
+                raise InputError(f"override key {key!r}: there are only {len(vehicles)} scripted vehicles")
+            names = {f.name for f in dataclasses.fields(ScriptedVehicle)}
+            if parts[2] not in names:
+                raise InputError(f"unknown override key {key!r}")
+            vehicles[parts[1]][parts[2]] = value
+        elif head == "vehicles" and len(parts) == 1:
+            out["vehicles"] = value
+        else:
+            raise InputError(f"unknown override key {key!r}")
+    return out
+
+
+def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Load, override and validate a scenario TOML file.
+
+    Parameters
+    ----------
+    path
+        Scenario file (TOML).
+    overrides
+        Dotted keys to set before validation, e.g. ``{"traffic.flow_veh_h_lane": 800,
+        "planner.name": "sigmoid", "simulation.seed": 3}``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    stplan.errors.InputError
+        Missing or unreadable file, TOML syntax error, unknown key, wrong type, out-of-range
+        value (the message names the key).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"scenario file {path} does not exist") from None
+    except OSError as exc:
+        raise InputError(f"cannot read scenario file {path}: {exc.strerror}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"scenario file {path}: TOML syntax error: {exc}") from None
+    try:
+        return scenario_from_dict(apply_overrides(raw, overrides), source=str(path))
+    except InputError as exc:
+        raise InputError(f"scenario {path}: {exc}") from None
+
+
+def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
+    """The scenario as a TOML-shaped dict (every field, defaults included)."""
+    out: dict[str, Any] = {"name": sc.name, "description": sc.description}
+    for name in _SECTIONS:
+        out[name] = dataclasses.asdict(getattr(sc, name))
+    out["vehicles"] = [dataclasses.asdict(v) for v in sc.vehicles]
+    return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dump_toml(data: Mapping[str, Any]) -> str:
+    """Write a dict of scalars, tables of scalars and arrays of tables as TOML text."""
+    lines: list[str] = []
+    scalars = {k: v for k, v in data.items() if not isinstance(v, (dict, list)) or (isinstance(v, list) and not any(isinstance(x, dict) for x in v))}
+    for k, v in scalars.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{k}]")
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+        elif isinstance(v, list) and any(isinstance(x, dict) for x in v):
+            for item in v:
+                lines.append(f"\n[[{k}]]")
+                lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,123 @@
+"""Starting and closing SUMO safely (libsumo in-process, or traci + sumo-gui).
+
+libsumo is one simulation per process and not thread-safe; calling ``libsumo.start``
+while a simulation runs silently replaces it (notes/sumo.md §8). :class:`SumoSession`
+therefore refuses to start a second simulation in the same process, always closes in a
+``finally``, and turns every SUMO failure into a one-line
+:class:`stplan.errors.SimulationError` (with the first error line of SUMO's own log when
+there is one). Parallel runs are processes, one libsumo each.
+
+``--gui`` runs the same loop over traci with ``sumo-gui``; libsumo and traci expose the
+same ``vehicle`` / ``simulation`` API, so the loop code does not change.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from stplan.errors import SimulationError
+
+from .network import sumo_binary
+
+__all__ = ["SumoSession", "sumo_version", "first_error_line"]
+
+_ACTIVE = False  # a libsumo simulation is running in this process
+
+
+def sumo_version() -> str:
+    """SUMO version string of the installed libsumo (e.g. ``"SUMO 1.28.0"``), or ``""``."""
+    try:
+        import libsumo
+
+        return str(libsumo.getVersion()[1])
+    except Exception:  # noqa: BLE001 - version is informational
+        return ""
+
+
+def first_error_line(log: Path | None) -> str:
+    """First ``Error:`` line of a SUMO log file, or ``""``."""
+    if log is None or not Path(log).is_file():
+        return ""
+    for line in Path(log).read_text(errors="replace").splitlines():
+        if line.startswith("Error"):
+            return line.strip()
+    return ""
+
+
+class SumoSession:
+    """Context manager around one SUMO simulation.
+
+    Parameters
+    ----------
+    args
+        SUMO options (without the executable).
+    gui
+        Use traci + ``sumo-gui`` instead of libsumo.
+    log
+        SUMO's ``--log`` file (its error lines go into the SimulationError message).
+
+    Examples
+    --------
+    >>> with SumoSession(["-n", "hw.net.xml"]) as api:   # doctest: +SKIP
+    ...     api.simulationStep()
+    """
+
+    def __init__(self, args: list[str], gui: bool = False, log: Path | None = None):
+        self.args = list(args)
+        self.gui = gui
+        self.log = Path(log) if log else None
+        self.api: Any = None
+
+    def __enter__(self):
+        global _ACTIVE
+        if self.log is not None:
+            self.args += ["--log", str(self.log)]
+        if self.gui:
+            self.api = self._start_gui()
+            return self.api
+        if _ACTIVE:
+            raise SimulationError("a SUMO simulation is already running in this process (libsumo runs one per process)")
+        try:
+            import libsumo
+        except ImportError as exc:
+            raise SimulationError(f"SUMO is not installed: cannot import libsumo ({exc})") from None
+        binary = sumo_binary("sumo")
+        try:
+            libsumo.start([binary, *self.args])
+        except Exception as exc:  # libsumo raises TraCIException / FatalTraCIError / RuntimeError
+            detail = first_error_line(self.log) or " ".join(str(exc).split())
+            self._safe_close(libsumo)
+            raise SimulationError(f"SUMO did not start: {detail}") from None
+        _ACTIVE = True
+        self.api = libsumo
+        return libsumo
+
+    def _start_gui(self):
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise SimulationError("--gui needs a display, but DISPLAY is not set (run without --gui, or under X11/xvfb-run)")
+        binary = sumo_binary("sumo-gui")
+        try:
+            import traci
+
+            traci.start([binary, "--start", "--quit-on-end", *self.args], numRetries=20, label="stplan")
+        except Exception as exc:  # noqa: BLE001 - any failure to start the GUI
+            raise SimulationError(f"sumo-gui did not start: {' '.join(str(exc).split()) or type(exc).__name__}") from None
+        return traci
+
+    @staticmethod
+    def _safe_close(api) -> None:
+        try:
+            api.close()
+        except Exception:  # noqa: BLE001 - closing a half-started simulation may fail
+            pass
+
+    def __exit__(self, exc_type, exc, tb):
+        global _ACTIVE
+        if self.api is not None:
+            self._safe_close(self.api)
+        if not self.gui:
+            _ACTIVE = False
+        self.api = None
+        return False
