@@ -1,0 +1,136 @@
+"""``stplan cluster``: build or show the PSO-optimal B-spline path cluster (paper section 3.2).
+
+``stplan cluster build`` runs one PSO per weight ratio w2/w1 and writes a cluster folder
+(``cluster.npz`` + ``cluster.json``). By default it writes ``./path_cluster`` in the current
+folder and refuses to replace an existing folder unless ``--force`` is given; ``--ship``
+writes the artefact shipped inside the package (``stplan/data/cluster/``, what
+``load_cluster()`` and ``stplan plan`` use by default) and replaces it. Every write is
+atomic: the folder is assembled under ``<name>.partial`` and renamed into place.
+
+``stplan cluster show`` prints the table (ratio, k1, k2, x-length, arc length, mean and max
+|curvature|) of the shipped cluster or of ``--path DIR``; ``--json`` prints the metadata and
+the table as one JSON object on stdout.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import click
+
+DEFAULT_OUT = "path_cluster"
+
+
+def _positive(ctx, param, value):
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise click.BadParameter(f"must be positive, got {value}")
+    return value
+
+
+def _print_table(cluster, source: str) -> None:
+    meta = cluster.metadata
+    s = meta.get("settings", {})
+    pso = s.get("pso", {})
+    click.echo(
+        f"path cluster {source}: {len(cluster)} candidates, lateral offset {cluster.lateral_offset:g} m, "
+        f"built {meta.get('created_utc', '?')} by stplan {meta.get('stplan_version', '?')} in {meta.get('build_seconds', '?')} s"
+    )
+    b = s.get("bounds", {})
+    click.echo(
+        f"PSO: {pso.get('n_particles', '?')} particles x {pso.get('n_iter', '?')} iterations, seed {s.get('seed', '?')}, "
+        f"c1 {pso.get('c1', '?')}, c2 {pso.get('c2', '?')}, w {pso.get('w_start', '?')} -> {pso.get('w_end', '?')}; "
+        f"bounds k1 {b.get('k1', '?')} m, k2 {b.get('k2', '?')} m"
+    )
+    header = f"{'ratio':>9} {'k1 [m]':>8} {'k2 [m]':>8} {'x-len [m]':>10} {'length [m]':>11} {'mean|k| [1/m]':>14} {'max|k| [1/m]':>13}"
+    click.echo(header)
+    for row in cluster.table():
+        click.echo(
+            f"{row['ratio']:>9.1f} {row['k1']:>8.3f} {row['k2']:>8.3f} {row['x_length']:>10.3f} {row['length']:>11.3f} "
+            f"{row['mean_curvature']:>14.6f} {row['max_curvature']:>13.6f}"
+        )
+    click.echo("mean|k| is the x-average of |curvature| (the paper's 'average curvature of the path'); "
+               "the PSO minimised length + ratio * (u-average of |curvature|).")
+
+
+def _json_out(cluster, source: str) -> None:
+    from stplan.io import to_jsonable
+
+    meta = {k: v for k, v in cluster.metadata.items() if k != "table"}
+    click.echo(json.dumps(to_jsonable({"source": source, "metadata": meta, "candidates": cluster.table()})))
+
+
+@click.group("cluster")
+def cli():
+    """Build or show the PSO-optimal B-spline path cluster (one candidate per weight ratio w2/w1)."""
+
+
+@cli.command("build")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help=f"Folder to write (cluster.npz + cluster.json). Default: ./{DEFAULT_OUT}.")
+@click.option("--ship", is_flag=True, help="Write the artefact shipped in the package (stplan/data/cluster/), replacing it.")
+@click.option("--force", is_flag=True, help="Replace an existing --out folder.")
+@click.option("--count", type=click.IntRange(min=1), default=None, help="Number of weight ratios (log grid). [default: 23]")
+@click.option("--ratio-min", type=float, default=None, callback=_positive, help="Smallest ratio w2/w1. [default: 100]")
+@click.option("--ratio-max", type=float, default=None, callback=_positive, help="Largest ratio w2/w1. [default: 10000]")
+@click.option("--particles", type=click.IntRange(min=2), default=None, help="PSO swarm size. [default: 40]")
+@click.option("--iterations", type=click.IntRange(min=1), default=None, help="PSO iterations per ratio. [default: 150]")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Root seed (one child seed per ratio).")
+@click.option("--lateral-offset", type=float, default=None,
+              help="Lateral offset of the lane change [m]; the sign does not change the optimum. [default: 3.75]")
+@click.option("--json", "as_json", is_flag=True, help="Print the metadata and table as JSON on stdout.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def build(out, ship, force, count, ratio_min, ratio_max, particles, iterations, seed, lateral_offset, as_json, quiet):
+    """Run one PSO per weight ratio and write the cluster folder."""
+    from tqdm import tqdm
+
+    from stplan import cluster as cl
+    from stplan.errors import InputError
+
+    if ship and out is not None:
+        raise click.UsageError("--ship and --out are exclusive")
+    count = cl.DEFAULT_COUNT if count is None else count
+    ratio_min = cl.DEFAULT_RATIO_RANGE[0] if ratio_min is None else ratio_min
+    ratio_max = cl.DEFAULT_RATIO_RANGE[1] if ratio_max is None else ratio_max
+    if ratio_min > ratio_max or (count > 1 and ratio_min == ratio_max):
+        raise click.BadParameter(f"need --ratio-min < --ratio-max, got {ratio_min:g} and {ratio_max:g}", param_hint="--ratio-min")
+    lateral_offset = 3.75 if lateral_offset is None else lateral_offset
+    if not (math.isfinite(lateral_offset) and lateral_offset != 0):
+        raise click.BadParameter(f"must be non-zero and finite, got {lateral_offset}", param_hint="--lateral-offset")
+    target = cl.SHIPPED_CLUSTER_DIR if ship else Path(DEFAULT_OUT if out is None else out)
+    if target.exists() and not (ship or force):
+        raise InputError(f"{target} exists; pass --force to replace it (or --out for another folder)")
+
+    ratios = cl.default_ratios(count, ratio_min, ratio_max)
+    progress = None if quiet else (lambda it: tqdm(it, desc="PSO per ratio", unit="ratio", file=sys.stderr, leave=False))
+    cluster = cl.build_cluster(
+        ratios,
+        n_particles=cl.DEFAULT_PARTICLES if particles is None else particles,
+        n_iter=cl.DEFAULT_ITERATIONS if iterations is None else iterations,
+        seed=cl.DEFAULT_SEED if seed is None else seed,
+        lateral_offset=lateral_offset,
+        progress=progress,
+    )
+    cl.save_cluster(cluster, target, overwrite=True)
+    cluster = cl.load_cluster(target)  # what was written, checked
+    if as_json:
+        _json_out(cluster, str(target))
+    else:
+        _print_table(cluster, f"written to {target}")
+
+
+@cli.command("show")
+@click.option("--path", "path", type=click.Path(path_type=Path), default=None,
+              help="Cluster folder (or its cluster.json). Default: the cluster shipped with stplan.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metadata and table as one JSON object on stdout.")
+def show(path, as_json):
+    """Print the cluster table: ratio, k1, k2, x-length, arc length, mean and max |curvature|."""
+    from stplan import cluster as cl
+
+    c = cl.load_cluster(path)
+    source = "shipped with stplan" if path is None else str(path)
+    if as_json:
+        _json_out(c, source)
+    else:
+        _print_table(c, source)
