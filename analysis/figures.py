@@ -60,16 +60,22 @@ def save(fig, stem: Path, formats: Sequence[str] = ("png", "svg"), dpi: int = 13
 _SERIES = {
     "x": (("x_m", 1.0), ("x", 1.0), ("ego_x", 1.0)),
     "y": (("y_m", 1.0), ("y", 1.0), ("ego_y", 1.0)),
-    "y_ref": (("y_ref_m", 1.0), ("y_ref", 1.0), ("ref_y", 1.0)),
-    "ltr": (("ltr_max", 1.0), ("ltr", 1.0), ("ltr_whole", 1.0)),
+    "y_ref": (("ref_y", 1.0), ("y_ref_m", 1.0), ("y_ref", 1.0)),
+    "ltr": (("ltr_max_abs", 1.0), ("ltr", 1.0)),
     "steer_deg": (("steer_wheel_deg", 1.0), ("steering_wheel_deg", 1.0), ("steer_deg", 1.0)),
     "yaw_rate_deg_s": (("yaw_rate_deg_s", 1.0), ("yaw_rate", 180.0 / math.pi), ("yaw_rate_rad_s", 180.0 / math.pi)),
-    "lat_acc_g": (("lat_acc_g", 1.0), ("a_y_g", 1.0), ("a_y", 1.0 / 9.80665), ("lat_acc_mps2", 1.0 / 9.80665)),
+    "lat_acc_g": (("lat_acc_g", 1.0), ("lat_acc", 1.0 / 9.80665), ("a_y", 1.0 / 9.80665)),
 }
 
 
 def series(ts: pd.DataFrame, name: str) -> np.ndarray | None:
-    """One quantity of a run's time series in the plotted unit, or None if not recorded."""
+    """One quantity of a run's time series in the plotted unit, or None if not recorded.
+
+    "ltr" is the largest of |LTR| of tractor, trailer and whole vehicle per step, the value
+    the 0.9 boundary applies to (DESIGN section 3.9).
+    """
+    if name == "ltr" and {"ltr_tractor", "ltr_trailer", "ltr_total"} <= set(ts.columns):
+        return np.abs(ts[["ltr_tractor", "ltr_trailer", "ltr_total"]].to_numpy(float)).max(axis=1)
     for col, factor in _SERIES[name]:
         if col in ts.columns:
             return ts[col].to_numpy(float) * factor
@@ -78,7 +84,7 @@ def series(ts: pd.DataFrame, name: str) -> np.ndarray | None:
 
 _CASE_PANELS = (
     ("y", "(a) path tracking: lateral position [m]"),
-    ("ltr", "(b) LTR [-]"),
+    ("ltr", "(b) max |LTR| tractor/trailer/whole [-]"),
     ("steer_deg", "(c) steering-wheel angle [deg]"),
     ("yaw_rate_deg_s", "(d) yaw rate [deg/s]"),
     ("lat_acc_g", "(e) lateral acceleration [g]"),
@@ -157,15 +163,15 @@ def _active_window(runs: Mapping[str, pd.DataFrame], margin: float = 60.0):
 # metric column of the wide table -> (panel title, scale to shown unit)
 DENSITY_PANELS: dict[str, tuple[str, float]] = {
     "lane_change_success": ("lane-change success rate [-]", 1.0),
-    "decision_to_completion_s": ("decision to completion [s]", 1.0),
+    "decision_to_end_s": ("decision to completion [s]", 1.0),
     "ltr_max": ("LTR_max [-]", 1.0),
     "min_gap_m": ("min gap to neighbours [m]", 1.0),
     "min_ttc_s": ("min time-to-collision [s]", 1.0),
     "time_loss_s": ("truck time loss [s]", 1.0),
-    "traffic_mean_speed_mps": ("surrounding traffic mean speed [km/h]", 3.6),
-    "hard_brakes_caused": ("hard-braking events caused [-]", 1.0),
-    "n_postponed": ("postponed changes per run [-]", 1.0),
-    "n_aborted": ("aborted changes per run [-]", 1.0),
+    "traffic_speed": ("surrounding traffic mean speed [km/h]", 3.6),
+    "hard_brakes_caused": ("hard-braking onsets of followers per run [-]", 1.0),
+    "postponed": ("postponed changes per run [-]", 1.0),
+    "aborted": ("aborted changes per run [-]", 1.0),
 }
 
 
@@ -179,14 +185,15 @@ def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planne
     matplotlib.figure.Figure or None
         None when the table has no finished runs with a flow axis.
     """
-    from analysis.tables import mean_ci, wilson_ci
+    from analysis.tables import mean_ci, success_flags, traffic_speed_column, wilson_ci
 
-    df = wide[wide.get("finished", 1) > 0].copy()
+    df = wide[wide["finished"] > 0].copy() if "finished" in wide else wide.copy()
     if df.empty or flow_col not in df or planner_col not in df:
         return None
-    if "lane_change_success" not in df.columns and "lane_change_executed" in df.columns:
-        coll = df["collisions"].fillna(0) if "collisions" in df.columns else 0
-        df["lane_change_success"] = ((df["lane_change_executed"] > 0) & ~(coll > 0)).astype(float)
+    df["lane_change_success"] = success_flags(df)
+    speed_col = traffic_speed_column(df)
+    if speed_col:
+        df["traffic_speed"] = df[speed_col]
     panels = [(k, v) for k, v in DENSITY_PANELS.items() if k in df.columns and np.isfinite(df[k].to_numpy(float)).any()]
     if not panels:
         return None
@@ -234,7 +241,7 @@ def ltr_distribution_figure(wide: pd.DataFrame, planner_col: str = "planner", th
     -------
     matplotlib.figure.Figure or None
     """
-    df = wide[wide.get("finished", 1) > 0]
+    df = wide[wide["finished"] > 0] if "finished" in wide else wide
     if df.empty or "ltr_max" not in df or planner_col not in df:
         return None
     order = [p for p in PLANNER_STYLE if p in set(df[planner_col])] + sorted(set(df[planner_col]) - set(PLANNER_STYLE))

@@ -1,28 +1,27 @@
-"""Per-run metrics: the run's summary plus what can be derived from its time series and events.
+"""Per-run metrics: the run's summary plus traffic-side measures from its time series.
 
-:func:`run_metrics` returns a flat dict of floats for one run folder. It takes every
-numeric scalar of ``summary.json`` (booleans as 0/1) and adds the traffic-side measures
-the density experiment reports when the run folder holds what they need
-(``timeseries.parquet``, ``events.jsonl``); a measure that cannot be computed is left out
-rather than reported as zero.
+:func:`run_metrics` returns a flat dict of floats for one finished run folder: every
+numeric scalar of ``summary.json`` (booleans as 0/1; the bridge already reports the
+decision-to-end time ``decision_to_end_s``, ``postponed`` / ``aborted`` counts,
+``min_gap_m`` and ``time_loss_s``), plus what the summary does not hold, computed here
+from ``timeseries.parquet`` (and ``fcd.parquet`` when the scenario asked for SUMO's FCD):
 
-Derived measures (names as in the tables):
-
-``decision_to_completion_s``
-    From the first lane-change decision (``decision``/``lane_change_decision`` event or the
-    first step whose decision flag is set) to the end of the lane change [s].
-``n_postponed``, ``n_aborted``
-    Lane-change events of those kinds.
 ``min_ttc_s``
-    Smallest time-to-collision to the leader and follower in the ego's lanes,
-    gap / closing speed over the steps where they close in [s].
-``time_loss_s``
-    Time lost against driving the whole run at the ego's desired speed [s].
-``traffic_mean_speed_mps``
-    Mean speed of the surrounding vehicles, when the time series records it [m/s].
+    Smallest time-to-collision between the truck and the leader / follower of the lanes it
+    occupies: the origin lane until the change ends, the target lane from its start;
+    TTC = gap / closing speed where they close in [s]. NaN when they never close in.
 ``hard_brakes_caused``
-    Hard-braking events (deceleration beyond 4 m/s^2, SUMO's ``decel`` of a car) of
-    vehicles behind the ego, when the events record them.
+    Onsets of hard braking (deceleration beyond :data:`HARD_BRAKE_MPS2`) of the truck's
+    followers (origin- and target-lane follower) from the start of the lane change to the
+    end of the run: braking the truck's manoeuvre forced on the traffic behind it.
+``neighbour_mean_speed_mps``
+    Mean speed of the truck's present neighbours (leaders and followers of both lanes).
+``traffic_mean_speed_mps``, ``traffic_hard_brakes``
+    From ``fcd.parquet`` only: mean speed of all other vehicles and the number of hard-
+    braking onsets of any vehicle, after the truck entered. Compare planners on the same
+    seed (the sweeps share seeds across planners) to see the truck's effect.
+
+A measure that cannot be computed from what the run folder holds is left out (not zero).
 """
 from __future__ import annotations
 
@@ -32,69 +31,31 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_metrics", "summary_scalars", "HARD_BRAKE_MPS2"]
+__all__ = ["run_metrics", "summary_scalars", "timeseries_metrics", "fcd_metrics", "ttc", "brake_onsets", "HARD_BRAKE_MPS2", "CONDITION_KEYS"]
 
-HARD_BRAKE_MPS2 = 4.0  # deceleration that counts as hard braking [m/s^2]
+HARD_BRAKE_MPS2 = 4.0  # deceleration that counts as hard braking [m/s^2] (SUMO's default car decel is 4.5)
+
+#: summary keys that describe the run's conditions rather than measure it: in the tables
+#: they are columns, not metrics
+CONDITION_KEYS = ("planner", "boundary", "lateral_mode", "seed", "mu", "payload_t", "speed_kmh", "flow_veh_h_lane")
+
 
 
 def summary_scalars(summary: dict) -> dict[str, float]:
-    """Numeric scalars at the top level of a summary (booleans as 0/1, NaN for None)."""
+    """Numeric scalars at the top level of a summary (booleans as 0/1, None as NaN)."""
     out: dict[str, float] = {}
     for key, value in summary.items():
+        if key in CONDITION_KEYS:
+            continue
         if isinstance(value, bool):
             out[key] = float(value)
         elif isinstance(value, (int, float)):
             out[key] = float(value)
-        elif value is None and key not in ("error", "reason"):
-            out[key] = math.nan
     return out
 
 
-def _read_events(path: Path) -> list[dict]:
-    events = []
-    if not path.is_file():
-        return events
-    for line in path.read_text(encoding="utf-8").splitlines():
-        line = line.strip()
-        if line:
-            try:
-                events.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return events
-
-
-def _event_kind(ev: dict) -> str:
-    return str(ev.get("event") or ev.get("type") or ev.get("kind") or "")
-
-
-def _event_time(ev: dict) -> float | None:
-    for k in ("t", "time", "time_s"):
-        if k in ev and ev[k] is not None:
-            return float(ev[k])
-    return None
-
-
-def event_metrics(events: list[dict]) -> dict[str, float]:
-    """Counts and times from a run's event list (see the module docstring)."""
-    out: dict[str, float] = {}
-    if not events:
-        return out
-    kinds = [_event_kind(e) for e in events]
-    out["n_postponed"] = float(sum("postpone" in k for k in kinds))
-    out["n_aborted"] = float(sum("abort" in k for k in kinds))
-    t_dec = next((_event_time(e) for e, k in zip(events, kinds) if "decision" in k and e.get("change", True)), None)
-    t_end = next((_event_time(e) for e, k in zip(events, kinds) if k in ("lane_change_end", "lane_change_complete", "lc_end")), None)
-    if t_dec is not None and t_end is not None and t_end >= t_dec:
-        out["decision_to_completion_s"] = t_end - t_dec
-    hb = [e for e, k in zip(events, kinds) if "hard_brak" in k]
-    if hb or any(k == "run_end" for k in kinds):
-        out["hard_brakes_caused"] = float(len(hb))
-    return out
-
-
-def ttc(gap: np.ndarray, closing_speed: np.ndarray) -> np.ndarray:
-    """Time to collision gap / closing speed [s]; inf where the vehicles do not close in."""
+def ttc(gap, closing_speed) -> np.ndarray:
+    """Time to collision gap / closing speed [s]; inf where the two do not close in."""
     gap = np.asarray(gap, dtype=float)
     closing = np.asarray(closing_speed, dtype=float)
     out = np.full(np.broadcast(gap, closing).shape, np.inf)
@@ -103,26 +64,95 @@ def ttc(gap: np.ndarray, closing_speed: np.ndarray) -> np.ndarray:
     return out
 
 
-def timeseries_metrics(ts) -> dict[str, float]:
-    """Measures from a run's time series (a pandas DataFrame); columns that are absent are skipped."""
+def brake_onsets(ids, accel, threshold: float = HARD_BRAKE_MPS2) -> int:
+    """Number of times a vehicle starts braking harder than ``threshold`` [m/s^2].
+
+    ``ids`` and ``accel`` are per step (one vehicle per step, e.g. the current follower);
+    an onset is a step below ``-threshold`` whose previous step was not, or had another
+    vehicle, so a long braking counts once and a new follower counts anew.
+    """
+    ids = np.asarray(ids, dtype=object)
+    a = np.asarray(accel, dtype=float)
+    hard = (a < -threshold) & np.array([bool(i) for i in ids])
+    prev_hard = np.r_[False, hard[:-1]]
+    same = np.r_[False, ids[1:] == ids[:-1]]
+    return int(np.sum(hard & ~(prev_hard & same)))
+
+
+def timeseries_metrics(ts, t_start: float = math.nan, t_end: float = math.nan) -> dict[str, float]:
+    """Measures from a run's time series (pandas DataFrame with the bridge's columns).
+
+    Parameters
+    ----------
+    ts : DataFrame
+    t_start, t_end : float
+        Simulation times of the lane change's start and end [s] (NaN if it did not happen):
+        the origin lane counts until ``t_end``, the target lane from ``t_start``.
+    """
     out: dict[str, float] = {}
     cols = set(ts.columns)
-    ttcs = []
-    speed = ts["speed"].to_numpy(float) if "speed" in cols else None
-    for side in ("leader", "follower"):
-        for lane in ("", "cur_", "tgt_", "origin_", "target_"):
-            g, v = f"{lane}{side}_gap_m", f"{lane}{side}_speed_mps"
-            if g in cols and v in cols and speed is not None:
-                vs = ts[v].to_numpy(float)
-                closing = (speed - vs) if side == "leader" else (vs - speed)
-                ttcs.append(ttc(ts[g].to_numpy(float), closing))
-    if ttcs:
-        m = float(np.min([np.min(a) if a.size else np.inf for a in ttcs]))
+    if "time" not in cols:
+        return out
+    t = ts["time"].to_numpy(float)
+    v_ego = ts["obs_speed"].to_numpy(float) if "obs_speed" in cols else ts["speed"].to_numpy(float) if "speed" in cols else None
+    if v_ego is None:
+        return out
+    lanes = {
+        "origin": t <= t_end if math.isfinite(t_end) else np.ones_like(t, bool),
+        "target": t >= t_start if math.isfinite(t_start) else np.zeros_like(t, bool),
+    }
+    mins = []
+    speeds = []
+    for tag, active in lanes.items():
+        for role in ("leader", "follower"):
+            g, v = f"{tag}_{role}_gap", f"{tag}_{role}_speed"
+            if g not in cols or v not in cols:
+                continue
+            gap = ts[g].to_numpy(float)
+            vs = ts[v].to_numpy(float)
+            closing = (v_ego - vs) if role == "leader" else (vs - v_ego)
+            tt = ttc(gap, closing)
+            tt[~active] = np.inf
+            if tt.size:
+                mins.append(float(np.min(tt)))
+            speeds.append(np.where(np.isfinite(gap), vs, np.nan))
+    if mins:
+        m = min(mins)
         out["min_ttc_s"] = m if math.isfinite(m) else math.nan
-    for c in ("traffic_mean_speed_mps", "surrounding_mean_speed_mps"):
-        if c in cols:
-            out["traffic_mean_speed_mps"] = float(np.nanmean(ts[c].to_numpy(float)))
-            break
+    if speeds:
+        allv = np.concatenate(speeds)
+        if np.isfinite(allv).any():
+            out["neighbour_mean_speed_mps"] = float(np.nanmean(allv))
+    if "origin_follower_accel" in cols:
+        n = 0
+        if math.isfinite(t_start):
+            first = int(np.searchsorted(t, t_start))
+            for tag in ("origin", "target"):
+                i, a = f"{tag}_follower_id", f"{tag}_follower_accel"
+                if i in cols and a in cols:
+                    ids = ts[i].fillna("").astype(str).to_numpy()[first:]
+                    n += brake_onsets(ids, ts[a].to_numpy(float)[first:])
+        out["hard_brakes_caused"] = float(n)
+    return out
+
+
+def fcd_metrics(fcd, t_from: float, ego_id: str = "ego") -> dict[str, float]:
+    """Traffic-wide measures from SUMO FCD (``fcd.parquet``, columns ``timestep_time``,
+    ``vehicle_id``, ``vehicle_speed``, optionally ``vehicle_acceleration``) after ``t_from`` [s]."""
+    out: dict[str, float] = {}
+    need = {"timestep_time", "vehicle_id", "vehicle_speed"}
+    if not need <= set(fcd.columns):
+        return out
+    f = fcd[(fcd["timestep_time"] >= t_from) & (fcd["vehicle_id"].astype(str) != ego_id)]
+    if f.empty:
+        return out
+    out["traffic_mean_speed_mps"] = float(f["vehicle_speed"].astype(float).mean())
+    if "vehicle_acceleration" in f.columns:
+        f = f.sort_values(["vehicle_id", "timestep_time"], kind="stable")
+        hard = f["vehicle_acceleration"].astype(float).to_numpy() < -HARD_BRAKE_MPS2
+        vid = f["vehicle_id"].astype(str).to_numpy()
+        prev = np.r_[False, hard[:-1]] & np.r_[False, vid[1:] == vid[:-1]]
+        out["traffic_hard_brakes"] = float(np.sum(hard & ~prev))
     return out
 
 
@@ -132,7 +162,7 @@ def run_metrics(run_dir: Path, summary: dict | None = None) -> dict[str, float]:
     Parameters
     ----------
     run_dir : Path
-        Run folder (``summary.json``, optionally ``timeseries.parquet`` and ``events.jsonl``).
+        Run folder (``summary.json``; ``timeseries.parquet`` and ``fcd.parquet`` if present).
     summary : dict, optional
         The summary if already in memory.
 
@@ -144,12 +174,17 @@ def run_metrics(run_dir: Path, summary: dict | None = None) -> dict[str, float]:
     if summary is None:
         summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
     out = summary_scalars(summary)
-    derived = event_metrics(_read_events(run_dir / "events.jsonl"))
     ts_path = run_dir / "timeseries.parquet"
+    derived: dict[str, float] = {}
     if ts_path.is_file():
         import pandas as pd
 
-        derived.update(timeseries_metrics(pd.read_parquet(ts_path)))
+        t0 = float(summary.get("t_depart_s") or 0.0)
+        rel = lambda k: t0 + float(summary[k]) if isinstance(summary.get(k), (int, float)) else math.nan  # noqa: E731
+        derived.update(timeseries_metrics(pd.read_parquet(ts_path), rel("lane_change_start_time_s"), rel("lane_change_end_time_s")))
+        fcd_path = run_dir / "fcd.parquet"
+        if fcd_path.is_file():
+            derived.update(fcd_metrics(pd.read_parquet(fcd_path), float(summary.get("t_depart_s") or 0.0)))
     for k, v in derived.items():
         out.setdefault(k, v)  # what the bridge itself reports wins
     return out

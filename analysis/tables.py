@@ -100,7 +100,7 @@ def batch_frames(out: Path, manifest: dict, metrics_cache: dict | None = None) -
     folder itself. Every run of the manifest appears, finished or not: its ``status``
     and ``error`` say which, and the long table has a ``finished`` metric (0/1) for each.
     """
-    from analysis.metrics import run_metrics
+    from analysis.metrics import CONDITION_KEYS, run_metrics
 
     metrics_cache = metrics_cache or {}
     names = _axis_columns(manifest)
@@ -110,27 +110,35 @@ def batch_frames(out: Path, manifest: dict, metrics_cache: dict | None = None) -
         run_dir = Path(out) / "runs" / rid
         finished = (run_dir / "summary.json").is_file()
         m = metrics_cache.get(rid)
-        planner = None
+        conditions = {}
         if finished:
             summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
-            planner = summary.get("planner")
+            conditions = {k: summary[k] for k in CONDITION_KEYS if k in summary and summary[k] is not None}
             if not m:
                 m = run_metrics(run_dir, summary)
         row = {"run_id": rid}
         for k, name in names.items():
             row[name] = rec.get("axes", {}).get(k)
-        if "planner" not in row and planner is not None:
-            row["planner"] = planner
+        for k, v in conditions.items():  # the axes win: they are what was asked
+            row.setdefault(k, v)
         row["status"] = rec.get("status")
         row["error"] = rec.get("error")
         row["finished"] = float(finished)
         row.update({k: v for k, v in (m or {}).items() if k not in row})
         rows.append(row)
     wide = pd.DataFrame(rows)
+    if not wide.empty:
+        from analysis.metrics import CONDITION_KEYS as conds
+
+        first = ["run_id", *names.values(), *[c for c in conds if c not in names.values()], "status", "error", "finished"]
+        first = [c for c in dict.fromkeys(first) if c in wide.columns]
+        wide = wide[first + [c for c in wide.columns if c not in first]]
     if wide.empty:
         long = pd.DataFrame(columns=["run_id", "status", "metric", "value"])
         return wide, long
-    id_cols = [c for c in wide.columns if c in ("run_id", "status", "error") or c in names.values() or c == "planner"]
+    from analysis.metrics import CONDITION_KEYS as conds
+
+    id_cols = [c for c in wide.columns if c in ("run_id", "status", "error") or c in names.values() or c in conds]
     metric_cols = [c for c in wide.columns if c not in id_cols and pd.api.types.is_numeric_dtype(wide[c])]
     long = wide.melt(id_vars=[c for c in id_cols if c != "error"], value_vars=metric_cols, var_name="metric", value_name="value")
     long = long.dropna(subset=["value"]).sort_values(["run_id", "metric"], kind="stable").reset_index(drop=True)
@@ -205,7 +213,8 @@ def wilson_ci(successes, level: float = 0.95) -> tuple[float, float, float, int]
     den = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return p, centre - half, centre + half, n
+    # rounding can put a bound a hair beyond p at p = 0 or 1
+    return p, max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)), n
 
 
 def _q(a: np.ndarray, q: float) -> float:
@@ -213,47 +222,66 @@ def _q(a: np.ndarray, q: float) -> float:
     return float(np.quantile(a, q)) if a.size else math.nan
 
 
+def success_flags(df: pd.DataFrame) -> np.ndarray:
+    """Lane change executed without a collision of the truck (1/0 per row)."""
+    executed = df["lane_change_executed"].to_numpy(float) if "lane_change_executed" in df else np.zeros(len(df))
+    coll = df["collisions"].fillna(0).to_numpy(float) if "collisions" in df else np.zeros(len(df))
+    return ((executed > 0) & ~(coll > 0)).astype(float)
+
+
+def traffic_speed_column(df: pd.DataFrame) -> str | None:
+    """Traffic-wide mean speed (FCD) when the runs recorded it, else the neighbours' mean."""
+    for c in ("traffic_mean_speed_mps", "neighbour_mean_speed_mps"):
+        if c in df.columns and np.isfinite(df[c].to_numpy(float)).any():
+            return c
+    return None
+
+
 def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planner_col: str = "planner") -> pd.DataFrame:
     """Per flow and planner: the density-experiment measures (one row each).
 
-    Columns: runs, finished, lane-change success rate (executed without collision), mean
-    decision-to-completion time, postponed / aborted changes per run, min gap (mean and
-    smallest), min TTC (mean and smallest), LTR_max mean / 95th percentile / max, collisions
-    (total and share of runs), time loss, surrounding-traffic mean speed, hard-braking
-    events caused per run. Measures a run folder does not provide are NaN.
+    Columns: runs, finished; lane-change success rate (executed without collision);
+    mean decision-to-completion time [s]; postponed / aborted changes per run; min gap
+    (mean over runs, smallest) [m]; min TTC (mean, smallest) [s]; LTR_max mean / 95th
+    percentile / max; collisions (total, share of runs); truck time loss [s]; surrounding
+    traffic mean speed [km/h] (traffic-wide from FCD when recorded, else the truck's
+    neighbours); hard-braking onsets of the truck's followers per run. Measures the run
+    folders do not provide are NaN.
     """
     if flow_col not in wide.columns or planner_col not in wide.columns:
         raise KeyError(f"the batch has no {flow_col!r} / {planner_col!r} axis")
+    speed_col = traffic_speed_column(wide)
     rows = []
     for (flow, planner), g in wide.groupby([flow_col, planner_col], sort=True):
         fin = g[g["finished"] > 0] if "finished" in g else g
+
         def col(name):
             return fin[name].to_numpy(float) if name in fin.columns else np.full(len(fin), np.nan)
-        executed = col("lane_change_executed")
+
         collisions = col("collisions")
-        success = (executed > 0) & ~(collisions > 0)
         ltr = col("ltr_max")
+        ttc_ = col("min_ttc_s")
         rows.append(
             {
                 flow_col: flow,
                 planner_col: planner,
                 "runs": len(g),
                 "finished": len(fin),
-                "success_rate": float(success.mean()) if len(fin) else math.nan,
-                "decision_to_completion_s": float(np.nanmean(col("decision_to_completion_s"))) if np.isfinite(col("decision_to_completion_s")).any() else math.nan,
-                "postponed_per_run": _nanmean(col("n_postponed")),
-                "aborted_per_run": _nanmean(col("n_aborted")),
+                "success_rate": float(success_flags(fin).mean()) if len(fin) else math.nan,
+                "decision_to_end_s": _nanmean(col("decision_to_end_s")),
+                "postponed_per_run": _nanmean(col("postponed")),
+                "aborted_per_run": _nanmean(col("aborted")),
                 "min_gap_m_mean": _nanmean(col("min_gap_m")),
                 "min_gap_m_min": _nanmin(col("min_gap_m")),
-                "min_ttc_s_mean": _nanmean(np.where(np.isinf(col("min_ttc_s")), np.nan, col("min_ttc_s"))),
-                "min_ttc_s_min": _nanmin(col("min_ttc_s")),
+                "min_ttc_s_mean": _nanmean(ttc_),
+                "min_ttc_s_min": _nanmin(ttc_),
                 "ltr_max_mean": _nanmean(ltr),
                 "ltr_max_p95": _q(ltr, 0.95),
                 "ltr_max_max": _nanmax(ltr),
                 "collisions_total": float(np.nansum(collisions)) if np.isfinite(collisions).any() else math.nan,
                 "collision_run_share": float((collisions > 0).mean()) if len(fin) else math.nan,
                 "time_loss_s": _nanmean(col("time_loss_s")),
-                "traffic_mean_speed_kmh": _nanmean(col("traffic_mean_speed_mps")) * 3.6,
+                "traffic_speed_kmh": _nanmean(col(speed_col)) * 3.6 if speed_col else math.nan,
                 "hard_brakes_caused_per_run": _nanmean(col("hard_brakes_caused")),
             }
         )
