@@ -371,6 +371,24 @@ class ReferencePath:
             params=self.params,
         )
 
+    def mirrored(self) -> "ReferencePath":
+        """Return the mirror image about the start line ``y = y_start`` (a left change becomes a right one).
+
+        Exact: ``y -> 2 y_start - y``, heading and curvature change sign, x and s unchanged;
+        ``params`` gain ``"mirrored": True`` (toggled on a second mirroring).
+        """
+        params = dict(self.params)
+        params["mirrored"] = not params.get("mirrored", False)
+        return ReferencePath(
+            x=self.x,
+            y=2.0 * self.y[0] - self.y,
+            heading=-self.heading,
+            curvature=-self.curvature,
+            s=self.s,
+            name=self.name,
+            params=params,
+        )
+
     def summary(self) -> dict[str, Any]:
         """Plain-JSON summary (name, params, length, x-length, offset, mean/max |curvature|)."""
         return {

@@ -85,6 +85,22 @@ def test_candidates_are_optima_within_the_bounds(shipped):
         assert np.all(fitness(k + steps, shipped.ratios[i]) >= f0 - 1e-12)
 
 
+def test_x_averaged_curvature_would_make_the_fitness_degenerate():
+    """The reading in the module docstring: with the x-average of |kappa| the optimum runs to k1 -> 0."""
+    from stplan.path import bspline_metrics
+
+    k1, k2 = np.meshgrid(np.linspace(0.01, 20, 120), np.linspace(0.01, 50, 150), indexing="ij")
+    m = bspline_metrics(k1, k2)
+    for ratio in (100.0, 1000.0, 10000.0):
+        f_x = m.length + ratio * m.mean_abs_curvature
+        i = np.unravel_index(np.argmin(f_x), f_x.shape)
+        assert k1[i] == 0.01  # on the lower bound: a straight diagonal with end spikes
+        assert m.max_abs_curvature[i] > 50.0
+        f_u = m.length + ratio * m.u_mean_abs_curvature
+        j = np.unravel_index(np.argmin(f_u), f_u.shape)
+        assert k1[j] > 2.0 and m.max_abs_curvature[j] < 0.2  # the u-average: interior, drivable
+
+
 def test_more_curvature_weight_gives_longer_gentler_paths(shipped):
     assert np.all(np.diff(shipped.x_length) > 0)
     assert np.all(np.diff(shipped.length) > 0)

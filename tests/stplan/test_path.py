@@ -97,6 +97,16 @@ def test_negative_offset_mirrors_the_path():
     assert right.lateral_offset == -3.75 and right.length == pytest.approx(left.length, rel=1e-14)
 
 
+def test_mirrored_equals_the_negative_offset_spline():
+    left = bspline_path(11.0, 23.0).translated(4.0, 1.0)
+    m = left.mirrored()
+    right = bspline_path(11.0, 23.0, lateral_offset=-3.75).translated(4.0, 1.0)
+    np.testing.assert_allclose(m.y, right.y, atol=1e-14)
+    np.testing.assert_allclose(m.curvature, right.curvature, atol=1e-15)
+    assert m.params["mirrored"] is True and m.mirrored().params["mirrored"] is False
+    np.testing.assert_allclose(m.y_at([0.0, 100.0]), [1.0, -2.75])
+
+
 def test_longer_spline_is_gentler():
     short, long_ = bspline_path(5.0, 10.0), bspline_path(20.0, 50.0)
     assert long_.mean_abs_curvature < short.mean_abs_curvature
