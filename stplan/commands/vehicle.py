@@ -1,0 +1,257 @@
+"""``stplan vehicle``: the tractor-semitrailer roll model from the command line.
+
+* ``stplan vehicle srt --load 40 [--json]``: static rollover threshold by a slow steer ramp;
+* ``stplan vehicle lane-change --path bspline|sigmoid|quintic --mu 0.6 --load 40 --speed 100
+  [--ratio R] --out DIR``: one closed-loop lane change on an empty road, written atomically as
+  ``timeseries.parquet``, ``metrics.json`` and ``lane_change.png``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import click
+import numpy as np
+
+from stplan.errors import InputError
+from stplan.units import G, kmh_to_mps, rad_to_deg, t_to_kg
+
+
+def _range(lo, hi, lo_open=False):
+    def check(ctx, param, value):
+        if value is None:
+            return value
+        ok = (value > lo if lo_open else value >= lo) and value <= hi
+        if not ok:
+            raise click.BadParameter(f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {value}", param=param)
+        return value
+
+    return check
+
+
+@click.group("vehicle")
+def cli():
+    """Tractor-semitrailer yaw-roll model (3-axle tractor + 2-axle semitrailer)."""
+
+
+@cli.command("srt")
+@click.option("--load", "load_t", type=float, required=True, callback=_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
+@click.option("--speed", "speed_kmh", type=float, default=80.0, show_default=True, callback=_range(10.0, 150.0), help="Ramp speed [km/h].")
+@click.option("--ramp", "ramp_deg_s", type=float, default=0.25, show_default=True, callback=_range(0.01, 5.0), help="Road-wheel ramp rate [deg/s].")
+@click.option("--mu", type=float, default=1.0, show_default=True, callback=_range(0.0, 1.5, lo_open=True), help="Road friction (1.0 so that friction does not limit the test).")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+def srt(load_t, speed_kmh, ramp_deg_s, mu, as_json):
+    """Static rollover threshold by a slow steer ramp (notes 3.1).
+
+    The road-wheel angle rises slowly at constant speed until the combination rolls over.
+    Values (lateral acceleration of the combination, mass-weighted over both units, in g):
+    srt_g = largest a_y reached before rollover (the SRT; if rolled_over is false the
+    threshold lies above it and limited_by says what stopped the test); first_lift_g = a_y at
+    the first wheel lift (|LTR| of an axle >= 0.99) and first_lift_axle which one;
+    trailer_g / tractor_g = a_y at which all wheels of that unit on one side have lifted
+    (null if the combination rolled over before); ltr_per_g = LTR_total / a_y at 0.1 g.
+    """
+    from stplan.vehicle.srt import static_rollover_threshold
+
+    res = static_rollover_threshold(t_to_kg(load_t), speed=kmh_to_mps(speed_kmh), ramp_deg_s=ramp_deg_s, mu=mu)
+    if as_json:
+        click.echo(json.dumps(res))
+        return
+
+    def g(v):
+        return "-" if v is None else f"{v:.3f} g"
+
+    click.echo(f"payload {load_t:g} t, {speed_kmh:g} km/h, ramp {ramp_deg_s:g} deg/s, mu {mu:g}")
+    click.echo(f"  SRT (max a_y before rollover)  {g(res['srt_g'])}{'' if res['rolled_over'] else '  (no rollover: limited by ' + res['limited_by'] + ')'}")
+    click.echo(f"  first wheel lift               {g(res['first_lift_g'])} ({res['first_lift_axle'] or '-'})")
+    click.echo(f"  trailer unit lift              {g(res['trailer_g'])}")
+    click.echo(f"  tractor unit lift              {g(res['tractor_g'])}")
+    if res["ltr_per_g"] is not None:
+        click.echo(f"  LTR_total per g at 0.1 g       {res['ltr_per_g']:.2f}")
+
+
+def _bspline_path(ratio, mu, speed, payload_kg, boundary):
+    from stplan.cluster import load_cluster
+
+    cluster = load_cluster()
+    if ratio is not None:
+        i = cluster.nearest(ratio)
+        return cluster.path(i), {"source": "cluster", "index": int(i), "ratio": float(cluster.ratios[i])}
+    from stplan.planner import Planner, default_boundary_name
+
+    name = boundary or default_boundary_name()
+    plan = Planner(cluster=cluster, boundary=name).plan(mu, speed, payload_kg)
+    if plan.chosen is not None:
+        i = int(plan.chosen)
+        how = "planner choice"
+    else:
+        upper = np.array([c.ltr_upper for c in plan.candidates], dtype=float)
+        i = int(np.nanargmin(upper)) if np.isfinite(upper).any() else 0
+        how = "no feasible candidate: lowest LTR estimate"
+        click.echo(f"warning: the planner ({name} boundary) found no feasible path; using candidate {i} ({how})", err=True)
+    return cluster.path(i), {"source": how, "boundary": name, "index": i, "ratio": float(cluster.ratios[i])}
+
+
+def _baseline_path(kind, speed):
+    try:
+        from stplan import baselines
+    except ImportError as exc:  # written by another part of the project
+        raise InputError(f"baseline paths are not available: {exc}") from None
+    fn = getattr(baselines, f"{kind}_path", None)
+    if fn is None:
+        raise InputError(f"stplan.baselines has no {kind}_path()")
+    try:
+        path = fn(speed=speed)
+    except TypeError:
+        path = fn()
+    return path, {"source": f"stplan.baselines.{kind}_path", **{k: v for k, v in dict(path.params).items() if isinstance(v, (int, float, str))}}
+
+
+def lane_change_window(result, run: int, path, speed: float, preview_time: float) -> np.ndarray:
+    """Samples of the lane-change window: rear axle within [x_start - u Tp, x_end + u Tp] of the path.
+
+    The driver starts steering when its preview point reaches the path (u Tp before it) and
+    the trailer completes its lateral motion about as far after the path's end.
+    """
+    station = result["station"][run]
+    lead = speed * preview_time
+    return np.isfinite(station) & (station >= path.x[0] - lead) & (station <= path.x[-1] + lead)
+
+
+def lane_change_metrics(result, run: int, path, speed: float, preview_time: float) -> dict:
+    """Paper tables 5-8 metrics of one run (DESIGN 3.10), over the lane-change window."""
+    w = lane_change_window(result, run, path, speed, preview_time)
+
+    def avg(a):
+        return float(np.mean(np.abs(a[run][w]))) if w.any() else float("nan")
+
+    return {
+        "avg_curvature": float(path.mean_abs_curvature),
+        "ltr_max": float(result.ltr_max[run]),
+        "ltr_bound_by": str(result.ltr_bound_by[run]),
+        "ltr_tractor_max": float(result.ltr_tractor_max[run]),
+        "ltr_trailer_max": float(result.ltr_trailer_max[run]),
+        "ltr_total_max": float(result.ltr_total_max[run]),
+        "ltr_rear_axle_max": float(result.ltr_rear_axle_max[run]),
+        "avg_steer_deg": rad_to_deg(avg(result["steer_wheel"])),
+        "avg_yaw_rate_deg_s": rad_to_deg(avg(result["yaw_rate"])),
+        "avg_lat_acc_g": avg(result["ay_tractor"]) / G,
+        "max_lat_acc_g": float(result.max_ay_tractor[run] / G),
+        "max_lat_acc_trailer_g": float(result.max_ay_trailer[run] / G),
+        "max_cross_track_m": float(result.max_cross_track[run]),
+        "max_steer_deg": rad_to_deg(float(result.max_steer[run]) * result.steering_ratio),
+        "max_articulation_deg": rad_to_deg(float(result.max_articulation[run])),
+        "wheel_lift": bool(result.wheel_lift[run]),
+        "tyre_saturated": bool(result.saturated[run]),
+        "status": str(result.status[run]),
+    }
+
+
+def _plot(png_path, path, df, metrics, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = df["station"].to_numpy()
+    fig, axes = plt.subplots(5, 1, figsize=(8, 11), sharex=True)
+    ax = axes[0]
+    ax.plot(path.x, path.y, "k--", lw=1.2, label="planned (rear axle)")
+    ax.plot(df["x_rear"], df["y_rear"], lw=1.2, label="tractor rear axle")
+    ax.plot(df["x_trailer"], df["y_trailer"], lw=1.0, label="trailer tandem")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    ax = axes[1]
+    for name, lab in (("ltr_total", "total"), ("ltr_tractor", "tractor"), ("ltr_trailer", "trailer"), ("ltr_trailer2", "rear axle")):
+        ax.plot(d, np.abs(df[name]), lw=1.0, label=lab)
+    ax.axhline(0.9, color="r", lw=0.8, ls=":")
+    ax.set_ylabel("|LTR| [-]")
+    ax.set_ylim(0, 1.05)
+    ax.legend(loc="best", fontsize=8)
+    axes[2].plot(d, np.degrees(df["steer_wheel"]), lw=1.0)
+    axes[2].set_ylabel("steering wheel [deg]")
+    axes[3].plot(d, np.degrees(df["yaw_rate"]), lw=1.0, label="tractor")
+    axes[3].plot(d, np.degrees(df["yaw_rate_trailer"]), lw=1.0, label="trailer")
+    axes[3].set_ylabel("yaw rate [deg/s]")
+    axes[3].legend(loc="best", fontsize=8)
+    axes[4].plot(d, df["ay_tractor"] / G, lw=1.0, label="tractor")
+    axes[4].plot(d, df["ay_trailer"] / G, lw=1.0, label="trailer")
+    axes[4].set_ylabel("a_y [g]")
+    axes[4].set_xlabel("distance of the tractor rear axle along the road [m]")
+    axes[4].legend(loc="best", fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+@cli.command("lane-change")
+@click.option("--path", "kind", type=click.Choice(["bspline", "sigmoid", "quintic"]), required=True, help="Lane-change path.")
+@click.option("--mu", type=float, required=True, callback=_range(0.0, 1.2, lo_open=True), help="Road friction coefficient, in (0, 1.2].")
+@click.option("--load", "load_t", type=float, required=True, callback=_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
+@click.option("--speed", "speed_kmh", type=float, required=True, callback=_range(20.0, 150.0), help="Speed [km/h].")
+@click.option("--ratio", type=float, default=None, help="bspline: use the cluster path of the weight ratio w2/w1 nearest R (default: the planner's choice).")
+@click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="bspline without --ratio: the planner's boundary (default: the planner's default).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output folder (must not exist unless --overwrite).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+@click.option("--json", "as_json", is_flag=True, help="Print metrics.json on stdout.")
+def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, out_dir, overwrite, as_json):
+    """One closed-loop lane change on an empty road with the default preview driver.
+
+    Writes OUT/timeseries.parquet (SI units; station = rear-axle x along the road),
+    OUT/metrics.json (the paper's table 5-8 metrics over the lane-change window:
+    avg_curvature of the planned path [1/m], ltr_max, avg_steer_deg [steering wheel],
+    avg_yaw_rate_deg_s, avg_lat_acc_g, plus max_cross_track_m, wheel_lift, ...) and
+    OUT/lane_change.png (path, LTR, steering, yaw rate and lateral acceleration against distance).
+    """
+    from pathlib import Path
+
+    from stplan.io import atomic_dir, atomic_write_json
+    from stplan.vehicle import DEFAULT_DRIVER, MODEL_HASH, make_params, params_hash, simulate_lane_changes
+
+    speed = kmh_to_mps(speed_kmh)
+    payload = t_to_kg(load_t)
+    if kind != "bspline" and ratio is not None:
+        raise click.UsageError("--ratio applies to --path bspline only")
+    if kind == "bspline":
+        path, origin = _bspline_path(ratio, mu, speed, payload, boundary)
+    else:
+        path, origin = _baseline_path(kind, speed)
+    out = Path(out_dir)
+    if out.exists() and not overwrite:
+        raise InputError(f"{out} exists (use --overwrite)")
+    res = simulate_lane_changes([path], speed, mu, payload)
+    metrics = lane_change_metrics(res, 0, path, speed, DEFAULT_DRIVER.preview_time_s)
+    df = res.frame(0)
+    doc = {
+        "path": kind,
+        "path_origin": origin,
+        "path_length_m": float(path.length),
+        "path_x_length_m": float(path.x_length),
+        "conditions": {"mu": mu, "load_t": load_t, "speed_kmh": speed_kmh},
+        "metrics": metrics,
+        "window": "tractor rear axle within [x_start - u*Tp, x_end + u*Tp] of the path",
+        "driver": {k: getattr(DEFAULT_DRIVER, k) for k in ("preview_time_s", "steer_lag_s", "max_steer_rad", "max_steer_rate_rad_s")},
+        "model_hash": MODEL_HASH,
+        "params_hash": params_hash(make_params(payload)),
+        "dt_s": res.dt,
+    }
+    doc.update(metrics)
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        df.to_parquet(tmp / "timeseries.parquet", index=False)
+        atomic_write_json(tmp / "metrics.json", doc)
+        _plot(tmp / "lane_change.png", path, df, metrics,
+              f"{kind}: mu {mu:g}, {load_t:g} t, {speed_kmh:g} km/h; LTR_max {metrics['ltr_max']:.3f} ({metrics['ltr_bound_by']})")
+    if as_json:
+        click.echo(json.dumps(doc, indent=2, default=str))
+    else:
+        click.echo(
+            f"{kind}: ltr_max {metrics['ltr_max']:.3f} ({metrics['ltr_bound_by']}), avg steer {metrics['avg_steer_deg']:.2f} deg, "
+            f"avg yaw rate {metrics['avg_yaw_rate_deg_s']:.2f} deg/s, avg a_y {metrics['avg_lat_acc_g']:.3f} g, "
+            f"max cross-track {metrics['max_cross_track_m']:.2f} m, wheel lift {metrics['wheel_lift']}, status {metrics['status']} -> {out}"
+        )
+        if metrics["status"] != "ok":
+            print(f"warning: the run ended early ({res.reason[0]})", file=sys.stderr)

@@ -1,0 +1,64 @@
+"""Embedded tractor-semitrailer yaw-roll model (replaces TruckSim): parameters, tyres, dynamics,
+preview driver, batched and single-vehicle simulation, physics stability boundary.
+
+The specification is ``notes/roll_model.md`` (equations section 1, parameters section 2,
+validation anchors section 3, driver section 4). Public API (``docs/architecture.md``):
+
+* :func:`make_params`, :func:`params_hash`, :data:`MODEL_HASH`, :class:`VehicleParams`;
+* :class:`DriverConfig` (:data:`DEFAULT_DRIVER`);
+* :func:`simulate_lane_changes` -> :class:`BatchResult`; :func:`simulate_open_loop`;
+* :class:`TruckModel` / :class:`TruckState` for the SUMO loop;
+* :class:`PhysicsBoundary` (``stplan.vehicle.boundary``, imported lazily: it needs the planner);
+* :func:`static_rollover_threshold`.
+"""
+from __future__ import annotations
+
+from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, gain_table, steady_gain
+from stplan.vehicle.params import (
+    AXLE_NAMES,
+    MODEL_HASH,
+    MODEL_VERSION,
+    Geometry,
+    VehicleParams,
+    make_params,
+    params_hash,
+)
+from stplan.vehicle.simulate import (
+    DT,
+    BatchResult,
+    TruckModel,
+    TruckState,
+    simulate_lane_changes,
+    simulate_open_loop,
+)
+from stplan.vehicle.srt import static_rollover_threshold
+
+__all__ = [
+    "AXLE_NAMES",
+    "MODEL_HASH",
+    "MODEL_VERSION",
+    "DT",
+    "Geometry",
+    "VehicleParams",
+    "make_params",
+    "params_hash",
+    "DriverConfig",
+    "DEFAULT_DRIVER",
+    "gain_table",
+    "steady_gain",
+    "BatchResult",
+    "simulate_lane_changes",
+    "simulate_open_loop",
+    "TruckModel",
+    "TruckState",
+    "PhysicsBoundary",
+    "static_rollover_threshold",
+]
+
+
+def __getattr__(name):
+    if name == "PhysicsBoundary":
+        from stplan.vehicle.boundary import PhysicsBoundary
+
+        return PhysicsBoundary
+    raise AttributeError(name)

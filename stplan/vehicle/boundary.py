@@ -1,0 +1,44 @@
+"""Physics roll-stability boundary: simulate every candidate path closed-loop with the yaw-roll model.
+
+:class:`PhysicsBoundary` implements :class:`stplan.planner.StabilityBoundary`. For each
+candidate it runs the default preview driver along the path at the given friction, speed and
+payload (one batched call, :func:`stplan.vehicle.simulate_lane_changes`) and takes the run's
+``ltr_max`` = largest of the tractor, trailer and whole-vehicle max |LTR| (DESIGN 3.9), 1 for a
+run that rolled over, jackknifed or lost the path. A candidate is feasible iff the run ended
+"ok" and ``ltr_max < threshold`` (0.9). ``upper`` is the estimate itself (the simulation is the
+reference, there is no model error margin to add). Stability is symmetric, so the planner
+passes the canonical (left) paths.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from stplan.planner import LTR_THRESHOLD, BoundaryVerdict
+from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig
+from stplan.vehicle.simulate import DT, BatchResult, simulate_lane_changes
+
+__all__ = ["PhysicsBoundary"]
+
+
+@dataclass(frozen=True)
+class PhysicsBoundary:
+    """Roll-stability boundary from closed-loop simulation of every candidate."""
+
+    driver: DriverConfig = DEFAULT_DRIVER  # the same driver for every planner compared
+    threshold: float = LTR_THRESHOLD  # boundary on LTR_max [-]
+    dt: float = DT  # integration step [s]
+    name: str = "physics"
+
+    def simulate(self, paths: Sequence, mu: float, speed: float, payload_kg: float) -> BatchResult:
+        """The batch of closed-loop runs behind :meth:`evaluate` (summaries only)."""
+        return simulate_lane_changes(list(paths), speed, mu, payload_kg, driver=self.driver, dt=self.dt, keep_series=False)
+
+    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
+        """LTR_max and verdict per candidate at ``mu`` [-], ``speed`` [m/s], ``payload_kg`` [kg]."""
+        res = self.simulate(paths, mu, speed, payload_kg)
+        ltr = np.asarray(res.ltr_max, dtype=float)
+        feasible = (ltr < self.threshold) & (res.status == "ok")
+        return BoundaryVerdict(ltr_max=ltr, upper=ltr.copy(), feasible=np.asarray(feasible, dtype=bool))

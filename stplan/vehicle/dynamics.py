@@ -1,0 +1,159 @@
+"""Yaw-roll dynamics of the tractor-semitrailer: packing of parameters, RHS and steady turns.
+
+The equations (``notes/roll_model.md`` sections 1.4-1.8) are implemented once, in
+:mod:`stplan.vehicle._kernels` (numba); this module is the Python face of them:
+
+* :func:`pack` turns :class:`~stplan.vehicle.params.VehicleParams` into the flat arrays the
+  kernels take;
+* :func:`derivatives` evaluates the right-hand side at one state (tests, debugging);
+* :func:`steady_turn` solves the steady turn at a constant road-wheel angle (used for the
+  driver's gain and for checks).
+
+Model in one paragraph: constant forward speed u of the tractor; 5 mechanical DOF (tractor
+lateral velocity and yaw rate, trailer yaw rate through the articulation angle, roll of both
+sprung masses coupled by the fifth-wheel roll stiffness) plus the X, Y, psi kinematics and
+the steering actuator. Newton-Euler equations per unit with the fifth-wheel force as an
+unknown (7x7 linear solve per RHS, exact in articulation angle); per-axle quasi-static roll
+balance with tyre compliance and lift saturation (LTR_i is capped at +-1 by construction and
+the axle stops resisting roll once a side is unloaded, so rollover emerges); Fiala tyres with
+peak mu_t Fz and load-dependent cornering stiffness.
+Sign conventions (ISO 8855): x forward, y left, z up; yaw CCW positive; roll positive = right
+side down; LTR positive = right side loaded (a left turn).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import fsolve
+
+from stplan.errors import SimulationError
+from stplan.vehicle import _kernels as K
+from stplan.vehicle.params import VehicleParams
+
+__all__ = ["STATE_NAMES", "pack", "derivatives", "steady_turn", "aux_dict"]
+
+STATE_NAMES = ("x", "y", "psi", "gamma", "v1", "r1", "r2", "phi1", "dphi1", "phi2", "dphi2", "delta")
+
+
+def pack(params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """Flat parameter arrays ``(ps[NP], pa[5, NA])`` for the kernels."""
+    p = params
+    ps = np.zeros(K.NP)
+    ps[K.P_M1] = p.m1
+    ps[K.P_MS1] = p.m_s1
+    ps[K.P_HS1] = p.h_s1
+    ps[K.P_IZ1] = p.i_z1
+    ps[K.P_IXS1] = p.i_xs1
+    ps[K.P_J1] = p.i_xz1 + p.m_s1 * p.h_s1 * p.dx_s1
+    ps[K.P_C] = p.c
+    ps[K.P_HC1] = p.h_c1
+    ps[K.P_WK] = p.w_k
+    ps[K.P_M2] = p.m2
+    ps[K.P_MS2] = p.m_s2
+    ps[K.P_HS2] = p.h_s2
+    ps[K.P_IZ2] = p.i_z2
+    ps[K.P_IXS2] = p.i_xs2
+    ps[K.P_J2] = p.i_xz2 + p.m_s2 * p.h_s2 * p.dx_s2
+    ps[K.P_E] = p.e
+    ps[K.P_K5] = p.k5
+    ps[K.P_C5] = p.c5
+    ps[K.P_G] = p.gravity
+    ps[K.P_XR] = p.x_rear
+    ps[K.P_L2] = p.l2
+    ps[K.P_FZN] = p.fz_nominal
+    ps[K.P_CDEG] = p.cornering_degression
+    ps[K.P_FLOOR] = p.degression_floor
+    pa = np.zeros((K.NAX, K.NA))
+    for i in range(K.NAX):
+        pa[i, K.A_X] = p.x_axle[i]
+        pa[i, K.A_UNIT] = p.unit[i]
+        pa[i, K.A_T] = p.track[i]
+        pa[i, K.A_N] = p.tyres_per_side[i]
+        pa[i, K.A_K] = p.roll_stiffness[i]
+        pa[i, K.A_C] = p.roll_damping[i]
+        pa[i, K.A_HR] = p.roll_centre[i]
+        pa[i, K.A_MU] = p.m_u[i]
+        pa[i, K.A_HU] = p.h_u[i]
+        pa[i, K.A_KT] = p.k_t[i]
+        pa[i, K.A_CC] = p.cornering_coeff[i]
+        pa[i, K.A_KMU] = p.mu_degression[i]
+        pa[i, K.A_WS] = p.w_s[i]
+        pa[i, K.A_FZ0] = p.fz0[i]
+    return ps, pa
+
+
+def aux_dict(aux: np.ndarray) -> dict:
+    """Named view of one auxiliary-output vector."""
+    return {
+        "ay_tractor": aux[K.X_AY1],
+        "ay_trailer": aux[K.X_AY2],
+        "ltr_tractor": aux[K.X_LTR1],
+        "ltr_trailer": aux[K.X_LTR2],
+        "ltr_total": aux[K.X_LTRT],
+        "ltr_no_steer": aux[K.X_LTRNS],
+        "ltr_axle": aux[K.X_LTRA:K.X_LTRA + K.NAX].copy(),
+        "fz_left": aux[K.X_FZL:K.X_FZL + K.NAX].copy(),
+        "fz_right": aux[K.X_FZR:K.X_FZR + K.NAX].copy(),
+        "fy": aux[K.X_FY:K.X_FY + K.NAX].copy(),
+        "utilisation": aux[K.X_UTIL],
+        "hitch_fx": aux[K.X_FHX],
+        "hitch_fy": aux[K.X_FHY],
+        "u2": aux[K.X_U2],
+    }
+
+
+def derivatives(params: VehicleParams, state, delta: float, speed: float, mu: float) -> tuple[np.ndarray, dict]:
+    """Right-hand side of the vehicle (no driver) at one state.
+
+    Parameters
+    ----------
+    params : VehicleParams
+    state : array_like, shape (12,)
+        ``STATE_NAMES`` order; the steering state is ignored (``delta`` is applied).
+    delta : float
+        Road-wheel angle [rad].
+    speed : float
+        Tractor forward speed [m/s] (> 0).
+    mu : float
+        Road friction coefficient [-].
+
+    Returns
+    -------
+    dy : ndarray, shape (12,)
+    aux : dict
+        Loads, LTRs, forces (see :func:`aux_dict`).
+    """
+    ps, pa = pack(params)
+    y = np.asarray(state, dtype=float).copy()
+    dy = np.zeros(K.NS)
+    aux = np.zeros(K.NX)
+    K.mech_rhs(y, float(delta), ps, pa, float(mu), float(speed), dy, aux)
+    return dy, aux_dict(aux)
+
+
+def steady_turn(params: VehicleParams, delta: float, speed: float, mu: float = 1.0, guess=None) -> dict:
+    """Steady turn at constant road-wheel angle ``delta``: solve for v1, r, gamma, phi1, phi2.
+
+    Returns a dict with the solved states, ``ay`` (= u r) [m/s^2] and the outputs of
+    :func:`aux_dict`. Raises :class:`SimulationError` if the solver does not converge (e.g. past
+    the rollover or friction limit, where no steady turn exists).
+    """
+    ps, pa = pack(params)
+    u = float(speed)
+    if guess is None:
+        # neutral-steer guess on the tractor wheelbase
+        wb = params.x_axle[0] - params.x_rear
+        r = u * delta / (wb + 0.0045 * u * u)
+        guess = np.array([-params.x_rear * r, r, 0.0, 0.0, 0.0])
+
+    def f(x):
+        return K.steady_residual(np.asarray(x, dtype=float), float(delta), ps, pa, float(mu), u)[0]
+
+    scale = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
+    sol, info, ier, msg = fsolve(f, np.asarray(guess, dtype=float), full_output=True, xtol=1e-12, diag=scale)
+    res = f(sol)
+    if ier != 1 or not np.all(np.abs(res) < 1e-7):
+        raise SimulationError(f"no steady turn found at delta={delta:.4g} rad, u={u:.3g} m/s: {msg}")
+    _, aux = K.steady_residual(sol, float(delta), ps, pa, float(mu), u)
+    out = {"v1": sol[0], "r": sol[1], "gamma": sol[2], "phi1": sol[3], "phi2": sol[4], "ay": u * sol[1], "x": sol}
+    out.update(aux_dict(aux))
+    return out

@@ -1,0 +1,376 @@
+"""Parameters of the 3-axle tractor + 2-axle semitrailer ("3-S2") and their payload dependence.
+
+The numbers are those of ``notes/roll_model.md`` section 2 (tags there: [R] read in a public
+repository, [E] engineering estimate, [L] literature, [C] computed by a prototype):
+
+* tractor geometry, masses, radii of gyration, I_xz, wheel radius: AU GAVLAB ``vehiclesim``
+  ``5a_config.yaml`` (TahnT-Auburn/vehiclesim) [R]; track widths: comments of the same file [R];
+* tractor sprung-CG height 1.12 m: GOPS fork (TroyZhangFawang/GOPS) ``pyth_semitruck6dofin.py`` [R];
+* trailer tare sprung mass 6000 kg and tare inertias I_x 9 960 / I_z 180 000 kg m^2: GOPS fork
+  (``ms_tl``, 9959.7, 179992) and vehiclesim [R]; kingpin-to-axle distances: vehiclesim (f1, f2) [R];
+* fifth-wheel roll stiffness 3.55e6 N m/rad: GOPS ``Semitruck7DoF`` (``ka``) [R];
+* roll stiffness/damping per axle, roll-centre heights, tyre vertical stiffness, cornering
+  coefficients, fifth-wheel height, cargo-box dimensions, payload density: engineering estimates
+  [E] bracketed by Volvo/Ghandriz et al. (ToheedGh/Multitrailer-Vehicle-Simulation
+  ``parameters.m``), GOPS and vehiclesim values [R];
+* load-sensitive tyre (cornering stiffness CC * Fz with -10 %/100 % load degression, friction
+  degression 0.10 / steer 0.17): Ghandriz et al. (IEEE Access 2020) [R].
+
+:func:`make_params` places a homogeneous payload box (density 300 kg/m^3, filled from the floor up
+to the roof, then "cubed out") 7.303 m behind the kingpin (notes section 2.3) and derives the
+whole-unit reference points, inertias, roll-axis heights and static axle loads (notes 1.2, 1.6).
+Above ~25 t payload the tandem loads exceed usual legal limits (the real axles would have
+stiffer springs and tyres): :attr:`VehicleParams.outside_validated_range` says so.
+
+:func:`params_hash` is a sha256 of the canonical JSON of the parameters plus
+:data:`MODEL_VERSION`; :data:`MODEL_HASH` hashes the default family (several payloads) so any
+change of physics (bump ``MODEL_VERSION``) or of a parameter changes it. The stability
+surrogate records it and refuses a model it was not trained on.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from stplan.errors import InputError
+from stplan.units import G
+
+__all__ = [
+    "MODEL_VERSION",
+    "MODEL_HASH",
+    "PAYLOAD_MAX_KG",
+    "AXLE_NAMES",
+    "Geometry",
+    "VehicleParams",
+    "make_params",
+    "params_hash",
+    "model_hash",
+]
+
+# Bump on any change of the equations (dynamics, tyre, load model, driver law) so that
+# MODEL_HASH, and with it every artefact trained on the model, changes.
+MODEL_VERSION = "3s2-yawroll-1"
+PAYLOAD_MAX_KG = 40_000.0  # largest payload the parameter family covers [kg]
+AXLE_NAMES = ("steer", "drive1", "drive2", "trailer1", "trailer2")
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Primary (measured or estimated) data of the combination, before payload is added."""
+
+    # --- tractor (6x4), stations measured from the tractor sprung CG, + forward
+    x_steer_s1: float = 1.384  # sprung CG -> steer axle [m] [R vehiclesim a]
+    x_drive1_s1: float = -3.616  # sprung CG -> first drive axle [m] [R vehiclesim b1]
+    x_drive2_s1: float = -4.886  # sprung CG -> second drive axle [m] [R vehiclesim b2]
+    x_fifth_s1: float = -4.251  # sprung CG -> fifth wheel (= drive-tandem centre) [m] [R vehiclesim c]
+    m_s1: float = 6493.0  # tractor sprung mass [kg] [R]
+    m_u_steer: float = 570.0  # steer-axle unsprung mass [kg] [R]
+    m_u_drive: float = 785.0  # unsprung mass per drive axle [kg] [R]
+    i_xs1: float = 6875.0  # tractor sprung roll inertia about its CG (Rx 1.029 m) [kg m^2] [R]
+    i_zs1: float = 19658.0  # tractor sprung yaw inertia about its CG (Rz 1.740 m) [kg m^2] [R]
+    i_xz1: float = 130.0  # tractor sprung roll-yaw product of inertia [kg m^2] [R]
+    h_cg_s1: float = 1.12  # tractor sprung CG height above ground [m] [R GOPS fork 1.123]
+    h_fifth: float = 1.20  # fifth-wheel height above ground [m] [E]
+    front_overhang: float = 1.40  # steer axle -> front bumper [m] [E] (conventional/cab-over ~1.3-1.5 m)
+    tractor_width: float = 2.55  # body width [m] [E]
+    # --- semitrailer (53-ft van, tandem), stations measured from the kingpin, + rearward
+    x_axle4_k: float = 13.124  # kingpin -> first trailer axle [m] [R vehiclesim f1]
+    x_axle5_k: float = 14.412  # kingpin -> second trailer axle [m] [R vehiclesim f2]
+    x_tare_k: float = 7.303  # kingpin -> tare sprung CG [m] [R vehiclesim d]
+    m_tare: float = 6000.0  # trailer tare sprung mass [kg] [R GOPS fork]
+    m_u_trailer: float = 665.0  # unsprung mass per trailer axle [kg] [R]
+    i_x_tare: float = 9960.0  # tare sprung roll inertia about its CG [kg m^2] [R]
+    i_z_tare: float = 180000.0  # tare sprung yaw inertia about its CG [kg m^2] [R]
+    h_cg_tare: float = 1.50  # tare sprung CG height [m] [E]
+    cargo_length: float = 15.9  # cargo box length [m] [E]
+    cargo_width: float = 2.46  # cargo box width [m] [E]
+    cargo_height: float = 2.70  # cargo box height [m] [E]
+    floor_height: float = 1.25  # cargo floor height above ground [m] [E]
+    x_payload_k: float = 7.303  # kingpin -> payload centre [m] [E]
+    payload_density: float = 300.0  # bulk density of the payload box [kg/m^3] [E]
+    trailer_front_k: float = 0.91  # trailer front wall ahead of the kingpin [m] [E] (36 in setback)
+    trailer_length: float = 16.15  # trailer body length (53 ft) [m]
+    trailer_width: float = 2.60  # trailer body width [m]
+    # --- suspensions and tyres, per axle (steer, drive, drive, trailer, trailer)
+    track: tuple = (2.03, 1.863, 1.863, 1.863, 1.863)  # track (dual-pair centres) [m] [R vehiclesim]
+    tyres_per_side: tuple = (1, 2, 2, 2, 2)  # tyres per side [-]
+    roll_stiffness: tuple = (0.40e6, 0.60e6, 0.60e6, 1.0e6, 1.0e6)  # suspension roll stiffness [N m/rad] [E]
+    roll_damping: tuple = (20e3, 30e3, 30e3, 50e3, 50e3)  # suspension roll damping [N m s/rad] [E]
+    roll_centre: tuple = (0.55, 0.75, 0.75, 0.75, 0.75)  # roll-centre height [m] [E]
+    wheel_radius: float = 0.510  # effective wheel radius = unsprung CG height [m] [R vehiclesim]
+    k_tyre: float = 0.85e6  # vertical stiffness per tyre [N/m] [E]
+    cornering_coeff: tuple = (6.0, 10.0, 10.0, 10.0, 10.0)  # cornering stiffness / Fz at Fz_nom [1/rad] [E]
+    mu_degression: tuple = (0.17, 0.10, 0.10, 0.10, 0.10)  # friction load sensitivity kappa_mu [-] [R Ghandriz]
+    cornering_degression: float = 0.10  # cornering-stiffness load degression [-/(dFz/Fz_nom)] [R Ghandriz]
+    degression_floor: float = 0.30  # lower bound of both degression factors [-] [E]
+    fz_nominal: float = 25_000.0  # nominal tyre load of the load-sensitivity laws [N]
+    # --- fifth wheel
+    k_fifth: float = 3.55e6  # fifth-wheel roll coupling stiffness [N m/rad] [R GOPS ka]
+    c_fifth: float = 5.0e4  # fifth-wheel roll coupling damping [N m s/rad] [E]
+    steering_ratio: float = 25.0  # steering-wheel / road-wheel angle [-] [R GOPS TruckSim coupling]
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Derived model parameters for one payload (notes section 1.2 symbols).
+
+    Stations ``x_axle`` are measured from the unit's reference point O_j (x-station of the whole
+    unit's CG, at roll-axis height), + forward. Axles: steer, drive 1, drive 2 (tractor, j=1),
+    trailer 1, trailer 2 (semitrailer, j=2).
+    """
+
+    payload_kg: float  # payload in the trailer [kg]
+    # tractor
+    m1: float  # tractor total mass [kg]
+    m_s1: float  # tractor sprung mass [kg]
+    h_s1: float  # tractor sprung CG above its roll axis [m]
+    dx_s1: float  # sprung CG ahead of O_1 [m]
+    i_z1: float  # tractor yaw inertia about O_1 [kg m^2]
+    i_xs1: float  # tractor sprung roll inertia about its CG [kg m^2]
+    i_xz1: float  # tractor roll-yaw product [kg m^2]
+    c: float  # O_1 -> fifth wheel (behind O_1) [m]
+    h_c1: float  # fifth wheel above the tractor roll axis [m]
+    x_rear: float  # O_1 -> drive-tandem centre (negative: behind) [m]
+    x_front: float  # O_1 -> front bumper [m]
+    # trailer
+    m2: float  # trailer total mass [kg]
+    m_s2: float  # trailer sprung mass incl. payload [kg]
+    h_s2: float  # trailer sprung CG above its roll axis [m]
+    h_cg2: float  # trailer sprung CG height above ground [m]
+    dx_s2: float  # sprung CG ahead of O_2 [m]
+    i_z2: float  # trailer yaw inertia about O_2 [kg m^2]
+    i_xs2: float  # trailer sprung roll inertia about its CG [kg m^2]
+    i_xz2: float  # trailer roll-yaw product [kg m^2]
+    e: float  # kingpin -> O_2 (kingpin ahead of O_2) [m]
+    l2: float  # kingpin -> trailer-tandem centre [m]
+    trailer_front: float  # kingpin -> trailer front wall (ahead) [m]
+    trailer_rear: float  # kingpin -> trailer rear end (behind) [m]
+    w_k: float  # static kingpin load [N]
+    k5: float  # fifth-wheel roll stiffness [N m/rad]
+    c5: float  # fifth-wheel roll damping [N m s/rad]
+    # per axle (5-tuples)
+    unit: tuple  # 0 tractor, 1 trailer [-]
+    x_axle: tuple  # station from O_j, + forward [m]
+    track: tuple  # [m]
+    tyres_per_side: tuple  # [-]
+    roll_stiffness: tuple  # [N m/rad]
+    roll_damping: tuple  # [N m s/rad]
+    roll_centre: tuple  # roll-centre height [m]
+    m_u: tuple  # unsprung mass [kg]
+    h_u: tuple  # unsprung CG height [m]
+    k_t: tuple  # vertical tyre stiffness per side [N/m]
+    cornering_coeff: tuple  # [1/rad]
+    mu_degression: tuple  # [-]
+    w_s: tuple  # static sprung load on the axle [N]
+    fz0: tuple  # static axle load (sprung + unsprung) [N]
+    # tyre law
+    cornering_degression: float  # [-]
+    degression_floor: float  # [-]
+    fz_nominal: float  # [N]
+    # misc
+    gravity: float  # [m/s^2]
+    steering_ratio: float  # steering-wheel / road-wheel [-]
+    tractor_width: float  # [m]
+    trailer_width: float  # [m]
+
+    @property
+    def gcw(self) -> float:
+        """Gross combination weight [N] (= sum of the static axle loads)."""
+        return float(sum(self.fz0))
+
+    @property
+    def outside_validated_range(self) -> bool:
+        """True when a tandem carries more than 9.5 t per axle (payload above ~25 t)."""
+        return max(self.fz0[1:]) / self.gravity > 9500.0
+
+    def to_dict(self) -> dict:
+        """Plain dict of the fields (tuples as lists)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+def _roll_axis_height(x: float, x_a: float, h_a: float, x_b: float, h_b: float) -> float:
+    """Height of the roll axis through (x_a, h_a) and (x_b, h_b) at station x."""
+    return h_a + (h_b - h_a) * (x - x_a) / (x_b - x_a)
+
+
+@functools.lru_cache(maxsize=128)
+def _make_params_cached(payload_kg: float, geo: Geometry) -> VehicleParams:
+    g = G
+    # ---------------- tractor: reference point O_1 at the whole-unit CG station
+    xs = (0.0, geo.x_steer_s1, geo.x_drive1_s1, geo.x_drive2_s1)
+    ms = (geo.m_s1, geo.m_u_steer, geo.m_u_drive, geo.m_u_drive)
+    m1 = sum(ms)
+    x_o1 = sum(m * x for m, x in zip(ms, xs)) / m1  # O_1 relative to sprung CG
+    dx_s1 = -x_o1
+    x_ax1 = tuple(x - x_o1 for x in xs[1:])
+    i_z1 = geo.i_zs1 + geo.m_s1 * dx_s1**2 + sum(m * x**2 for m, x in zip(ms[1:], x_ax1))
+    c = -(geo.x_fifth_s1 - x_o1)
+    x_tandem1 = 0.5 * (x_ax1[1] + x_ax1[2])
+    # tractor roll axis through the steer and drive-tandem-centre roll centres
+    h_ra_s1 = _roll_axis_height(dx_s1, x_ax1[0], geo.roll_centre[0], x_tandem1, geo.roll_centre[1])
+    h_ra_5 = _roll_axis_height(-c, x_ax1[0], geo.roll_centre[0], x_tandem1, geo.roll_centre[1])
+    h_s1 = geo.h_cg_s1 - h_ra_s1
+    h_c1 = geo.h_fifth - h_ra_5
+
+    # ---------------- payload box (notes 2.3)
+    m_p = payload_kg
+    if m_p > 0.0:
+        fill = min(m_p / (geo.payload_density * geo.cargo_length * geo.cargo_width), geo.cargo_height)
+        h_p = geo.floor_height + 0.5 * fill
+        i_xp = m_p * (geo.cargo_width**2 + fill**2) / 12.0
+        i_zp = m_p * (geo.cargo_length**2 + geo.cargo_width**2) / 12.0
+    else:
+        h_p, i_xp, i_zp = geo.floor_height, 0.0, 0.0
+    m_s2 = geo.m_tare + m_p
+    x_s2_k = (geo.m_tare * geo.x_tare_k + m_p * geo.x_payload_k) / m_s2  # kingpin -> sprung CG (behind)
+    h_cg2 = (geo.m_tare * geo.h_cg_tare + m_p * h_p) / m_s2
+    i_xs2 = geo.i_x_tare + geo.m_tare * (geo.h_cg_tare - h_cg2) ** 2 + i_xp + m_p * (h_p - h_cg2) ** 2
+
+    # ---------------- trailer: O_2 at the whole-unit CG station
+    m_u2 = geo.m_u_trailer
+    m2 = m_s2 + 2.0 * m_u2
+    e = (m_s2 * x_s2_k + m_u2 * (geo.x_axle4_k + geo.x_axle5_k)) / m2  # kingpin -> O_2 (behind)
+    dx_s2 = e - x_s2_k
+    x_ax2 = (e - geo.x_axle4_k, e - geo.x_axle5_k)
+    i_z2 = (
+        geo.i_z_tare + geo.m_tare * (e - geo.x_tare_k) ** 2
+        + i_zp + m_p * (e - geo.x_payload_k) ** 2
+        + sum(m_u2 * x**2 for x in x_ax2)
+    )
+    l2 = 0.5 * (geo.x_axle4_k + geo.x_axle5_k)
+    # trailer roll axis through the fifth wheel and the trailer-tandem roll centre
+    h_ra_s2 = _roll_axis_height(x_s2_k, 0.0, geo.h_fifth, l2, geo.roll_centre[3])
+    h_s2 = h_cg2 - h_ra_s2
+
+    # ---------------- static loads (load-equalising tandems, notes 1.6)
+    w_k = m_s2 * g * (l2 - x_s2_k) / l2
+    w_trailer_axle = 0.5 * (m_s2 * g - w_k)
+    a_s = geo.x_steer_s1  # steer axle -> sprung CG
+    c_s = geo.x_steer_s1 - geo.x_fifth_s1  # steer axle -> fifth wheel
+    l_t = geo.x_steer_s1 - 0.5 * (geo.x_drive1_s1 + geo.x_drive2_s1)  # steer -> drive-tandem centre
+    w_1 = (geo.m_s1 * g * (l_t - a_s) + w_k * (l_t - c_s)) / l_t
+    w_drive = 0.5 * (geo.m_s1 * g + w_k - w_1)
+    w_s = (w_1, w_drive, w_drive, w_trailer_axle, w_trailer_axle)
+    m_u = (geo.m_u_steer, geo.m_u_drive, geo.m_u_drive, m_u2, m_u2)
+    fz0 = tuple(w + m * g for w, m in zip(w_s, m_u))
+
+    return VehicleParams(
+        payload_kg=float(m_p),
+        m1=m1, m_s1=geo.m_s1, h_s1=h_s1, dx_s1=dx_s1, i_z1=i_z1, i_xs1=geo.i_xs1, i_xz1=geo.i_xz1,
+        c=c, h_c1=h_c1, x_rear=x_tandem1, x_front=x_ax1[0] + geo.front_overhang,
+        m2=m2, m_s2=m_s2, h_s2=h_s2, h_cg2=h_cg2, dx_s2=dx_s2, i_z2=i_z2, i_xs2=i_xs2, i_xz2=0.0,
+        e=e, l2=l2, trailer_front=geo.trailer_front_k, trailer_rear=geo.trailer_length - geo.trailer_front_k,
+        w_k=w_k, k5=geo.k_fifth, c5=geo.c_fifth,
+        unit=(0, 0, 0, 1, 1),
+        x_axle=x_ax1 + x_ax2,
+        track=tuple(geo.track),
+        tyres_per_side=tuple(geo.tyres_per_side),
+        roll_stiffness=tuple(geo.roll_stiffness),
+        roll_damping=tuple(geo.roll_damping),
+        roll_centre=tuple(geo.roll_centre),
+        m_u=m_u,
+        h_u=(geo.wheel_radius,) * 5,
+        k_t=tuple(n * geo.k_tyre for n in geo.tyres_per_side),
+        cornering_coeff=tuple(geo.cornering_coeff),
+        mu_degression=tuple(geo.mu_degression),
+        w_s=w_s,
+        fz0=fz0,
+        cornering_degression=geo.cornering_degression,
+        degression_floor=geo.degression_floor,
+        fz_nominal=geo.fz_nominal,
+        gravity=g,
+        steering_ratio=geo.steering_ratio,
+        tractor_width=geo.tractor_width,
+        trailer_width=geo.trailer_width,
+    )
+
+
+def make_params(payload_kg: float = 0.0, geometry: Geometry | None = None) -> VehicleParams:
+    """Model parameters for a trailer payload (notes section 2.3).
+
+    Parameters
+    ----------
+    payload_kg : float
+        Payload in the semitrailer [kg], 0 to 40 000.
+    geometry : Geometry, optional
+        Primary data; the default is the documented 3-S2 combination.
+
+    Returns
+    -------
+    VehicleParams
+
+    Raises
+    ------
+    InputError
+        If the payload is outside [0, 40 000] kg or not finite.
+    """
+    p = float(payload_kg)
+    if not math.isfinite(p) or p < 0.0 or p > PAYLOAD_MAX_KG + 1e-9:
+        raise InputError(f"payload must be within 0-{PAYLOAD_MAX_KG / 1000:.0f} t, got {p / 1000:g} t")
+    return _make_params_cached(p, geometry or Geometry())
+
+
+def _canonical(obj) -> str:
+    def norm(v):
+        if isinstance(v, float):
+            return float(repr(v)) if math.isfinite(v) else str(v)
+        if isinstance(v, (list, tuple)):
+            return [norm(x) for x in v]
+        if isinstance(v, dict):
+            return {k: norm(x) for k, x in v.items()}
+        if isinstance(v, (np.floating,)):
+            return float(v)
+        if isinstance(v, (np.integer,)):
+            return int(v)
+        return v
+
+    return json.dumps(norm(obj), sort_keys=True, separators=(",", ":"))
+
+
+def params_hash(params: VehicleParams) -> str:
+    """sha256 (hex) of the canonical JSON of ``params`` and :data:`MODEL_VERSION`.
+
+    Stable across processes and platforms (floats are written with ``repr``, keys sorted).
+    """
+    payload = _canonical({"model_version": MODEL_VERSION, "params": params.to_dict()})
+    return hashlib.sha256(payload.encode("utf-8")).hexdigest()
+
+
+def model_hash(geometry: Geometry | None = None) -> str:
+    """Hash of the model family the LTR artefacts depend on.
+
+    Covers the parameters at 0/10/20/30/40 t payload, :data:`MODEL_VERSION`, the default
+    driver and its gain policy, the integration step and the number of load passes.
+    """
+    from stplan.vehicle import _kernels as K  # noqa: PLC0415 - avoid an import cycle
+    from stplan.vehicle import driver as D  # noqa: PLC0415
+    from stplan.vehicle import simulate as S  # noqa: PLC0415
+
+    hashes = [params_hash(make_params(m, geometry)) for m in (0.0, 10_000.0, 20_000.0, 30_000.0, 40_000.0)]
+    doc = {
+        "model_version": MODEL_VERSION,
+        "family": hashes,
+        "driver": dataclasses.asdict(D.DEFAULT_DRIVER),
+        "gain_policy": [D.GAIN_DELTA, D.GAIN_MU, D.GAIN_SPEEDS.tolist()],
+        "numerics": {"dt": S.DT, "npass": K.NPASS, "start_gap": S.START_GAP_M, "settle": S.SETTLE_S},
+    }
+    return hashlib.sha256(_canonical(doc).encode()).hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _default_model_hash() -> str:
+    return model_hash()
+
+
+def __getattr__(name):
+    # MODEL_HASH is computed on first use: it needs the driver and simulation modules, which
+    # import this one.
+    if name == "MODEL_HASH":
+        return _default_model_hash()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

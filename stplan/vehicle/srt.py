@@ -1,0 +1,91 @@
+"""Static rollover threshold by a slow steer ramp (notes section 3.1).
+
+The road-wheel angle rises at ``ramp_deg_s`` (0.25 deg/s) from straight running at constant
+speed (80 km/h) until the combination rolls over (|LTR_total| >= 0.99 or trailer roll
+> 0.25 rad) or the ramp ends. The ramp is slow enough that the vehicle is in a quasi-steady
+turn throughout (lateral acceleration rises ~0.01 g/s), so the largest lateral acceleration
+reached is the static rollover threshold of this model, tyres and suspension compliance
+included. Lateral acceleration of the combination = mass-weighted mean of the two units'.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stplan.units import G, kmh_to_mps
+from stplan.vehicle import _kernels as K
+from stplan.vehicle.params import AXLE_NAMES, make_params
+from stplan.vehicle.simulate import simulate_open_loop
+
+__all__ = ["static_rollover_threshold"]
+
+
+def static_rollover_threshold(payload_kg: float, speed: float = kmh_to_mps(80.0), ramp_deg_s: float = 0.25,
+                              mu: float = 1.0, t_max: float = 90.0) -> dict:
+    """Slow-steer-ramp rollover threshold of the model.
+
+    Parameters
+    ----------
+    payload_kg : float
+        Trailer payload [kg].
+    speed : float
+        Forward speed [m/s] (80 km/h).
+    ramp_deg_s : float
+        Road-wheel ramp rate [deg/s].
+    mu : float
+        Road friction [-] (1.0: friction should not limit the test).
+    t_max : float
+        Longest ramp [s].
+
+    Returns
+    -------
+    dict
+        ``srt_g``: largest lateral acceleration of the combination reached before rollover [g]
+        (if ``rolled_over`` is False the threshold is above it); ``first_lift_g`` and
+        ``first_lift_axle``: a_y when the first wheel lifts (|LTR_i| >= 0.99) and which axle;
+        ``trailer_g`` / ``tractor_g``: a_y when the whole trailer / tractor unit has lifted on one
+        side (|LTR_unit| >= 0.99; None if it did not happen); ``ltr_per_g``: LTR_total / a_y
+        at 0.1 g; ``rolled_over``; ``limited_by``: "rollover", "friction" or "ramp".
+    """
+    p = make_params(payload_kg)
+    dt_tab = 1.0
+    tt = np.arange(0.0, t_max + 2 * dt_tab, dt_tab)
+    res = simulate_open_loop(math.radians(ramp_deg_s) * tt, dt_tab, speed, mu, payload_kg, t_end=t_max, record_every=2)
+    n = int(np.searchsorted(res.t, res.t_stop[0], side="right"))
+    ay = (p.m1 * res["ay_tractor"][0, :n] + p.m2 * res["ay_trailer"][0, :n]) / (p.m1 + p.m2)
+    ltr_axle = np.abs(res["ltr_axle"][0, :n])
+    lt1 = np.abs(res["ltr_tractor"][0, :n])
+    lt2 = np.abs(res["ltr_trailer"][0, :n])
+    ltt = np.abs(res["ltr_total"][0, :n])
+
+    def at_first(mask):
+        idx = np.flatnonzero(mask)
+        return (float(ay[idx[0]] / G), int(idx[0])) if idx.size else (None, None)
+
+    first_g, i_first = at_first(ltr_axle.max(axis=1) >= K.LIFT_LTR)
+    first_axle = AXLE_NAMES[int(np.argmax(ltr_axle[i_first]))] if i_first is not None else None
+    rolled = res.status[0] == "rollover"
+    util = res["utilisation"][0, :n]
+    if rolled:
+        limited = "rollover"
+    elif np.nanmax(util) >= 0.999:
+        limited = "friction"
+    else:
+        limited = "ramp"
+    k01 = int(np.searchsorted(ay, 0.1 * G))
+    slope = float(ltt[k01] / (ay[k01] / G)) if k01 < n else None
+    return {
+        "srt_g": float(np.max(ay) / G),
+        "first_lift_g": first_g,
+        "first_lift_axle": first_axle,
+        "trailer_g": at_first(lt2 >= K.LIFT_LTR)[0],
+        "tractor_g": at_first(lt1 >= K.LIFT_LTR)[0],
+        "ltr_per_g": slope,
+        "rolled_over": bool(rolled),
+        "limited_by": limited,
+        "payload_t": payload_kg / 1000.0,
+        "speed_kmh": speed * 3.6,
+        "ramp_deg_s": ramp_deg_s,
+        "mu": mu,
+    }
