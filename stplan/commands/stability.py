@@ -1,0 +1,152 @@
+"""``stplan stability``: LTR dataset, surrogate training and evaluation.
+
+    stplan stability dataset --out data/ltr.parquet            # 1472 grid runs + 368 off-grid runs
+    stplan stability train --data data/ltr.parquet --out model  # Transformer + conformal q
+    stplan stability evaluate [--model DIR] [--json]            # table 3, baselines, figure 10
+"""
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+
+import click
+
+from stplan.errors import InputError
+
+
+@contextmanager
+def _warnings_to_stderr():
+    """Show library warnings (roll-model hash mismatch, ...) as one ``warning:`` line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        finally:
+            seen = set()
+            for w in caught:
+                msg = " ".join(str(w.message).split())
+                if msg not in seen and not issubclass(w.category, (DeprecationWarning, FutureWarning)):
+                    seen.add(msg)
+                    click.echo(f"warning: {msg}", err=True)
+
+
+def _parse_grid(text: str) -> tuple[int, int, int]:
+    try:
+        parts = tuple(int(p) for p in text.lower().split("x"))
+    except ValueError:
+        parts = ()
+    if len(parts) != 3 or min(parts) < 1:
+        raise click.BadParameter(f"expected MUxSPEEDxPAYLOAD levels such as 4x4x4, got {text!r}", param_hint="--size")
+    return parts  # type: ignore[return-value]
+
+
+@click.group("stability")
+def cli():
+    """LTR dataset, Transformer surrogate training and evaluation (paper section 4)."""
+
+
+@cli.command("dataset")
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Parquet file to write (metadata JSON beside it).")
+@click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the cluster's ratios).")
+@click.option("--heldout", "n_heldout", default=368, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the Latin hypercube.")
+@click.option("--cluster", "cluster_dir", default=None, type=click.Path(exists=True), help="Path-cluster folder (default: shipped).")
+@click.option("--chunk", default=256, show_default=True, type=click.IntRange(1, 100_000), help="Runs per batched simulation call.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def dataset_cmd(out, size, n_heldout, seed, cluster_dir, chunk, quiet):
+    """Simulate the LTR_max dataset with the embedded roll model."""
+    from stplan.cluster import load_cluster
+    from stplan.stability.dataset import DatasetDesign, generate_dataset, write_dataset
+
+    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, seed=seed)
+    cluster = load_cluster(cluster_dir)
+    df, meta = generate_dataset(cluster, design, chunk=chunk, progress=not quiet)
+    pq, js = write_dataset(df, meta, out)
+    t = meta["timing"]
+    click.echo(f"{len(df)} runs ({meta['n_grid']} grid + {meta['n_heldout']} off-grid) in {t['seconds']:.1f} s "
+               f"({t['runs_per_second']:.0f} runs/s); unsafe (LTR_max >= 0.9) {100 * meta['unsafe_share']:.1f} %; "
+               f"status {meta['status_counts']}", err=True)
+    click.echo(str(pq))
+
+
+@cli.command("train")
+@click.option("--data", "data", default=None, type=click.Path(), help="Dataset parquet (default: the shipped one).")
+@click.option("--out", "out", default="surrogate", show_default=True, type=click.Path(file_okay=False), help="Model directory to write.")
+@click.option("--epochs", default=None, type=click.IntRange(1, 100_000), help="Epoch limit (default 5000, the paper's).")
+@click.option("--seed", default=None, type=int, help="Seed of splits, initialisation and data order (default 0).")
+@click.option("--lr", default=None, type=click.FloatRange(min=0, min_open=True), help="Initial learning rate (halved every 80 epochs).")
+@click.option("--patience", default=None, type=click.IntRange(1, 100_000), help="Early-stopping patience [epochs].")
+@click.option("--max-seconds", default=None, type=click.FloatRange(min=1), help="Wall-clock limit of the training loop.")
+@click.option("--no-copy-data", is_flag=True, help="Do not copy the dataset into the model directory.")
+@click.option("--overwrite/--no-overwrite", default=True, show_default=True, help="Replace an existing model directory.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def train_cmd(data, out, epochs, seed, lr, patience, max_seconds, no_copy_data, overwrite, quiet):
+    """Train the Transformer surrogate and calibrate its conformal upper bound."""
+    from dataclasses import replace
+
+    from stplan.stability.artefact import default_model_dir, save_model
+    from stplan.stability.dataset import read_dataset
+    from stplan.stability.evaluate import format_table3
+    from stplan.stability.pipeline import train_surrogate
+    from stplan.stability.train import TrainConfig
+
+    data_path = Path(data) if data else default_model_dir() / "ltr_dataset.parquet"
+    df, meta = read_dataset(data_path)
+    kw = {k: v for k, v in {"epochs": epochs, "seed": seed, "lr": lr, "patience": patience, "max_seconds": max_seconds}.items() if v is not None}
+    config = replace(TrainConfig(), **kw)
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise InputError(f"{out} exists (pass --overwrite to replace it)")
+    with _warnings_to_stderr():
+        model = train_surrogate(df, meta, config=config, progress=not quiet)
+    extra = {}
+    if not no_copy_data and data_path.resolve().parent != out.resolve():
+        extra = {"ltr_dataset.parquet": data_path}
+        if data_path.with_suffix(".json").is_file():
+            extra["ltr_dataset.json"] = data_path.with_suffix(".json")
+    model.meta["dataset_file"] = "ltr_dataset.parquet" if extra else str(data_path)
+    save_model(model, out, extra_files=extra, overwrite=True)
+    t = model.meta["training"]
+    click.echo(f"trained in {t['seconds']:.0f} s: best epoch {t['best_epoch']} of {t['epochs_run']} ({t['stopped_by']})", err=True)
+    click.echo(format_table3(model.meta["metrics"]), err=True)
+    click.echo(str(out))
+
+
+@cli.command("evaluate")
+@click.option("--model", "model_dir", default=None, type=click.Path(), help="Model directory (default: the shipped model).")
+@click.option("--data", "data", default=None, type=click.Path(), help="Dataset parquet (default: the one in the model directory).")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
+@click.option("--figure", default=None, type=click.Path(dir_okay=False), help="Write the predicted-vs-true figure (PNG) here.")
+@click.option("--no-baselines", is_flag=True, help="Skip the gradient-boosting and physics baselines.")
+@click.option("--no-physics", is_flag=True, help="Skip only the physics baseline (needs the roll model and the cluster).")
+def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics):
+    """Metrics on train / test / off-grid sets (paper table 3), conformal coverage, baselines."""
+    from stplan.stability.artefact import load_model
+    from stplan.stability.dataset import read_dataset
+    from stplan.stability.evaluate import evaluate_model, format_table3, plot_predictions
+
+    with _warnings_to_stderr():
+        model = load_model(model_dir)
+    if data is None:
+        data = model.path / "ltr_dataset.parquet"
+        if not data.is_file():
+            raise InputError(f"model {model.path} carries no ltr_dataset.parquet: pass --data")
+    df, _ = read_dataset(data)
+    rep = evaluate_model(model, df, baselines=not no_baselines, physics=not (no_baselines or no_physics))
+    if figure:
+        plot_predictions(model, df, figure)
+        click.echo(f"figure: {figure}", err=True)
+    if as_json:
+        keep = ("train", "test", "heldout", "val", "calib", "conformal", "baselines", "surrogate", "paper")
+        from stplan.io import to_jsonable
+
+        click.echo(json.dumps(to_jsonable({k: rep[k] for k in keep if k in rep}), indent=2))
+    else:
+        click.echo(format_table3(rep))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(cli())

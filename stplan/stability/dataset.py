@@ -1,0 +1,240 @@
+"""The LTR_max dataset: closed-loop lane changes of the embedded roll model.
+
+Each row is one closed-loop run: the preview driver tracks the path-cluster path of one
+weight ratio (w1 = 1, w2 = ratio) at constant speed on a straight road, with friction
+mu and semitrailer payload; the target is LTR_max over the run (the largest of the
+tractor, trailer and whole-vehicle |LTR|, capped at 1; paper eq 17 and DESIGN.md 3.9).
+
+Design (paper section 4.1.1 used 1472 TruckSim runs; the grid reproduces that count):
+
+* ``grid``: the full factorial 4 mu x 4 speeds x 4 payloads x the cluster's 23 ratios
+  = 1472 runs, mu in [0.2, 1.0], speed in [50, 110] km/h, payload in [0, 40] t, equally
+  spaced, end points included. Train / validation / calibration / test splits are cut
+  from these rows (:mod:`stplan.stability.train`).
+* ``heldout``: an off-grid set, a scrambled Latin hypercube (``scipy.stats.qmc``) over
+  (mu, speed, payload, ratio index) with the same bounds: continuous mu, speed, payload
+  and a stratified draw of the cluster's ratios (only the cluster's paths exist, and
+  only they are ever queried by the planner). It measures generalisation between grid
+  nodes, which the random test split of a grid cannot.
+
+Failed runs. At low friction and high speed the truck can lose the path (the rear axle
+more than 3 m off it: ``diverged``), jackknife (articulation > 30 deg) or roll over. The
+roll model then reports ``ltr_max = 1``; the run stays in the data with its ``status``
+and the ``failed`` flag, and its target is 1: for the boundary a lost or jackknifed
+truck is as unsafe as one that lifts its wheels, and dropping those rows would teach
+the surrogate that the most dangerous corner of the domain is empty (it would
+extrapolate a low LTR there). ``unsafe`` marks rows with ltr_max >= 0.9.
+
+Columns: ``sample_id, design, ratio_index, mu, speed [m/s], speed_kmh, payload_kg,
+w1, w2, ltr_max, ltr_tractor, ltr_trailer, ltr_total, ltr_rear_axle, ltr_bound_by,
+wheel_lift, max_cross_track [m], max_ay_tractor [m/s^2], saturated, status, reason,
+failed, unsafe``.
+"""
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stplan.errors import InputError
+from stplan.io import atomic_path, atomic_write_json
+from stplan.units import kmh_to_mps, t_to_kg
+
+__all__ = ["DatasetDesign", "design_table", "generate_dataset", "write_dataset", "read_dataset", "DEFAULT_DESIGN"]
+
+
+@dataclass(frozen=True)
+class DatasetDesign:
+    """Where the runs are placed."""
+
+    mu_range: tuple[float, float] = (0.2, 1.0)  # [-]
+    speed_range_kmh: tuple[float, float] = (50.0, 110.0)  # [km/h]
+    payload_range_t: tuple[float, float] = (0.0, 40.0)  # [t]
+    grid: tuple[int, int, int] = (4, 4, 4)  # levels of (mu, speed, payload); x the cluster's ratios
+    n_heldout: int = 368  # off-grid Latin-hypercube runs (a quarter of the grid)
+    seed: int = 0  # seed of the Latin hypercube
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+DEFAULT_DESIGN = DatasetDesign()
+
+
+def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> pd.DataFrame:
+    """The conditions of every run (no simulation): grid rows then held-out rows, SI units."""
+    from scipy.stats import qmc
+
+    ratios = np.asarray(ratios, dtype=float)
+    nm, nv, npay = design.grid
+    if min(nm, nv, npay) < 1 or design.n_heldout < 0:
+        raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}")
+    lo = np.array([design.mu_range[0], kmh_to_mps(design.speed_range_kmh[0]), t_to_kg(design.payload_range_t[0])])
+    hi = np.array([design.mu_range[1], kmh_to_mps(design.speed_range_kmh[1]), t_to_kg(design.payload_range_t[1])])
+    if np.any(hi < lo) or lo[0] <= 0 or lo[1] <= 0 or lo[2] < 0:
+        raise InputError("design ranges must be increasing with mu > 0, speed > 0, payload >= 0")
+    levels = [np.linspace(lo[k], hi[k], n) if n > 1 else np.array([0.5 * (lo[k] + hi[k])]) for k, n in enumerate((nm, nv, npay))]
+    mu, v, p, r = np.meshgrid(*levels, np.arange(ratios.size), indexing="ij")
+    grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(), "payload_kg": p.ravel()})
+    rows = [grid]
+    if design.n_heldout:
+        u = qmc.LatinHypercube(d=4, rng=np.random.default_rng(design.seed)).random(design.n_heldout)
+        x = qmc.scale(u[:, :3], lo, hi)
+        held = pd.DataFrame({"design": "heldout",
+                             "ratio_index": np.minimum((u[:, 3] * ratios.size).astype(int), ratios.size - 1),
+                             "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2]})
+        rows.append(held)
+    df = pd.concat(rows, ignore_index=True)
+    df.insert(0, "sample_id", np.arange(len(df)))
+    df["speed_kmh"] = df["speed"] * 3.6
+    df["w1"] = 1.0
+    df["w2"] = ratios[df["ratio_index"].to_numpy()]
+    return df
+
+
+def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, driver=None, chunk: int = 256,
+                     progress: bool = True) -> tuple[pd.DataFrame, dict]:
+    """Simulate every run of the design with the batched roll model.
+
+    Parameters
+    ----------
+    cluster : PathCluster, optional
+        Candidate paths (default the shipped cluster).
+    design : DatasetDesign
+    driver : DriverConfig, optional
+        Default: the roll model's default driver (the one every planner uses).
+    chunk : int
+        Runs per batch call. Runs are sorted by speed first, so a batch holds runs of
+        similar duration (a batch integrates until its slowest run ends).
+    progress : bool
+        tqdm bar on stderr.
+
+    Returns
+    -------
+    (DataFrame, dict)
+        The table (columns in the module docstring) and its metadata.
+    """
+    from tqdm.auto import tqdm
+
+    from stplan.cluster import load_cluster
+    from stplan.vehicle.driver import DEFAULT_DRIVER
+    from stplan.vehicle.simulate import simulate_lane_changes
+
+    t0 = time.perf_counter()
+    cluster = load_cluster() if cluster is None else cluster
+    driver = DEFAULT_DRIVER if driver is None else driver
+    paths = cluster.paths()
+    df = design_table(np.asarray(cluster.ratios), design)
+    n = len(df)
+    order = np.lexsort((df["ratio_index"].to_numpy(), df["speed"].to_numpy()))
+    cols = {k: np.empty(n) for k in ("ltr_max", "ltr_tractor", "ltr_trailer", "ltr_total", "ltr_rear_axle",
+                                     "max_cross_track", "max_ay_tractor")}
+    flags = {k: np.zeros(n, dtype=bool) for k in ("wheel_lift", "saturated")}
+    text = {k: np.empty(n, dtype=object) for k in ("ltr_bound_by", "status", "reason")}
+    sim_seconds = 0.0
+    with tqdm(total=n, desc="LTR dataset", unit="run", file=sys.stderr, disable=not progress, dynamic_ncols=True) as bar:
+        for s in range(0, n, chunk):
+            idx = order[s:s + chunk]
+            sub = df.iloc[idx]
+            ts = time.perf_counter()
+            res = simulate_lane_changes([paths[i] for i in sub["ratio_index"]], sub["speed"].to_numpy(),
+                                        sub["mu"].to_numpy(), sub["payload_kg"].to_numpy(), driver=driver,
+                                        keep_series=False)
+            sim_seconds += time.perf_counter() - ts
+            cols["ltr_max"][idx] = res.ltr_max
+            cols["ltr_tractor"][idx] = res.ltr_tractor_max
+            cols["ltr_trailer"][idx] = res.ltr_trailer_max
+            cols["ltr_total"][idx] = res.ltr_total_max
+            cols["ltr_rear_axle"][idx] = res.ltr_rear_axle_max
+            cols["max_cross_track"][idx] = res.max_cross_track
+            cols["max_ay_tractor"][idx] = res.max_ay_tractor
+            flags["wheel_lift"][idx] = res.wheel_lift
+            flags["saturated"][idx] = res.saturated
+            text["ltr_bound_by"][idx] = res.ltr_bound_by
+            text["status"][idx] = res.status
+            text["reason"][idx] = res.reason
+            bar.update(len(idx))
+    for k, v in {**cols, **flags}.items():
+        df[k] = v
+    for k, v in text.items():
+        df[k] = pd.Series(v, dtype="string")
+    df["failed"] = df["status"] != "ok"
+    # a failed run is unsafe whatever the LTR trace said before it ended (module docstring)
+    df.loc[df["failed"], "ltr_max"] = 1.0
+    df["ltr_max"] = df["ltr_max"].clip(upper=1.0)
+    df["unsafe"] = df["ltr_max"] >= 0.9
+    meta = _metadata(cluster, design, driver, df, time.perf_counter() - t0, sim_seconds, chunk)
+    return df, meta
+
+
+def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
+    from stplan import __version__
+    from stplan.vehicle.params import MODEL_HASH, MODEL_VERSION
+
+    counts = df.groupby(["design", "status"]).size()
+    cmeta = dict(getattr(cluster, "metadata", {}) or {})
+    return {
+        "kind": "stplan-ltr-dataset",
+        "roll_model_hash": MODEL_HASH,
+        "roll_model_version": MODEL_VERSION,
+        "design": design.to_json(),
+        "seed": design.seed,
+        "n_rows": int(len(df)),
+        "n_grid": int((df["design"] == "grid").sum()),
+        "n_heldout": int((df["design"] == "heldout").sum()),
+        "status_counts": {f"{d}/{s}": int(c) for (d, s), c in counts.items()},
+        "unsafe_share": float(df["unsafe"].mean()),
+        "ltr_max_range": [float(df["ltr_max"].min()), float(df["ltr_max"].max())],
+        "driver": asdict(driver),
+        "ratios": [float(r) for r in cluster.ratios],
+        "cluster": {k: cmeta[k] for k in cmeta if not isinstance(cmeta[k], (list, dict)) or k in ("settings",)},
+        "target": "ltr_max = max(|LTR_tractor|, |LTR_trailer|, |LTR_total|) over the run, capped at 1; 1 for failed runs",
+        "failed_runs": "status != ok (diverged / jackknife / rollover): kept, target 1, flag failed",
+        "timing": {"seconds": seconds, "simulation_seconds": sim_seconds, "runs_per_second": len(df) / max(sim_seconds, 1e-9),
+                   "chunk": chunk},
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "versions": {"stplan": __version__, "numpy": np.__version__, "pandas": pd.__version__,
+                     "python": platform.python_version()},
+    }
+
+
+def write_dataset(df: pd.DataFrame, meta: dict, out) -> tuple[Path, Path]:
+    """Write ``<out>`` (parquet) and its metadata ``<out stem>.json`` beside it, atomically."""
+    out = Path(out)
+    if out.suffix != ".parquet":
+        out = out.with_suffix(".parquet") if out.suffix else out / "ltr_dataset.parquet"
+    meta_path = out.with_suffix(".json")
+    with atomic_path(out) as tmp:
+        df.to_parquet(tmp, index=False)
+    atomic_write_json(meta_path, meta)
+    return out, meta_path
+
+
+def read_dataset(path) -> tuple[pd.DataFrame, dict]:
+    """Read a dataset parquet and its metadata JSON (``{}`` if absent)."""
+    import json
+
+    from stplan.errors import ArtefactError
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "ltr_dataset.parquet"
+    if not path.is_file():
+        raise InputError(f"dataset {path} does not exist (make one with `stplan stability dataset --out {path}`)")
+    try:
+        df = pd.read_parquet(path)
+    except Exception as exc:  # pyarrow raises several types for a bad file
+        raise ArtefactError(f"{path} is not a readable parquet file ({type(exc).__name__})") from None
+    meta_path = path.with_suffix(".json")
+    meta = {}
+    if meta_path.is_file():
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise ArtefactError(f"{meta_path} is not valid JSON ({exc})") from None
+    return df, meta

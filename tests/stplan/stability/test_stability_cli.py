@@ -1,0 +1,66 @@
+"""The ``stplan stability`` commands: train/evaluate round trip on a small table, one-line errors."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from stplan.cli import main
+
+
+@pytest.fixture()
+def small_dataset(synth_df, tmp_path):
+    from stplan.stability.dataset import write_dataset
+
+    pq, _ = write_dataset(synth_df, {"kind": "stplan-ltr-dataset", "roll_model_hash": "synthetic"}, tmp_path / "d.parquet")
+    return pq
+
+
+def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
+    out = tmp_path / "m"
+    rc = main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "2", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert (out / "model.pt").is_file() and (out / "ltr_dataset.parquet").is_file()
+    capsys.readouterr()
+    fig = tmp_path / "fig10.png"
+    rc = main(["stability", "evaluate", "--model", str(out), "--json", "--no-physics", "--figure", str(fig)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    rep = json.loads(cap.out)  # stdout holds the JSON alone
+    for split in ("train", "test", "heldout"):
+        assert set(rep[split]) >= {"mse", "rmse", "mae", "mape"}
+    assert set(rep["conformal"]) >= {"q", "coverage", "false_safe_rate"}
+    assert set(rep["baselines"]["gbm"]["test"]) >= {"mse", "rmse", "mae", "mape"}
+    assert fig.stat().st_size > 10_000
+    # training recorded the metrics that evaluate recomputes
+    doc = json.loads((out / "model.json").read_text())
+    assert rep["test"]["rmse"] == pytest.approx(doc["metrics"]["test"]["rmse"], rel=1e-6)
+    # the synthetic table claims another roll model: one warning line on stderr, evaluated anyway
+    assert doc["roll_model_hash"] == "synthetic"
+    warning_lines = [ln for ln in cap.err.splitlines() if ln.startswith("warning:")]
+    assert len(warning_lines) == 1 and "another vehicle model" in warning_lines[0]
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["stability", "train", "--data", "/nonexistent/d.parquet", "--out", "x"], "does not exist"),
+        (["stability", "evaluate", "--model", "/nonexistent/model"], "no surrogate model"),
+        (["stability", "dataset", "--out", "x.parquet", "--size", "4x4"], "4x4"),
+        (["stability", "train", "--epochs", "0"], "epochs"),
+    ],
+)
+def test_cli_errors_are_one_line(args, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc = main(args)
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("error:") and err.count("\n") == 1 and needle in err
+
+
+def test_corrupted_parquet_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"PAR1 nonsense")
+    rc = main(["stability", "train", "--data", str(bad), "--out", str(tmp_path / "m")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("error:") and "parquet" in err
