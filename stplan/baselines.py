@@ -53,7 +53,7 @@ import numpy as np
 from scipy.special import expit
 
 from stplan.errors import InputError
-from stplan.path import DEFAULT_SPACING, LANE_WIDTH, ReferencePath, _uniform_grid, bspline_path
+from stplan.path import DEFAULT_SPACING, LANE_WIDTH, ReferencePath, uniform_x_grid, bspline_path
 
 __all__ = [
     "SIGMOID_DURATION_S",
@@ -121,7 +121,7 @@ def sigmoid_path(
     length = speed * t
     a = 2.0 * math.log((aw - tol) / tol) / length
     x_m = 0.5 * length
-    x = _uniform_grid(0.0, length, spacing)
+    x = uniform_x_grid(0.0, length, spacing)
     s = expit(a * (x - x_m))
     scale = w / (1.0 - 2.0 * tol / aw)  # renormalisation onto [0, W]
     p = tol / aw
@@ -176,7 +176,7 @@ def quintic_path(
     """
     speed, w, t = _check_common(speed, lateral_offset, duration_s)
     length = speed * t
-    x = _uniform_grid(0.0, length, spacing)
+    x = uniform_x_grid(0.0, length, spacing)
     xi = x / length
     xi2 = xi * xi
     y = w * xi2 * xi * (10.0 - 15.0 * xi + 6.0 * xi2)

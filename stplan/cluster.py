@@ -23,6 +23,13 @@ The cluster reports each candidate's ``mean_curvature`` as the x-average of ``|k
 (:attr:`stplan.path.ReferencePath.mean_abs_curvature`, the "average curvature of the path" of
 the paper's tables), and the fitness term as ``fitness_curvature``.
 
+Against the paper: the default cluster spans x-lengths 13.6-64.7 m and average curvatures
+0.057-0.0026 1/m. The paper's chosen B-spline paths have 0.00351 1/m (case study 3, inside
+the range) and 0.00175-0.00179 1/m (cases 1, 2, 4), gentler than our gentlest candidate
+(mean |kappa| = 0.00179 needs ratio 1.8e4, x-length 79 m, with k2 = 49.5 m at its bound):
+with the fitness as written, ratios up to 10,000 do not reach them. Build a wider cluster
+with ``stplan cluster build --ratio-max`` if the gentle end matters.
+
 Artefact
 --------
 A cluster folder holds ``cluster.npz`` (arrays, read with ``allow_pickle=False``) and

@@ -70,6 +70,7 @@ __all__ = [
     "control_points",
     "bspline_curve",
     "bspline_path",
+    "uniform_x_grid",
     "basis_matrices",
     "BSplineMetrics",
     "bspline_metrics",
@@ -229,7 +230,7 @@ class ReferencePath:
             raise InputError("x must be strictly increasing")
         spline = make_interp_spline(x, y, k=5)
         if spacing is not None:
-            x = _uniform_grid(float(x[0]), float(x[-1]), spacing)
+            x = uniform_x_grid(float(x[0]), float(x[-1]), spacing)
         return cls.from_function(x, spline(x), spline(x, 1), spline(x, 2), name=name, params=params)
 
     # ------------------------------------------------------------------ evaluation
@@ -410,7 +411,8 @@ class ReferencePath:
 
 
 # ---------------------------------------------------------------------- helpers
-def _uniform_grid(x0: float, x1: float, spacing: float) -> np.ndarray:
+def uniform_x_grid(x0: float, x1: float, spacing: float) -> np.ndarray:
+    """Uniform samples from ``x0`` to ``x1`` (both included) with spacing at most ``spacing`` [m] (>= 3 samples)."""
     if not (spacing > 0.0 and np.isfinite(spacing)):
         raise InputError(f"spacing must be positive, got {spacing}")
     n = max(int(np.ceil((x1 - x0) / spacing - 1e-9)), 2) + 1
@@ -571,7 +573,7 @@ def bspline_path(
     curve = bspline_curve(k1, k2, w)
     d1 = curve.derivative(1)
     d2 = curve.derivative(2)
-    x = _uniform_grid(0.0, 2.0 * k1 + k2, spacing)
+    x = uniform_x_grid(0.0, 2.0 * k1 + k2, spacing)
     u = _invert_x(curve, d1, x)
     p1 = d1(u)
     p2 = d2(u)
