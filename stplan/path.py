@@ -138,6 +138,8 @@ class ReferencePath:
                 raise InputError(f"ReferencePath.{attr} has {a.size} samples, x has {n}")
         if np.any(np.diff(arrays["x"]) <= 0.0):
             raise InputError("ReferencePath.x must be strictly increasing")
+        if np.any(np.diff(arrays["s"]) < 0.0):
+            raise InputError("ReferencePath.s (arc length) must be non-decreasing")
         for attr, a in arrays.items():
             object.__setattr__(self, attr, _readonly(a))
         object.__setattr__(self, "params", dict(self.params))
@@ -200,7 +202,8 @@ class ReferencePath:
 
         Heading, curvature and arc length come from the interpolating quintic spline through
         the samples (continuous curvature and curvature rate, so a smooth path keeps a smooth
-        curvature). For exact derivatives use :meth:`from_function`.
+        curvature). Meant for smooth samples: an interpolating spline follows noise, so
+        smooth noisy data first. For exact derivatives use :meth:`from_function`.
 
         Parameters
         ----------
@@ -238,8 +241,8 @@ class ReferencePath:
         """Lateral position at ``x`` [m]; straight lines ``y = y_start`` / ``y_end`` outside the path.
 
         Cubic Hermite interpolation between samples with the sampled slopes ``tan(heading)``:
-        C1-continuous, and at 0.25 m spacing the error is below 1e-6 m on the sharpest
-        cluster paths (linear interpolation: ~1e-4 m).
+        C1-continuous; at 0.25 m spacing the error on the sharpest cluster path (ratio 100,
+        13.6 m long) is 2e-6 m, against 1.2e-3 m for linear interpolation.
         """
         return self._hermite(x, 0)
 

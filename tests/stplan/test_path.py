@@ -195,6 +195,10 @@ def test_bad_samples_raise_input_error():
     with pytest.raises(InputError):
         ReferencePath(x=np.array([0.0, 1.0]), y=np.zeros(3), heading=np.zeros(2), curvature=np.zeros(2), s=np.zeros(2))
     with pytest.raises(InputError):
+        ReferencePath(x=np.arange(3.0), y=np.zeros(3), heading=np.zeros(3), curvature=np.zeros(3), s=np.array([0.0, 2.0, 1.0]))
+    with pytest.raises(InputError):
+        ReferencePath(x=np.arange(3.0), y=np.array([0, np.nan, 0]), heading=np.zeros(3), curvature=np.zeros(3), s=np.arange(3.0))
+    with pytest.raises(InputError):
         ReferencePath.from_xy(np.arange(4.0), np.zeros(4))
 
 
