@@ -290,3 +290,12 @@ def test_cli_show_of_a_broken_folder_is_one_line(tmp_path, capsys):
 
 def test_shipped_folder_is_inside_the_package():
     assert SHIPPED_CLUSTER_DIR.parts[-3:] == ("stplan", "data", "cluster")
+
+
+def test_cli_build_writes_to_path_cluster_in_the_working_folder_by_default(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["cluster", "build", "--count", "2", "--particles", "8", "--iterations", "10", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "written to path_cluster" in out
+    assert len(load_cluster(tmp_path / "path_cluster")) == 2
+    assert main(["cluster", "show", "--path", "path_cluster/cluster.json"]) == 0
