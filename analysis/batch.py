@@ -62,6 +62,7 @@ MANIFEST = "manifest.json"
 RUNS_DIR = "runs"
 MANIFEST_KIND = "stplan-batch"
 _MANIFEST_EVERY_S = 2.0  # rewrite the manifest at most this often while runs complete
+DASK_CONNECT_TIMEOUT = "10s"  # how long to try to reach a Dask scheduler
 
 
 @dataclass(frozen=True)
@@ -344,7 +345,7 @@ def _run_dask(
     except ImportError as exc:  # pragma: no cover - dask is a declared dependency
         raise InputError(f"--scheduler needs dask.distributed ({exc})") from None
     try:
-        client = Client(address, timeout="10s", set_as_default=False)
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise InputError(f"cannot reach the Dask scheduler at {address!r}: {' '.join(str(exc).split())}") from None
     with client:

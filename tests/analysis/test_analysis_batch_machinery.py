@@ -209,7 +209,10 @@ def test_dask_local_cluster_same_table_as_local_pool(tmp_path):
     pd.testing.assert_frame_equal(a, b)
 
 
-def test_unreachable_scheduler_is_one_line_error(tmp_path, capsys):
+def test_unreachable_scheduler_is_one_line_error(tmp_path, capsys, monkeypatch):
+    import analysis.batch
+
+    monkeypatch.setattr(analysis.batch, "DASK_CONNECT_TIMEOUT", "2s")
     p = _write(tmp_path, SWEEP.format(work=0.0))
     rc = main(["batch", str(p), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9", "--no-progress"])
     err = capsys.readouterr().err.strip()
