@@ -336,6 +336,18 @@ def build_cluster(
         },
     }
     metadata = _metadata(settings, build_seconds)
+    hist = np.array([r.history for r in results])
+    final = hist[:, -1:]
+    converged = np.abs(hist - final) <= 1e-9 * np.abs(final)
+    # first iteration from which the global best stays within 1e-9 (relative) of the final value
+    settled = hist.shape[1] - np.argmin(converged[:, ::-1], axis=1)
+    settled = np.where(converged.all(axis=1), 0, settled)
+    metadata["metrics"] = {
+        "fitness": [float(r.f) for r in results],
+        "iterations_to_within_1e-9": settled.tolist(),
+        "n_evaluations_per_ratio": results[0].n_evaluations,
+        "on_bound": [bool(np.isclose(r.x[0], bounds[0][1]) or np.isclose(r.x[1], bounds[1][1])) for r in results],
+    }
     return PathCluster(
         ratios=ratios,
         k1=k[:, 0],
@@ -348,7 +360,7 @@ def build_cluster(
         fitness=np.array([r.f for r in results]),
         lateral_offset=lateral_offset,
         metadata=metadata,
-        history=np.array([r.history for r in results]),
+        history=hist,
     )
 
 
