@@ -9,7 +9,8 @@ atomic: the folder is assembled under ``<name>.partial`` and renamed into place.
 
 ``stplan cluster show`` prints the table (ratio, k1, k2, x-length, arc length, mean and max
 |curvature|) of the shipped cluster or of ``--path DIR``; ``--json`` prints the metadata and
-the table as one JSON object on stdout.
+the table as one JSON object on stdout; ``--plot FILE`` also draws every candidate's y(x)
+and curvature(x).
 """
 from __future__ import annotations
 
@@ -120,17 +121,55 @@ def build(out, ship, force, count, ratio_min, ratio_max, particles, iterations, 
         _print_table(cluster, f"written to {target}")
 
 
+def _plot(cluster, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from stplan.io import atomic_path
+
+    fig, (ax_y, ax_k) = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True, constrained_layout=True)
+    cmap = plt.get_cmap("viridis")
+    logr = np.log10(cluster.ratios)
+    span = max(float(logr.max() - logr.min()), 1e-12)
+    for i, p in enumerate(cluster.paths()):
+        colour = cmap((logr[i] - logr.min()) / span)
+        ax_y.plot(p.x, p.y, color=colour, lw=1.2)
+        ax_k.plot(p.x, p.curvature, color=colour, lw=1.2)
+    ax_y.set_ylabel("y of rear-axle centre [m]")
+    ax_k.set_ylabel("curvature [1/m]")
+    ax_k.set_xlabel("x [m]")
+    ax_y.set_title(f"PSO-optimal B-spline lane changes, w2/w1 = {cluster.ratios[0]:g} ... {cluster.ratios[-1]:g}")
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(float(logr.min()), float(logr.max())))
+    fig.colorbar(sm, ax=(ax_y, ax_k), label="log10(w2/w1)")
+    for ax in (ax_y, ax_k):
+        ax.grid(alpha=0.3)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=150, format=out.suffix.lstrip(".") or "png")
+    plt.close(fig)
+
+
 @cli.command("show")
 @click.option("--path", "path", type=click.Path(path_type=Path), default=None,
               help="Cluster folder (or its cluster.json). Default: the cluster shipped with stplan.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metadata and table as one JSON object on stdout.")
-def show(path, as_json):
+@click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write a figure of every candidate's y(x) and curvature(x) (PNG, PDF or SVG by suffix).")
+def show(path, as_json, plot):
     """Print the cluster table: ratio, k1, k2, x-length, arc length, mean and max |curvature|."""
     from stplan import cluster as cl
 
     c = cl.load_cluster(path)
     source = "shipped with stplan" if path is None else str(path)
+    if plot is not None:
+        if plot.suffix.lower() not in (".png", ".pdf", ".svg"):
+            raise click.BadParameter(f"needs a .png, .pdf or .svg file name, got {plot.name}", param_hint="--plot")
+        _plot(c, plot)
     if as_json:
         _json_out(c, source)
     else:
         _print_table(c, source)
+        if plot is not None:
+            click.echo(f"figure written to {plot}")

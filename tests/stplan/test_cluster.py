@@ -299,3 +299,10 @@ def test_cli_build_writes_to_path_cluster_in_the_working_folder_by_default(tmp_p
     assert "written to path_cluster" in out
     assert len(load_cluster(tmp_path / "path_cluster")) == 2
     assert main(["cluster", "show", "--path", "path_cluster/cluster.json"]) == 0
+
+
+def test_cli_show_plot_writes_a_figure(tmp_path, capsys):
+    fig = tmp_path / "cluster.png"
+    assert main(["cluster", "show", "--plot", str(fig)]) == 0
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 10_000
+    assert main(["cluster", "show", "--plot", str(tmp_path / "cluster.txt")]) == 2
