@@ -68,7 +68,7 @@ from .control import EgoControl
 from .demand import EGO_ID, EGO_TYPE, ROUTE_ID, EgoGeometry, scripted_type_id, write_routes
 from .network import Network, build_network
 from .observe import NONE, Neighbour, Observer
-from .paths import quintic_transition, replay_path
+from .paths import quintic_transition, replay_path, with_straight_tail
 from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import SumoSession, first_error_line, sumo_version
@@ -76,8 +76,10 @@ from .session import SumoSession, first_error_line, sumo_version
 __all__ = ["run_scenario", "MAX_ATTEMPTS", "ego_geometry"]
 
 MAX_ATTEMPTS = 3  # lane-change attempts per run (an abort may be retried)
+MAX_PLANS = 20  # planning calls per run (a plan without a usable path is retried)
+REPLAN_S = 1.0  # wait before planning again when no path was usable [s]
 SLOWER_MARGIN = 0.5  # a leader counts as slower below cruise speed minus this [m/s]
-END_LATERAL_TOL = 0.10  # lane change ends: rear axle within this of the goal centre line [m]
+END_LATERAL_TOL = 0.10  # settled after the manoeuvre: rear axle within this of the goal centre line [m]
 END_YAW_TOL = math.radians(0.3)  # ... and |yaw rate| below this [rad/s]
 SETTLED = dict(ltr=2e-3, yaw=math.radians(0.02), steer=math.radians(0.01), y=0.01)  # model settled
 INSERT_TIMEOUT = 5.0  # simulated seconds to get the ego and scripted vehicles on the road [s]
@@ -118,7 +120,7 @@ def _versions(extra: dict[str, Any]) -> dict[str, Any]:
     except ImportError:
         pass
     try:
-        out["vehicle_model_hash"] = _vehicle("model_hash")()
+        out["vehicle_model_hash"] = _vehicle("MODEL_HASH")
     except Exception:  # noqa: BLE001 - informational
         pass
     out.update(extra)
@@ -153,29 +155,55 @@ class _PathSource:
             from stplan.planner import make_boundary
 
             self.boundary_name = boundary
-            self.planner = Planner(cluster=cluster, boundary=make_boundary(boundary, **kwargs))
+            try:
+                made = make_boundary(boundary, **kwargs)
+            except ImportError as exc:
+                raise SimulationError(f"planner {self.name!r}: the {boundary} boundary is not available ({exc})") from None
+            self.planner = Planner(cluster=cluster, boundary=made)
             self.cluster_offset = float(cluster.lateral_offset)
 
-    def plan(self, mu: float, speed: float, payload_kg: float, offset: float):
-        """Return ``(path in the canonical frame, plan dict for the events)``; path None if infeasible."""
+    def plan(self, mu: float, speed: float, payload_kg: float, offset: float, clearance=None):
+        """Return ``(path in the canonical frame, plan dict for the events)``; path None if none is usable.
+
+        ``clearance(path) -> bool`` is the traffic check of the loop (the truck clears the
+        slower leader before reaching it); among the candidates inside the roll-stability
+        boundary the cheapest one that passes it is taken.
+        """
         if self.planner is not None:
             base = self.cluster_offset
             use = math.copysign(base, offset)
             plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=use)
             info = plan.to_dict()
-            path = plan.chosen_path
-            if path is not None and not math.isclose(abs(offset), base, rel_tol=1e-6, abs_tol=1e-6):
-                # another lane width: keep the chosen shape and scale it laterally
+            scale = offset / use
+            paths = plan.paths
+            if not math.isclose(scale, 1.0, rel_tol=1e-6):
+                # another lane width: keep the candidate shapes and scale them laterally
                 from stplan.path import ReferencePath
 
-                path = ReferencePath.from_xy(path.x, path.y * (offset / use), name=path.name,
-                                             params={**path.params, "lateral_scale": offset / use})
-            return path, info
+                paths = tuple(ReferencePath.from_xy(p.x, p.y * scale, name=p.name, params={**p.params, "lateral_scale": scale})
+                              for p in paths)
+            clear = [bool(clearance(p)) if clearance is not None else True for p in paths]
+            info["traffic_clear"] = clear
+            info["planner_chosen"] = plan.chosen
+            chosen = plan.chosen
+            if chosen is not None and not clear[chosen]:
+                totals = [c.cost["total"] if (c.feasible and clear[c.index]) else math.inf for c in plan.candidates]
+                best = int(np.argmin(totals))
+                chosen = best if math.isfinite(totals[best]) else None
+            info["chosen"] = chosen
+            if chosen is None:
+                info["reason"] = ("no candidate inside the roll-stability boundary" if plan.chosen is None
+                                  else "no roll-feasible candidate clears the slower leader at this gap")
+            return (paths[chosen] if chosen is not None else None), info
         from stplan import baselines
 
         fn = getattr(baselines, f"{self.name}_path")
         path = fn(speed=speed, lateral_offset=offset)
-        return path, {"boundary": "none", "chosen": 0, "path": path.summary()}
+        ok = bool(clearance(path)) if clearance is not None else True
+        info = {"boundary": "none", "chosen": 0 if ok else None, "traffic_clear": [ok], "path": path.summary()}
+        if not ok:
+            info["reason"] = "the path does not clear the slower leader at this gap"
+        return (path if ok else None), info
 
 
 def _surrogate_available(path: str) -> bool:
@@ -207,7 +235,9 @@ class _Manoeuvre:
     y_goal: float  # centre line the manoeuvre ends on [m]
     t_start: float
     x_start: float
+    x_end: float  # end of the manoeuvre path [m]
     ended: float | None = None
+    settled: float | None = None
 
 
 class _Run:
@@ -240,7 +270,7 @@ class _Run:
             "--step-length", f"{sim.step_s}", "--seed", str(sim.seed), "--begin", "0",
             "--collision.action", "warn", "--collision.mingap-factor", "0",
             "--time-to-teleport", "-1", "--no-step-log", "true", "--duration-log.disable", "true",
-            "--default.speeddev", "0",
+            "--default.speeddev", "0", "--no-warnings", "true",
         ]
         if sim.lateral_mode == "sublane":
             args += ["--lateral-resolution", f"{sim.lateral_resolution_m}"]
@@ -394,6 +424,8 @@ class _Run:
         latched = False
         attempts = 0
         cooldown_until = -math.inf
+        replan_at = -math.inf
+        n_plans = 0
         man: _Manoeuvre | None = None
         active = False  # the roll model is being integrated (not settled straight)
         done = False
@@ -453,25 +485,40 @@ class _Run:
                                 self.decision_event = {"time": t, **ev}
                         if latched:
                             ok, info = self._gap_acceptance(obs, target)
-                            if ok:
+                            if ok and t >= replan_at:
                                 man = self._start(obs, t, origin, y_origin, y_target, offset, d_fr, info)
+                                n_plans += 1
                                 if man is None:
-                                    latched = False
-                                    attempts += 1
-                                    cooldown_until = t + 2.0
-                                    state = "cruise"
+                                    # no usable path now: wait behind the leader (SUMO's car following
+                                    # slows the truck, which may make a path feasible) and plan again
+                                    replan_at = t + REPLAN_S
+                                    if n_plans >= MAX_PLANS:
+                                        self.folder.event("lane_change_given_up", t, plans=n_plans)
+                                        latched = False
+                                        attempts = MAX_ATTEMPTS
+                                    elif state != "pending":
+                                        self.folder.event("lane_change_postponed", t, reason="no usable path", **info)
+                                        self.postponed.append({"time": t, "reason": "no usable path"})
+                                    state = "pending"
                                 else:
                                     state = "lane_change"
                                     attempts += 1
                                     active = True
                                     closed_logged = False
-                            else:
+                            elif not ok:
                                 if state != "pending":
                                     self.folder.event("lane_change_postponed", t, **info)
                                     self.postponed.append({"time": t, **info})
                                 state = "pending"
+                            else:
+                                state = "pending"
+                        elif dec is not None and (lead.gap >= dec.D_safe or (dec.change and attempts < MAX_ATTEMPTS
+                                                                                 and t >= cooldown_until)):
+                            # constant speed towards the leader (the paper's setting): down to the eq 6
+                            # safety distance, or down to D_sp when the change is already wanted
+                            state = "approach"
                         else:
-                            state = "cruise" if (dec is None or lead.gap < dec.D_safe) else "approach"
+                            state = "cruise"
 
                 if state == "lane_change" and not closed_logged:
                     unsafe, info = self._target_unsafe(obs, target, man.speed)
@@ -492,12 +539,21 @@ class _Run:
                     speed = man.speed
                     st = truck.advance(dt, speed)
                     if st.status != "ok":
-                        self.folder.event("vehicle_model_terminal", t + dt, status=st.status)
-                        raise SimulationError(f"roll model ended with status {st.status!r} at t = {t + dt:.2f} s")
+                        # rollover / jackknife / loss of path: a result of the run, not a failure of it
+                        self.folder.event("vehicle_model_terminal", t + dt, status=st.status, x=st.x, y=st.y)
+                        self.summary_extra["vehicle_status"] = st.status
+                        self.end_reason = f"vehicle_{st.status}"
+                        self._record(t + dt, obs, dec, state, st, None, origin, target, math.nan, man)
+                        break
                     self.control.put_pose(obs.x, obs.y, st.front_x, st.front_y, st.heading)
                     ref_y = float(man.path.y_at(st.x))
-                    if man.ended is None and st.x >= man.path.x[-1] and abs(st.y - man.y_goal) < END_LATERAL_TOL \
+                    if man.settled is None and man.ended is not None and abs(st.y - man.y_goal) < END_LATERAL_TOL \
                             and abs(st.yaw_rate) < END_YAW_TOL:
+                        man.settled = t + dt
+                        self.summary_extra["settle_time_s"] = man.settled - man.ended
+                    # the manoeuvre ends where its path ends (rear axle at the path's last point); the
+                    # settling of the residual tracking error afterwards is reported separately
+                    if man.ended is None and st.x >= man.x_end:
                         man.ended = t + dt
                         ev = dict(x=st.x, y=st.y, front_x=st.front_x, lane=target if man.kind == "lane_change" else origin,
                                   duration=man.ended - man.t_start, distance=st.x - man.x_start)
@@ -591,8 +647,12 @@ class _Run:
         sc = self.sc
         speed = obs.speed
         t_plan = _time.perf_counter()
+        lead = obs.leader(origin)
+        clearance = None
+        if lead.present:
+            clearance = self._clearance_check(lead, speed, obs.y, origin)
         try:
-            path, info = self.paths.plan(sc.ego.mu, speed, sc.ego.payload_kg, offset)
+            path, info = self.paths.plan(sc.ego.mu, speed, sc.ego.payload_kg, offset, clearance)
         except InputError as exc:
             raise SimulationError(f"planning failed at t = {t:.2f} s: {exc}") from None
         plan_s = _time.perf_counter() - t_plan
@@ -601,20 +661,58 @@ class _Run:
                           compute_s=plan_s, plan=info)
         self.wall["plan_s"] = self.wall.get("plan_s", 0.0) + plan_s
         if path is None:
-            self.folder.event("plan_infeasible", t, reason="no candidate path inside the roll-stability boundary")
-            self.summary_extra["plan_infeasible"] = True
+            self.folder.event("plan_infeasible", t, reason=info.get("reason", "no usable path"))
+            self.summary_extra["plan_infeasible"] = self.summary_extra.get("plan_infeasible", 0) + 1
             return None
         x_rear = obs.x - d_fr
-        world = path.translated(x_rear, y_origin)
+        # the path starts where the driver's preview point is now, so steering starts now and
+        # the manoeuvre begins from the state the stability boundary assumed (settled, preview
+        # point at the path's start; stplan.vehicle.simulate)
+        world = path.translated(x_rear + self._lead_in(speed), y_origin)
+        x_end = float(world.x[-1])
         self.truck.reset(x_rear, obs.y, 0.0, speed)
-        self.truck.set_path(world)
+        self.truck.set_path(with_straight_tail(world))
         self.plan_info = {"path": path, "info": info, "compute_s": plan_s}
         ev = dict(x=obs.x, rear_x=x_rear, y=obs.y, lane=origin, target_lane=sc.target_lane, speed=speed,
                   gap_leader=obs.leader(origin).gap, path=path.summary(), **accept_info)
         self.folder.event("lane_change_start", t, **ev)
         if self.lc_start is None:
             self.lc_start = {"time": t, **ev}
-        return _Manoeuvre("lane_change", world, speed, y_origin, y_target, t, x_rear)
+        return _Manoeuvre("lane_change", world, speed, y_origin, y_target, t, x_rear, x_end)
+
+    def _lead_in(self, speed: float) -> float:
+        """Distance from the rear axle to the driver's preview point [m]."""
+        return speed * float(self.truck.driver.preview_time_s)
+
+    def _clearance_check(self, lead: Neighbour, speed: float, y_ego: float, origin: int):
+        """Traffic check of a candidate path (the paper leaves it implicit).
+
+        The truck's body must have left the leader's lateral extent before its front bumper
+        reaches the leader's rear at the current closing speed, with the eq 6 margin D_0.
+        The rear-axle offset stands in for the body's: the tractor front is ahead of it on
+        the path and further across, so the check is conservative.
+        """
+        from stplan.decision import DecisionConfig
+
+        cfg = DecisionConfig()
+        closing = max(speed - lead.speed, 0.0)
+        lw = self.api.vehicle.getWidth(lead.id) if lead.id else 2.55
+        need = (self.geom.width + lw) / 2.0
+        gap = lead.gap
+        margin = cfg.d_0 + closing * cfg.t_x
+        lead_in = self._lead_in(speed)
+        d_fr = self.geom.front_to_rear_axle
+
+        def ok(path) -> bool:
+            dy = np.abs(np.asarray(path.y) - path.y[0])
+            idx = np.flatnonzero(dy >= need)
+            if idx.size == 0:
+                return False
+            # the tractor front is about d_fr further along the path than the rear axle
+            t_clear = max(lead_in + (path.x[idx[0]] - path.x[0]) - d_fr, 0.0) / max(speed, 0.1)
+            return gap - closing * t_clear >= margin
+
+        return ok
 
     def _abort(self, t, st, man: _Manoeuvre, y_origin: float) -> _Manoeuvre:
         """Quintic from the truck's current reference state back to the origin centre line."""
@@ -625,8 +723,8 @@ class _Run:
         curv = float(path.curvature_at(x0)) * (1.0 + slope * slope) ** 1.5
         length = max(3.0 * man.speed, 40.0)
         back = quintic_transition(x0, y0, slope, curv, y_origin, length)
-        self.truck.set_path(back)
-        return _Manoeuvre("abort", back, man.speed, man.y_goal, y_origin, t, x0)
+        self.truck.set_path(with_straight_tail(back))
+        return _Manoeuvre("abort", back, man.speed, man.y_goal, y_origin, t, x0, float(back.x[-1]))
 
     def _detect_sumo_change(self, t, x, y, y_origin, y_target, dec, lead) -> None:
         """The ``sumo`` planner: lane-change start/end from SUMO's lateral motion."""
@@ -674,16 +772,8 @@ class _Run:
                 row[f"{tag}_{role}_gap"] = nb.gap if nb.present else math.nan
                 row[f"{tag}_{role}_speed"] = nb.speed
                 row[f"{tag}_{role}_accel"] = nb.accel
-        # minimum gap to anything in the lanes the ego's body overlaps
-        w2 = self.geom.width / 2.0
-        gaps = []
-        for lane in range(self.net.lanes):
-            lo, hi = self.net.lane_bounds(lane)
-            if min(obs.y + w2, hi) - max(obs.y - w2, lo) > 0.05:
-                for nb in (obs.leader(lane), obs.follower(lane)):
-                    if nb.present:
-                        gaps.append(nb.gap)
-        row["min_gap"] = min(gaps) if gaps else math.nan
+        # bumper gap to the nearest vehicle that overlaps the ego laterally (a longitudinal conflict)
+        row["min_gap"] = obs.min_gap if math.isfinite(obs.min_gap) else math.nan
         row["n_neighbours"] = obs.n_vehicles
         self.rows.append(row)
 
@@ -755,6 +845,9 @@ class _Run:
             vals = df[ltr_cols].abs().max()
             ltr_max = float(min(vals.max(), 1.0))
             ltr_bound_by = str(vals.idxmax()).replace("ltr_", "")
+        vehicle_status = self.summary_extra.pop("vehicle_status", self.summary_extra.pop("replay_status", "ok"))
+        if vehicle_status != "ok":
+            ltr_max = 1.0  # rollover / jackknife / lost path: the stability limit was reached
         min_gap = float(np.nanmin(df["min_gap"])) if len(df) and df["min_gap"].notna().any() else math.nan
         dist = (self.x_end - self.x_depart) if math.isfinite(self.x_end) else math.nan
         travel = self.t_end - self.t_depart
@@ -772,6 +865,7 @@ class _Run:
             collisions_other=self.other_collisions,
             ltr_max=ltr_max,
             ltr_bound_by=ltr_bound_by,
+            vehicle_status=vehicle_status,
             ltr_max_window=float(min(win[ltr_cols].abs().max().max(), 1.0)) if len(win) else math.nan,
             ltr_rear_axle_max=float(df["ltr_rear_axle"].abs().max()) if len(df) and "ltr_rear_axle" in df else math.nan,
             wheel_lift=bool(df["wheel_lift"].any()) if len(df) and "wheel_lift" in df else False,

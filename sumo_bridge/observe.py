@@ -57,6 +57,7 @@ class Observation:
     leaders: tuple[Neighbour, ...]  # per lane index
     followers: tuple[Neighbour, ...]  # per lane index
     n_vehicles: int  # other vehicles within the sensing radius
+    min_gap: float = math.inf  # smallest bumper gap to a vehicle overlapping the ego laterally [m]
 
     def leader(self, lane: int) -> Neighbour:
         return self.leaders[lane] if 0 <= lane < len(self.leaders) else NONE
@@ -137,6 +138,7 @@ class Observer:
         v.subscribeContext(self.ego_id, tc.CMD_GET_VEHICLE_VARIABLE, self.radius, _VARS)
         v.subscribe(self.ego_id, [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_LANE_INDEX])
         self.ego_length = float(v.getLength(self.ego_id))
+        self.ego_width = float(v.getWidth(self.ego_id))
 
     def _dim(self, vid: str) -> tuple[float, float]:
         d = self._dims.get(vid)
@@ -164,6 +166,12 @@ class Observer:
             px, py = res[tc.VAR_POSITION]
             others.append((vid, px, py, length, width, res[tc.VAR_SPEED], res[tc.VAR_ACCELERATION]))
         leaders, followers = sort_into_lanes(self.net, ex, self.ego_length, others)
+        min_gap = math.inf
+        half = self.ego_width / 2.0
+        for _, px, py, length, width, _, _ in others:
+            if abs(py - ey) < half + width / 2.0:  # lateral overlap: a longitudinal conflict
+                gap = (px - length - ex) if px > ex else (ex - self.ego_length - px)
+                min_gap = min(min_gap, gap)
         return Observation(
             time=float(self.api.simulation.getTime()),
             x=float(ex),
@@ -174,4 +182,5 @@ class Observer:
             leaders=leaders,
             followers=followers,
             n_vehicles=len(others),
+            min_gap=min_gap,
         )

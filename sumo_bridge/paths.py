@@ -13,7 +13,30 @@ import numpy as np
 
 from stplan.path import ReferencePath
 
-__all__ = ["quintic_transition", "replay_path"]
+__all__ = ["quintic_transition", "replay_path", "with_straight_tail"]
+
+
+def with_straight_tail(path: ReferencePath, tail: float = 1500.0) -> ReferencePath:
+    """Append a flat straight line ``y = y_end`` of ``tail`` metres to ``path``.
+
+    The contract of :class:`ReferencePath` is that a path continues straight (zero heading)
+    after its end; a path that ends with a small residual slope (a truncated sigmoid) would
+    otherwise be extended along that slope by a tracker that extrapolates linearly, and the
+    truck would drift off its lane after the manoeuvre. Samples keep the path's spacing.
+    """
+    x = np.asarray(path.x)
+    dx = float(np.median(np.diff(x)))
+    n = max(int(tail / dx), 1)
+    xt = x[-1] + dx * np.arange(1, n + 1)
+    return ReferencePath(
+        x=np.concatenate([x, xt]),
+        y=np.concatenate([path.y, np.full(n, path.y[-1])]),
+        heading=np.concatenate([path.heading, np.zeros(n)]),
+        curvature=np.concatenate([path.curvature, np.zeros(n)]),
+        s=np.concatenate([path.s, path.s[-1] + (xt - x[-1])]),
+        name=path.name,
+        params={**path.params, "straight_tail_m": float(n * dx)},
+    )
 
 
 def quintic_transition(x0: float, y0: float, slope0: float, curv0: float, y1: float, length: float,

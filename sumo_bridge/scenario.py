@@ -147,8 +147,8 @@ class PlannerConfig:
 
     name: str = _f("stplan", choices=PLANNERS, doc="planner")
     boundary: str = _f("auto", choices=("auto", "surrogate", "physics"), doc="roll-stability boundary of the stplan planner")
-    cluster: str = _f("", doc="path-cluster artefact; empty = the shipped one")
-    surrogate: str = _f("", doc="surrogate artefact; empty = the shipped one")
+    cluster: str = _f("", doc="path-cluster folder (relative to the scenario file); empty = the shipped one")
+    surrogate: str = _f("", doc="surrogate artefact (relative to the scenario file); empty = the shipped one")
 
 
 @dataclass(frozen=True)
@@ -338,7 +338,9 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any] | None)
     for key, value in (overrides or {}).items():
         parts = _parse_key(str(key))
         head = parts[0]
-        if len(parts) == 1:
+        if len(parts) == 1 and head == "vehicles":
+            out["vehicles"] = value
+        elif len(parts) == 1:
             if head not in _TOP_SCALARS:
                 raise InputError(f"unknown override key {key!r}")
             out[head] = value
@@ -358,8 +360,6 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any] | None)
             if parts[2] not in names:
                 raise InputError(f"unknown override key {key!r}")
             vehicles[parts[1]][parts[2]] = value
-        elif head == "vehicles" and len(parts) == 1:
-            out["vehicles"] = value
         else:
             raise InputError(f"unknown override key {key!r}")
     return out
@@ -398,9 +398,18 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"scenario file {path}: TOML syntax error: {exc}") from None
     try:
-        return scenario_from_dict(apply_overrides(raw, overrides), source=str(path))
+        sc = scenario_from_dict(apply_overrides(raw, overrides), source=str(path))
     except InputError as exc:
         raise InputError(f"scenario {path}: {exc}") from None
+    # artefact paths are relative to the scenario file
+    resolved = {}
+    for key in ("cluster", "surrogate"):
+        value = getattr(sc.planner, key)
+        if value and not Path(value).is_absolute():
+            resolved[key] = str((path.parent / value).resolve())
+    if resolved:
+        sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, **resolved))
+    return sc
 
 
 def scenario_to_dict(sc: Scenario) -> dict[str, Any]:

@@ -1,0 +1,92 @@
+"""Scenario files: validation errors name the key, overrides, resolved round trip, CLI exit 2."""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from stplan.cli import main
+from stplan.errors import InputError
+from sumo_bridge import load_scenario
+from sumo_bridge.scenario import dump_toml, scenario_from_dict, scenario_to_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+CASES = [ROOT / "scenarios" / f"case{i}.toml" for i in (1, 2, 3, 4)]
+TABLE4 = {1: (0.6, 40.0, 100.0), 2: (0.9, 40.0, 100.0), 3: (0.9, 40.0, 70.0), 4: (0.6, 0.0, 100.0)}
+
+
+@pytest.mark.parametrize("i", [1, 2, 3, 4])
+def test_case_files_carry_table4_conditions_and_a_slower_leader(i):
+    sc = load_scenario(CASES[i - 1])
+    assert (sc.ego.mu, sc.ego.payload_t, sc.ego.speed_kmh) == TABLE4[i]
+    leads = [v for v in sc.vehicles if v.lane == sc.ego.lane and v.offset_m > 0]
+    assert leads and all(v.speed_kmh < sc.ego.speed_kmh - 10 for v in leads)
+    assert sc.simulation.lateral_mode == "sublane"
+
+
+def _write(tmp_path, text: str) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("[traffic]\nflwo_veh_h_lane = 3\n", "traffic.flwo_veh_h_lane"),
+        ("[ego]\nmu = 'wet'\n", "ego.mu"),
+        ("[ego]\nmu = 1.7\n", "ego.mu"),
+        ("[ego]\nlane = 1.5\n", "ego.lane"),
+        ("[simulation]\nlateral_mode = 'sideways'\n", "simulation.lateral_mode"),
+        ("[planner]\nname = 'magic'\n", "planner.name"),
+        ("[outputs]\nfcd = 1\n", "outputs.fcd"),
+        ("extra = 3\n", "extra"),
+        ("[[vehicles]]\nid = 'a'\nspeed_kmh = -5\n", "vehicles[0].speed_kmh"),
+        ("[[vehicles]]\nid = 'a'\nlane = 0\nofset_m = 5\n", "vehicles[0].ofset_m"),
+        ("[ego]\nlane = 2\nchange_direction = 'left'\n[road]\nlanes = 3\n", "ego.change_direction"),
+        ("[ego]\nlane = 4\n", "ego.lane"),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path, text, key):
+    with pytest.raises(InputError) as err:
+        load_scenario(_write(tmp_path, text))
+    assert key in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_overrides_are_validated_and_applied():
+    sc = load_scenario(CASES[0], {"traffic.flow_veh_h_lane": 800, "planner.name": "sigmoid", "simulation.seed": 3,
+                                  "vehicles[0].speed_kmh": 60})
+    assert sc.traffic.flow_veh_h_lane == 800.0 and sc.planner.name == "sigmoid" and sc.simulation.seed == 3
+    assert sc.vehicles[0].speed_kmh == 60.0
+    with pytest.raises(InputError, match="traffic.flow"):
+        load_scenario(CASES[0], {"traffic.flow": 1})
+    with pytest.raises(InputError, match="simulation.seed"):
+        load_scenario(CASES[0], {"simulation.seed": -1})
+
+
+def test_resolved_scenario_round_trips_through_toml():
+    sc = load_scenario(CASES[2], {"simulation.lateral_mode": "fast"})
+    text = dump_toml(scenario_to_dict(sc))
+    again = scenario_from_dict(tomllib.loads(text))
+    assert again == sc
+
+
+def test_missing_file_and_syntax_error(tmp_path):
+    with pytest.raises(InputError, match="does not exist"):
+        load_scenario(tmp_path / "nope.toml")
+    with pytest.raises(InputError, match="TOML"):
+        load_scenario(_write(tmp_path, "[ego\nmu = 1"))
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [("[road]\nlanse = 3\n", "road.lanse"), ("[ego]\npayload_t = 'heavy'\n", "ego.payload_t"), ("[ego]\nspeed_kmh = 500\n", "ego.speed_kmh")],
+)
+def test_cli_bad_scenario_exits_2_with_one_line(tmp_path, capsys, text, key):
+    code = main(["simulate", str(_write(tmp_path, text)), "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("error: ") and key in err and err.count("\n") == 1
+    assert not (tmp_path / "run").exists()

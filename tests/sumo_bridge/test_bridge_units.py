@@ -1,0 +1,61 @@
+"""Pure parts of the bridge: lane sorting of neighbours, abort and replay paths, run folders."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sumo_bridge.network import Network
+from sumo_bridge.observe import sort_into_lanes
+from sumo_bridge.paths import quintic_transition, replay_path
+from sumo_bridge.runfolder import RunFolder
+
+NET = Network(net_file=Path("x"), edge_id="hw", length=2000.0, lane_centres_y=(-9.375, -5.625, -1.875),
+              lane_widths=(3.75, 3.75, 3.75), speed_limit=33.3)
+
+
+def test_straddling_vehicle_counts_in_both_lanes_and_gaps_are_bumper_to_bumper():
+    ego_front, ego_len = 500.0, 20.0
+    others = [
+        ("a", 540.0, -9.375, 4.5, 1.8, 20.0, 0.0),  # ahead in lane 0: gap 540 - 4.5 - 500
+        ("b", 470.0, -7.5, 4.5, 1.8, 30.0, -1.0),  # behind, straddling lanes 0 and 1
+        ("c", 505.0, -5.625, 16.5, 2.55, 27.0, 0.0),  # alongside in lane 1: negative gap
+        ("d", 700.0, -1.875, 4.5, 1.8, 33.0, 0.0),
+    ]
+    lead, foll = sort_into_lanes(NET, ego_front, ego_len, others)
+    assert lead[0].id == "a" and lead[0].gap == pytest.approx(35.5)
+    assert foll[0].id == "b" and foll[0].gap == pytest.approx(480.0 - 470.0)
+    assert foll[1].id == "b"  # the straddler is also lane 1's follower
+    assert lead[1].id == "c" and lead[1].gap < 0  # blocks the lane
+    assert lead[2].id == "d" and not foll[2].present and math.isinf(foll[2].gap)
+
+
+def test_quintic_transition_matches_start_state_and_ends_flat():
+    p = quintic_transition(100.0, 1.2, 0.05, 0.002, 0.0, 80.0)
+    assert p.y[0] == pytest.approx(1.2) and math.tan(p.heading[0]) == pytest.approx(0.05)
+    assert p.curvature[0] == pytest.approx(0.002 / (1 + 0.05**2) ** 1.5, rel=1e-6)
+    assert p.y[-1] == pytest.approx(0.0, abs=1e-9) and abs(p.heading[-1]) < 1e-9 and abs(p.curvature[-1]) < 1e-9
+    assert p.x[-1] == pytest.approx(180.0)
+
+
+def test_replay_path_smooths_a_ramp_and_keeps_its_ends():
+    x = np.linspace(0.0, 300.0, 601)
+    y = np.clip((x - 100.0) / 100.0, 0.0, 1.0) * 3.75  # constant lateral speed: kinks at 100 and 200 m
+    p = replay_path(x, y, smooth_m=10.0)
+    assert p.y_at(20.0) == pytest.approx(0.0, abs=1e-6) and p.y_at(290.0) == pytest.approx(3.75, abs=1e-6)
+    # the kink becomes a finite curvature, about slope / window
+    assert 0.0 < p.max_abs_curvature < 0.1
+
+
+def test_failed_run_folder_is_complete_and_says_why(tmp_path):
+    out = tmp_path / "run"
+    f = RunFolder(out)
+    f.event("decision", 1.0, E_steer=0.7)
+    assert (tmp_path / "run.partial").is_dir() and not out.exists()
+    f.finish({"status": "failed", "error": "boom"})
+    assert not (tmp_path / "run.partial").exists()
+    assert json.loads((out / "summary.json").read_text())["status"] == "failed"
+    assert json.loads((out / "events.jsonl").read_text().splitlines()[0])["event"] == "decision"
