@@ -49,8 +49,8 @@ NP = 24
 NA = 14
 NAX = 5
 # ----------------------------------------------------------------------------- driver params
-D_TP, D_TAU, D_MAXD, D_MAXR, D_GV0, D_GDV = range(6)
-ND = 6
+D_TP, D_TAU, D_MAXD, D_MAXR, D_GV0, D_GDV, D_XP = range(7)
+ND = 7
 # ----------------------------------------------------------------------------- aux outputs
 X_AY1 = 0  # tractor lateral acceleration at O_1 [m/s^2]
 X_AY2 = 1  # trailer lateral acceleration at O_2 [m/s^2]
@@ -432,12 +432,14 @@ def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dy,
     cp = math.cos(psi)
     sp = math.sin(psi)
     xr = ps[P_XR]
-    vr = y[S_V1] + xr * y[S_R1]  # lateral velocity of the rear-axle centre (tractor axes)
-    rx = y[S_X] + xr * cp
+    rx = y[S_X] + xr * cp  # rear-axle centre: the point the path describes
     ry = y[S_Y] + xr * sp
+    # the predicted point: station D_XP ahead of the rear axle, moved Tp along its velocity
+    xq = xr + drv[D_XP]
+    vq = y[S_V1] + xq * y[S_R1]
     tp = drv[D_TP]
-    px = rx + tp * (u * cp - vr * sp)
-    py_ = ry + tp * (u * sp + vr * cp)
+    px = y[S_X] + xq * cp + tp * (u * cp - vq * sp)
+    py_ = y[S_Y] + xq * sp + tp * (u * sp + vq * cp)
     ep, _xl = _lateral_error(px, py_, frame, x0, dx, pyv, psl, n)
     xt, xl = _lateral_error(rx, ry, frame, x0, dx, pyv, psl, n)
     # steady-state gain a_y/delta at this speed, from the table

@@ -126,7 +126,7 @@ def derivatives(params: VehicleParams, state, delta: float, speed: float, mu: fl
     y = np.asarray(state, dtype=float).copy()
     dy = np.zeros(K.NS)
     aux = np.zeros(K.NX)
-    K.mech_rhs(y, float(delta), ps, pa, float(mu), float(speed), dy, aux)
+    K.mech_rhs(y, float(delta), ps, pa, float(mu), float(speed), dy, aux, np.zeros((K.WK_ROWS, 7)), np.zeros(7, dtype=np.int64))
     return dy, aux_dict(aux)
 
 
@@ -143,7 +143,9 @@ def steady_turn(params: VehicleParams, delta: float, speed: float, mu: float = 1
         # neutral-steer guess on the tractor wheelbase
         wb = params.x_axle[0] - params.x_rear
         r = u * delta / (wb + 0.0045 * u * u)
-        guess = np.array([-params.x_rear * r, r, 0.0, 0.0, 0.0])
+        # kinematic articulation: the trailer tandem trails the hitch circle
+        gam = float(np.arcsin(np.clip(params.l2 * r / u, -0.9, 0.9)))
+        guess = np.array([-params.x_rear * r, r, gam, 0.0, 0.0])
 
     def f(x):
         return K.steady_residual(np.asarray(x, dtype=float), float(delta), ps, pa, float(mu), u)[0]

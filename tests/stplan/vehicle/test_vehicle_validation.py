@@ -1,0 +1,111 @@
+"""Validation against the anchors of notes section 3: SRT, friction, rearward amplification,
+step size, closed-loop tracking."""
+import math
+
+import numpy as np
+import pytest
+
+from stplan.path import ReferencePath, bspline_path
+from stplan.units import G
+from stplan.vehicle import static_rollover_threshold
+from stplan.vehicle.simulate import simulate_lane_changes, simulate_open_loop
+
+
+@pytest.mark.parametrize(
+    "payload, lo, hi",
+    [(40_000.0, 0.25, 0.40), (20_000.0, 0.35, 0.50), (0.0, 0.50, 2.0)],
+)
+def test_static_rollover_threshold_by_slow_steer_ramp(payload, lo, hi):
+    """Notes 3.1: 0.25 deg/s ramp at 80 km/h; loaded heavy trucks 0.25-0.40 g, empty > 0.5 g."""
+    res = static_rollover_threshold(payload)
+    assert lo <= res["srt_g"] <= hi
+    # the rear trailer axle lifts first (notes 1.8, T4), below the threshold
+    assert res["first_lift_axle"] == "trailer2"
+    assert res["first_lift_g"] <= res["srt_g"]
+    if payload > 0:
+        assert res["rolled_over"]
+    else:
+        assert res["first_lift_g"] > 0.5  # the empty combination does not even lift a wheel below 0.5 g
+
+
+def test_lower_friction_lowers_the_lateral_acceleration_reached():
+    """A steer ramp into saturation: the largest a_y reached rises with mu and stays near mu g."""
+    mus = np.array([0.2, 0.4, 0.7])
+    tt = np.arange(0.0, 12.0, 0.5)
+    res = simulate_open_loop(np.radians(1.0) * tt, 0.5, 80 / 3.6, mus, 0.0, t_end=11.0)
+    ay = res.max_ay_tractor / G
+    assert np.all(np.diff(ay) > 0.05)
+    # light tyres have a little more than mu (friction load sensitivity), never much more
+    assert np.all(ay <= 1.15 * mus)
+    assert np.all(ay >= 0.8 * mus)
+    assert np.all(res.saturated)
+
+
+def _j2179_path(offset=1.46, length=61.0):
+    """One-period sine-acceleration lane change (SAE J2179 / ISO 14791 style)."""
+    x = np.arange(0.0, length + 1e-9, 0.25)
+    k = 2 * np.pi / length
+    y = offset * (x / length - np.sin(k * x) / (2 * np.pi))
+    dy = offset * (1 - np.cos(k * x)) / length
+    ddy = offset * k * np.sin(k * x) / length
+    return ReferencePath.from_function(x, y, dy, ddy, name="j2179")
+
+
+def test_rearward_amplification_in_a_j2179_lane_change():
+    """Notes 3.2: path-following lane change at 88 km/h, 0.4 Hz, ~0.15 g at the tractor: RA 0.7-1.2."""
+    u = 88 / 3.6
+    path = _j2179_path(offset=2.35)  # offset that gives ~0.15 g at the tractor with the preview driver
+    res = simulate_lane_changes([path] * 3, u, 0.9, np.array([0.0, 20_000.0, 40_000.0]))
+    assert np.all(res.status == "ok")
+    assert np.all(np.abs(res.max_ay_tractor / G - 0.15) < 0.015)
+    ra = res.max_ay_trailer / res.max_ay_tractor
+    assert np.all((0.7 <= ra) & (ra <= 1.2)), ra
+    # heavier payload -> more load transfer for the same manoeuvre
+    assert np.all(np.diff(res.ltr_total_max) > 0)
+
+
+def test_rearward_amplification_in_a_sine_steer():
+    """Notes 3.2 [C]: one-period 0.4 Hz sine steer at 88 km/h, 0.15 g at the tractor: RA ~0.8 empty."""
+    u = 88 / 3.6
+    tt = np.arange(0.0, 12.0, 0.01)
+    shape = np.where((tt >= 1.0) & (tt < 3.5), np.sin(2 * np.pi * 0.4 * (tt - 1.0)), 0.0)
+    res = simulate_open_loop(np.radians(1.91) * shape, 0.01, u, 0.9, 0.0, t_end=10.0)
+    assert res.max_ay_tractor[0] / G == pytest.approx(0.15, abs=0.005)
+    assert 0.7 <= res.max_ay_trailer[0] / res.max_ay_tractor[0] <= 1.0
+
+
+def test_halving_the_step_changes_nothing_that_matters():
+    """RK4 at 5 ms vs 2.5 ms on a lane change that lifts a wheel (the least smooth case)."""
+    path = bspline_path(12.0, 40.0)
+    a = simulate_lane_changes([path], 100 / 3.6, 0.6, 20_000.0, dt=0.005, record_every=2, t_end=8.0)
+    b = simulate_lane_changes([path], 100 / 3.6, 0.6, 20_000.0, dt=0.0025, record_every=4, t_end=8.0)
+    assert a.status[0] == b.status[0] == "ok"
+    assert abs(a.ltr_max[0] - b.ltr_max[0]) < 1e-5
+    for name in ("y", "articulation", "roll_trailer", "ltr_total", "steer"):
+        scale = np.abs(a[name][0]).max()
+        assert np.abs(a[name][0] - b[name][0]).max() < 1e-5 * scale, name
+
+
+def _cosine_path(length, width=3.5):
+    x = np.linspace(0.0, length, int(length / 0.25) + 1)
+    k = np.pi / length
+    return ReferencePath.from_function(x, width * (1 - np.cos(k * x)) / 2, width * k * np.sin(k * x) / 2,
+                                       width * k * k * np.cos(k * x) / 2, name="cosine")
+
+
+def test_closed_loop_lane_change_tracks_and_matches_the_quasi_static_ltr():
+    """Notes 3.3/4.4: 3.5 m in 4 s at 100 km/h, 20 t: small path error, LTR ~ path a_y x LTR-per-g."""
+    u = 100 / 3.6
+    path = _cosine_path(4.0 * u)
+    res = simulate_lane_changes([path], u, 0.85, 20_000.0, t_end=20.0)
+    assert res.status[0] == "ok"
+    assert res.max_cross_track[0] < 0.35
+    # the residual weave decays: < 8 cm 4 s after the path's end (notes 4.4: 0.03-0.04 m), settled at 20 s
+    t_after = (path.x[-1] + u * 1.0 + 10.0) / u + 4.0
+    assert np.abs(res["cross_track"][0, res.t >= t_after]).max() < 0.08
+    assert np.abs(res["cross_track"][0, -100:]).max() < 0.01
+    ay_path = u * u * path.max_abs_curvature
+    assert res.max_ay_tractor[0] == pytest.approx(ay_path, rel=0.2)
+    slope = static_rollover_threshold(20_000.0)["ltr_per_g"]
+    assert res.ltr_total_max[0] == pytest.approx(slope * ay_path / G, rel=0.25)
+    assert not res.wheel_lift[0]
