@@ -23,12 +23,15 @@ The cluster reports each candidate's ``mean_curvature`` as the x-average of ``|k
 (:attr:`stplan.path.ReferencePath.mean_abs_curvature`, the "average curvature of the path" of
 the paper's tables), and the fitness term as ``fitness_curvature``.
 
-Against the paper: the default cluster spans x-lengths 13.6-64.7 m and average curvatures
-0.057-0.0026 1/m. The paper's chosen B-spline paths have 0.00351 1/m (case study 3, inside
-the range) and 0.00175-0.00179 1/m (cases 1, 2, 4), gentler than our gentlest candidate
-(mean |kappa| = 0.00179 needs ratio 1.8e4, x-length 79 m, with k2 = 49.5 m at its bound):
-with the fitness as written, ratios up to 10,000 do not reach them. Build a wider cluster
-with ``stplan cluster build --ratio-max`` if the gentle end matters.
+Ratio range (a deviation from the paper, measured): with the paper's w2 = 100 to 10,000 the
+optima span x-lengths 13.6-64.7 m, and the gentlest one needs a path lateral acceleration
+v^2 max|kappa| of 0.56 g at 100 km/h, beyond the rollover threshold of any loaded
+semitrailer (about 0.30 g at 40 t): no candidate would be feasible at highway speed. The
+paper's own results at 100 km/h (average curvature 0.00175 1/m, LTR_max 0.73-0.84) imply
+paths near the eq-10 limit of 90 m (2 k1 + k2 with k1 = 20, k2 = 50 m: 0.28 g at 100 km/h).
+So the default grid runs from 100 to 40,000, just past the ratio (about 3.4e4) at which the optimum reaches that
+corner; k2 meets its bound from about 2e4 on. ``stplan cluster build --ratio-max 10000``
+builds the paper's literal range.
 
 Artefact
 --------
@@ -82,7 +85,9 @@ FORMAT_VERSION = 1
 # every optimum (k1 >= 2.6 m, k2 >= 8 m over ratios 100-10,000), so it never binds.
 DEFAULT_BOUNDS: tuple[tuple[float, float], tuple[float, float]] = ((0.01, 20.0), (0.01, 50.0))  # (k1, k2) [m]
 DEFAULT_COUNT = 23  # ratios on the log grid: 4 mu x 4 speeds x 4 loads x 23 = 1472 LTR dataset rows
-DEFAULT_RATIO_RANGE = (100.0, 10_000.0)  # w2/w1 (paper section 3.2) [m^2]
+# w2/w1 [m^2]. The paper says 100 to 10,000; we extend the top to 40,000, just past where the optimum
+# reaches the corner (k1, k2) = (20, 50) m of eq 10 (see the module docstring for why).
+DEFAULT_RATIO_RANGE = (100.0, 40_000.0)
 DEFAULT_SEED = 20250601
 DEFAULT_PARTICLES = 40
 DEFAULT_ITERATIONS = 150

@@ -188,9 +188,7 @@ class Planner:
             return self.paths
         if np.isclose(lateral_offset, -base):
             if self._mirrored is None:
-                self._mirrored = tuple(
-                    ReferencePath.from_xy(p.x, -p.y, name=p.name, params={**p.params, "mirrored": True}) for p in self.paths
-                )
+                self._mirrored = tuple(p.mirrored() for p in self.paths)
             return self._mirrored
         raise InputError(f"lateral offset {lateral_offset} m is not +/- the cluster's {base} m")
 

@@ -74,7 +74,7 @@ def cli():
 @click.option("--force", is_flag=True, help="Replace an existing --out folder.")
 @click.option("--count", type=click.IntRange(min=1), default=None, help="Number of weight ratios (log grid). [default: 23]")
 @click.option("--ratio-min", type=float, default=None, callback=_positive, help="Smallest ratio w2/w1. [default: 100]")
-@click.option("--ratio-max", type=float, default=None, callback=_positive, help="Largest ratio w2/w1. [default: 10000]")
+@click.option("--ratio-max", type=float, default=None, callback=_positive, help="Largest ratio w2/w1. [default: 40000]")
 @click.option("--particles", type=click.IntRange(min=2), default=None, help="PSO swarm size. [default: 40]")
 @click.option("--iterations", type=click.IntRange(min=1), default=None, help="PSO iterations per ratio. [default: 150]")
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Root seed (one child seed per ratio).")

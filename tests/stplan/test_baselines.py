@@ -137,7 +137,7 @@ def test_registry_builds_every_path_by_name():
         p = make_path(name, v, -3.75)
         assert p.name == name and p.lateral_offset == -3.75
     c = load_cluster()
-    assert make_path("bspline", v, ratio=1000.0).params["ratio"] == pytest.approx(1000.0)
+    assert make_path("bspline", v, ratio=1000.0).params["ratio"] == c.ratios[c.nearest(1000.0)]
     assert make_path("bspline", v).params["ratio"] == c.ratios[-1]
     assert make_path("bspline", v, k1=10.0, k2=20.0).x_length == 40.0
     assert make_path("quintic", v, duration_s=3.0).x_length == pytest.approx(3 * v)

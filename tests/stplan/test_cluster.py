@@ -34,10 +34,17 @@ def small() -> PathCluster:
     return build_cluster(default_ratios(4, 100, 10000), n_particles=20, n_iter=60, seed=3)
 
 
-def test_default_ratios_are_the_paper_range_on_a_log_grid():
+def test_default_ratios_span_to_the_eq10_corner_on_a_log_grid():
     r = default_ratios()
-    assert r.size == 23 and r[0] == 100.0 and r[-1] == pytest.approx(10000.0)
-    np.testing.assert_allclose(np.diff(np.log(r)), np.log(100) / 22)
+    assert r.size == 23 and r[0] == 100.0 and r[-1] == pytest.approx(40000.0)
+    np.testing.assert_allclose(np.diff(np.log(r)), np.log(400) / 22)
+
+
+def test_gentlest_default_candidate_reaches_the_eq10_bounds():
+    # the reason for the extended ratio range: the cluster must reach the 90 m path
+    c = load_cluster()
+    assert c.k1[-1] == pytest.approx(20.0, abs=0.05) and c.k2[-1] == pytest.approx(50.0, abs=0.05)
+    assert c.x_length[-1] == pytest.approx(90.0, abs=0.2)
 
 
 def test_shipped_cluster_records_its_settings(shipped):
@@ -82,7 +89,10 @@ def test_candidates_are_optima_within_the_bounds(shipped):
         steps = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [-1, -1], [1, -1], [-1, 1]]) * 1e-3
         f0 = fitness(k[None], shipped.ratios[i])[0]
         assert f0 == pytest.approx(shipped.fitness[i], rel=1e-12)
-        assert np.all(fitness(k + steps, shipped.ratios[i]) >= f0 - 1e-12)
+        trial = k + steps
+        lo, hi = np.array(DEFAULT_BOUNDS).T
+        inside = np.all((trial > lo) & (trial <= hi), axis=1)  # at a bound only inward steps count
+        assert np.all(fitness(trial[inside], shipped.ratios[i]) >= f0 - 1e-12)
 
 
 def test_x_averaged_curvature_would_make_the_fitness_degenerate():
@@ -116,7 +126,7 @@ def test_paths_match_the_cluster_arrays(shipped):
         assert p.x_length == pytest.approx(shipped.x_length[i], rel=1e-12)
         assert p.length == pytest.approx(shipped.length[i], rel=1e-7)
         assert p.mean_abs_curvature == pytest.approx(shipped.mean_curvature[i], rel=2e-3)  # 0.25 m trapezoid vs exact
-        assert p.max_abs_curvature == pytest.approx(shipped.max_curvature[i], rel=5e-3)  # peak between samples
+        assert p.max_abs_curvature == pytest.approx(shipped.max_curvature[i], rel=1e-2)  # peak between 0.25 m samples
         assert p.lateral_offset == 3.75
     assert shipped.path(3) is paths[3]  # cached: the planner asks on every plan
 
@@ -128,7 +138,8 @@ def test_right_change_is_the_mirror(shipped):
 
 
 def test_nearest_and_index_errors(shipped):
-    assert shipped.nearest(1000.0) == 11
+    assert shipped.nearest(1000.0) == int(np.argmin(np.abs(np.log(shipped.ratios / 1000.0))))
+    assert shipped.nearest(float(shipped.ratios[7])) == 7
     assert shipped.nearest(1.0) == 0 and shipped.nearest(1e9) == len(shipped) - 1
     with pytest.raises(IndexError):
         shipped.path(len(shipped))
@@ -240,7 +251,7 @@ def test_cli_show_prints_the_table(capsys):
     assert main(["cluster", "show"]) == 0
     out = capsys.readouterr().out
     assert "ratio" in out and "k1 [m]" in out and "mean|k|" in out
-    assert len([ln for ln in out.splitlines() if ln.strip().startswith(("100.0", "10000.0"))]) == 2
+    assert len([ln for ln in out.splitlines() if ln.strip().startswith(("100.0", "40000.0"))]) == 2
 
 
 def test_cli_show_json(capsys):
@@ -253,7 +264,7 @@ def test_cli_show_json(capsys):
 
 def test_cli_build_writes_a_loadable_folder_and_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "mine"
-    args = ["cluster", "build", "--out", str(out), "--count", "3", "--particles", "12", "--iterations", "30", "--seed", "5", "--quiet", "--json"]
+    args = ["cluster", "build", "--out", str(out), "--count", "3", "--ratio-max", "10000", "--particles", "12", "--iterations", "30", "--seed", "5", "--quiet", "--json"]
     assert main(args) == 0
     obj = json.loads(capsys.readouterr().out)
     assert [round(c["ratio"]) for c in obj["candidates"]] == [100, 1000, 10000]
