@@ -23,15 +23,20 @@ The cluster reports each candidate's ``mean_curvature`` as the x-average of ``|k
 (:attr:`stplan.path.ReferencePath.mean_abs_curvature`, the "average curvature of the path" of
 the paper's tables), and the fitness term as ``fitness_curvature``.
 
-Ratio range (a deviation from the paper, measured): with the paper's w2 = 100 to 10,000 the
-optima span x-lengths 13.6-64.7 m, and the gentlest one needs a path lateral acceleration
-v^2 max|kappa| of 0.56 g at 100 km/h, beyond the rollover threshold of any loaded
-semitrailer (about 0.30 g at 40 t): no candidate would be feasible at highway speed. The
-paper's own results at 100 km/h (average curvature 0.00175 1/m, LTR_max 0.73-0.84) imply
-paths near the eq-10 limit of 90 m (2 k1 + k2 with k1 = 20, k2 = 50 m: 0.28 g at 100 km/h).
-So the default grid runs from 100 to 40,000, just past the ratio (about 3.4e4) at which the optimum reaches that
-corner; k2 meets its bound from about 2e4 on. ``stplan cluster build --ratio-max 10000``
-builds the paper's literal range.
+Bounds and ratio range (deviations from the paper, measured; both configurable)
+-------------------------------------------------------------------------------
+With the paper's w2 = 100 to 10,000 the optima span x-lengths 13.6-64.7 m; the gentlest one
+needs a path lateral acceleration v^2 max|kappa| of 0.56 g at 100 km/h, beyond the rollover
+threshold of a loaded semitrailer (0.29 g at 40 t in our roll model). Even the longest path
+eq 10 allows (k1 = 20, k2 = 50 m: 90 m, 3.2 s at 100 km/h) is outside the boundary at 40 t
+and 100 km/h in our model: closed-loop LTR_max 1.00 at 90 m, 0.90 at 105 m, 0.77 at 120 m,
+0.59 at 130 m (mu 0.6, preview driver; measured with ``stplan.vehicle``). The paper's
+TruckSim vehicle evidently had more roll margin (its LTR_max 0.73 at 100 km/h and 40 t
+with paths of average curvature 0.00175 1/m, i.e. about 85-90 m long). We do not tune the
+physics to the paper; instead the default cluster widens eq 10 to k1 <= 30 m, k2 <= 60 m
+(paths up to 120 m, 4.3 s at 100 km/h) and runs the ratios from 100 to 100,000, just past
+the ratio (about 8e4) at which the optimum reaches the corner (30, 60) m. The paper's literal
+cluster is ``stplan cluster build --k1-max 20 --k2-max 50 --ratio-max 10000``.
 
 Artefact
 --------
@@ -83,11 +88,12 @@ FORMAT = "stplan.path_cluster"
 FORMAT_VERSION = 1
 # eq 10: 0 < k1 <= 20 m, 0 < k2 <= 50 m. The strict "> 0" is a lower bound of 1 cm: far below
 # every optimum (k1 >= 2.6 m, k2 >= 8 m over ratios 100-10,000), so it never binds.
-DEFAULT_BOUNDS: tuple[tuple[float, float], tuple[float, float]] = ((0.01, 20.0), (0.01, 50.0))  # (k1, k2) [m]
+# The paper's eq 10 upper bounds are 20 and 50 m; widened to 30 and 60 m (module docstring).
+DEFAULT_BOUNDS: tuple[tuple[float, float], tuple[float, float]] = ((0.01, 30.0), (0.01, 60.0))  # (k1, k2) [m]
 DEFAULT_COUNT = 23  # ratios on the log grid: 4 mu x 4 speeds x 4 loads x 23 = 1472 LTR dataset rows
-# w2/w1 [m^2]. The paper says 100 to 10,000; we extend the top to 40,000, just past where the optimum
-# reaches the corner (k1, k2) = (20, 50) m of eq 10 (see the module docstring for why).
-DEFAULT_RATIO_RANGE = (100.0, 40_000.0)
+# w2/w1 [m^2]. The paper says 100 to 10,000; the top is 100,000, just past where the optimum
+# reaches the corner of DEFAULT_BOUNDS (see the module docstring for why).
+DEFAULT_RATIO_RANGE = (100.0, 100_000.0)
 DEFAULT_SEED = 20250601
 DEFAULT_PARTICLES = 40
 DEFAULT_ITERATIONS = 150

@@ -74,7 +74,9 @@ def cli():
 @click.option("--force", is_flag=True, help="Replace an existing --out folder.")
 @click.option("--count", type=click.IntRange(min=1), default=None, help="Number of weight ratios (log grid). [default: 23]")
 @click.option("--ratio-min", type=float, default=None, callback=_positive, help="Smallest ratio w2/w1. [default: 100]")
-@click.option("--ratio-max", type=float, default=None, callback=_positive, help="Largest ratio w2/w1. [default: 40000]")
+@click.option("--ratio-max", type=float, default=None, callback=_positive, help="Largest ratio w2/w1. [default: 100000]")
+@click.option("--k1-max", type=float, default=None, callback=_positive, help="Upper bound of k1 [m] (paper eq 10: 20). [default: 30]")
+@click.option("--k2-max", type=float, default=None, callback=_positive, help="Upper bound of k2 [m] (paper eq 10: 50). [default: 60]")
 @click.option("--particles", type=click.IntRange(min=2), default=None, help="PSO swarm size. [default: 40]")
 @click.option("--iterations", type=click.IntRange(min=1), default=None, help="PSO iterations per ratio. [default: 150]")
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Root seed (one child seed per ratio).")
@@ -82,7 +84,7 @@ def cli():
               help="Lateral offset of the lane change [m]; the sign does not change the optimum. [default: 3.75]")
 @click.option("--json", "as_json", is_flag=True, help="Print the metadata and table as JSON on stdout.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def build(out, ship, force, count, ratio_min, ratio_max, particles, iterations, seed, lateral_offset, as_json, quiet):
+def build(out, ship, force, count, ratio_min, ratio_max, k1_max, k2_max, particles, iterations, seed, lateral_offset, as_json, quiet):
     """Run one PSO per weight ratio and write the cluster folder."""
     from tqdm import tqdm
 
@@ -111,6 +113,10 @@ def build(out, ship, force, count, ratio_min, ratio_max, particles, iterations, 
         n_iter=cl.DEFAULT_ITERATIONS if iterations is None else iterations,
         seed=cl.DEFAULT_SEED if seed is None else seed,
         lateral_offset=lateral_offset,
+        bounds=(
+            (cl.DEFAULT_BOUNDS[0][0], cl.DEFAULT_BOUNDS[0][1] if k1_max is None else k1_max),
+            (cl.DEFAULT_BOUNDS[1][0], cl.DEFAULT_BOUNDS[1][1] if k2_max is None else k2_max),
+        ),
         progress=progress,
     )
     cl.save_cluster(cluster, target, overwrite=True)

@@ -36,15 +36,15 @@ def small() -> PathCluster:
 
 def test_default_ratios_span_to_the_eq10_corner_on_a_log_grid():
     r = default_ratios()
-    assert r.size == 23 and r[0] == 100.0 and r[-1] == pytest.approx(40000.0)
-    np.testing.assert_allclose(np.diff(np.log(r)), np.log(400) / 22)
+    assert r.size == 23 and r[0] == 100.0 and r[-1] == pytest.approx(100000.0)
+    np.testing.assert_allclose(np.diff(np.log(r)), np.log(1000) / 22)
 
 
 def test_gentlest_default_candidate_reaches_the_eq10_bounds():
     # the reason for the extended ratio range: the cluster must reach the 90 m path
     c = load_cluster()
-    assert c.k1[-1] == pytest.approx(20.0, abs=0.05) and c.k2[-1] == pytest.approx(50.0, abs=0.05)
-    assert c.x_length[-1] == pytest.approx(90.0, abs=0.2)
+    assert c.k1[-1] == pytest.approx(DEFAULT_BOUNDS[0][1], abs=0.05) and c.k2[-1] == pytest.approx(DEFAULT_BOUNDS[1][1], abs=0.05)
+    assert c.x_length[-1] == pytest.approx(2 * DEFAULT_BOUNDS[0][1] + DEFAULT_BOUNDS[1][1], abs=0.2)
 
 
 def test_shipped_cluster_records_its_settings(shipped):
@@ -251,7 +251,7 @@ def test_cli_show_prints_the_table(capsys):
     assert main(["cluster", "show"]) == 0
     out = capsys.readouterr().out
     assert "ratio" in out and "k1 [m]" in out and "mean|k|" in out
-    assert len([ln for ln in out.splitlines() if ln.strip().startswith(("100.0", "40000.0"))]) == 2
+    assert len([ln for ln in out.splitlines() if ln.strip().startswith(("100.0", "100000.0"))]) == 2
 
 
 def test_cli_show_json(capsys):
@@ -264,7 +264,7 @@ def test_cli_show_json(capsys):
 
 def test_cli_build_writes_a_loadable_folder_and_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "mine"
-    args = ["cluster", "build", "--out", str(out), "--count", "3", "--ratio-max", "10000", "--particles", "12", "--iterations", "30", "--seed", "5", "--quiet", "--json"]
+    args = ["cluster", "build", "--out", str(out), "--count", "3", "--ratio-max", "10000", "--k1-max", "20", "--k2-max", "50", "--particles", "12", "--iterations", "30", "--seed", "5", "--quiet", "--json"]
     assert main(args) == 0
     obj = json.loads(capsys.readouterr().out)
     assert [round(c["ratio"]) for c in obj["candidates"]] == [100, 1000, 10000]
