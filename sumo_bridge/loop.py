@@ -78,6 +78,8 @@ __all__ = ["run_scenario", "MAX_ATTEMPTS", "ego_geometry"]
 MAX_ATTEMPTS = 3  # lane-change attempts per run (an abort may be retried)
 MAX_PLANS = 20  # planning calls per run (a plan without a usable path is retried)
 REPLAN_S = 1.0  # wait before planning again when no path was usable [s]
+NEAR_MARGIN = 20.0  # decide every step when the gap is below D_safe + this (> D_dec = 10 m) [m]
+DECIDE_EVERY = 10  # otherwise every this many steps
 SLOWER_MARGIN = 0.5  # a leader counts as slower below cruise speed minus this [m/s]
 END_LATERAL_TOL = 0.10  # settled after the manoeuvre: rear axle within this of the goal centre line [m]
 END_YAW_TOL = math.radians(0.3)  # ... and |yaw rate| below this [rad/s]
@@ -271,6 +273,9 @@ class _Run:
             "--collision.action", "warn", "--collision.mingap-factor", "0",
             "--time-to-teleport", "-1", "--no-step-log", "true", "--duration-log.disable", "true",
             "--default.speeddev", "0", "--no-warnings", "true",
+            # a blocked flow vehicle at the road's entrance must not hold back the ego and the
+            # scripted vehicles, which depart far down the same edge
+            "--eager-insert", "true",
         ]
         if sim.lateral_mode == "sublane":
             args += ["--lateral-resolution", f"{sim.lateral_resolution_m}"]
@@ -442,7 +447,8 @@ class _Run:
                        file=sys.stderr, leave=False, mininterval=0.5)
         self.sumo_lat: list[tuple[float, float, float, float, float]] = []  # sumo planner: t, x, y, angle, speed
 
-        for _ in range(n_steps):
+        last_dec = None
+        for step_i in range(n_steps):
             t = api.simulation.getTime()
             while scripted_changes and t - self.t_depart >= scripted_changes[0][0]:
                 _, vid, v_new = scripted_changes.pop(0)
@@ -464,7 +470,14 @@ class _Run:
             slower = (not done) and lead.present and lead.speed < v_cruise - SLOWER_MARGIN
             dec = None
             if slower and obs.speed > 0.0:
-                dec = decide(mu, obs.speed, lead.speed, lead.gap, obs.accel, lead.accel)
+                # far from the leader no decision can fire (D_sp <= D_safe + D_dec): evaluate the
+                # fuzzy system only every DECIDE_EVERY steps there, for the record
+                near = lead.gap <= safety_distance(obs.speed, lead.speed) + NEAR_MARGIN
+                if near or step_i % DECIDE_EVERY == 0:
+                    dec = decide(mu, obs.speed, lead.speed, lead.gap, obs.accel, lead.accel)
+                    last_dec = dec
+                elif last_dec is not None:
+                    dec = last_dec
 
             ref_y = math.nan
             if bridge:
@@ -861,6 +874,7 @@ class _Run:
             flow_veh_h_lane=sc.traffic.flow_veh_h_lane,
             lane_change_executed=bool(executed),
             lane_change_decided=self.decision_event is not None,
+            lane_change_success=bool(executed and vehicle_status == "ok" and not self.collisions),
             collisions=len(self.collisions),
             collisions_other=self.other_collisions,
             ltr_max=ltr_max,

@@ -90,22 +90,45 @@ def sort_into_lanes(
     """
     n = net.lanes
     bounds = [net.lane_bounds(i) for i in range(n)]
-    lead = [NONE] * n
-    foll = [NONE] * n
+    right = bounds[0][0]
+    width = net.lane_widths[0]
+    uniform = all(abs(w - width) < 1e-9 for w in net.lane_widths)
+    lead_gap = [math.inf] * n
+    foll_gap = [math.inf] * n
+    lead_i = [-1] * n
+    foll_i = [-1] * n
     ego_rear = ego_front_x - ego_length
-    for vid, fx, y, length, width, speed, accel in others:
-        lo, hi = y - width / 2.0, y + width / 2.0
-        ahead = fx > ego_front_x
-        gap = (fx - length - ego_front_x) if ahead else (ego_rear - fx)
+    for k, (vid, fx, y, length, w, speed, accel) in enumerate(others):
+        lo, hi = y - w / 2.0, y + w / 2.0
+        if uniform:  # lanes overlapped by [lo, hi] (by more than the overlap tolerance)
+            first = max(int((lo + _LANE_OVERLAP - right) // width), 0)
+            last = min(int((hi - _LANE_OVERLAP - right) // width), n - 1)
+            lanes = range(first, last + 1)
+        else:
+            lanes = [i for i in range(n) if min(hi, bounds[i][1]) - max(lo, bounds[i][0]) > _LANE_OVERLAP]
+        if fx > ego_front_x:
+            gap = fx - length - ego_front_x
+            for lane in lanes:
+                if gap < lead_gap[lane]:
+                    lead_gap[lane], lead_i[lane] = gap, k
+        else:
+            gap = ego_rear - fx
+            for lane in lanes:
+                if gap < foll_gap[lane]:
+                    foll_gap[lane], foll_i[lane] = gap, k
+
+    def pick(idx, gaps):
+        out = []
         for lane in range(n):
-            blo, bhi = bounds[lane]
-            if min(hi, bhi) - max(lo, blo) <= _LANE_OVERLAP:
-                continue
-            if ahead:
-                if gap < lead[lane].gap:
-                    lead[lane] = Neighbour(vid, gap, speed, accel)
-            elif gap < foll[lane].gap:
-                foll[lane] = Neighbour(vid, gap, speed, accel)
+            k = idx[lane]
+            if k < 0:
+                out.append(NONE)
+            else:
+                o = others[k]
+                out.append(Neighbour(o[0], gaps[lane], o[5], o[6]))
+        return out
+
+    lead, foll = pick(lead_i, lead_gap), pick(foll_i, foll_gap)
     return tuple(lead), tuple(foll)
 
 

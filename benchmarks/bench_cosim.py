@@ -1,0 +1,109 @@
+"""Co-simulation step cost against plain SUMO on the same scenario, demand and lateral mode.
+
+For each lateral mode, one run of plain SUMO (the same net, route file, seed, warm-up and
+inserted vehicles; the ego is then an ordinary SUMO vehicle and the loop only calls
+``simulationStep``) and one co-simulation run (observation, decision, planning, roll model,
+pose injection, recording), over the same number of steps after the warm-up. Reported:
+milliseconds per step and their ratio (goals: <= 1.3x sublane, <= 2x fast). The one-off
+planning call (physics boundary, or surrogate) is reported apart and excluded from the
+per-step figure; so is the writing of the run folder.
+
+Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 2]``.
+Figures measured on a shared 2-core machine are pessimistic.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sumo_bridge import load_scenario, run_scenario  # noqa: E402
+from sumo_bridge.loop import _Run, ego_geometry  # noqa: E402
+from sumo_bridge.demand import write_routes  # noqa: E402
+from sumo_bridge.network import build_network  # noqa: E402
+from sumo_bridge.runfolder import RunFolder  # noqa: E402
+from sumo_bridge.session import SumoSession  # noqa: E402
+
+
+def plain_sumo(sc, steps: int, tmp: Path) -> float:
+    """Seconds per step of plain SUMO after the same warm-up and insertion."""
+    folder = RunFolder(tmp / "plain")
+    run = _Run(sc, folder, False, False)
+    run.net = build_network(sc.road)
+    run.geom = ego_geometry(sc.ego.payload_kg)
+    routes = write_routes(folder.dir / "routes.rou.xml", sc, run.net, run.geom)
+    with SumoSession(run._sumo_args(run.net, routes), log=folder.dir / "sumo.log") as api:
+        run.api = api
+        run._warmup()
+        run._insert()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            api.simulationStep()
+        dt = time.perf_counter() - t0
+    folder.finish({"status": "ok", "bench": True})
+    return dt / steps
+
+
+def cosim(sc, tmp: Path, name: str) -> tuple[float, dict]:
+    s = run_scenario(sc, tmp / name)
+    if s["status"] != "ok":
+        raise SystemExit(f"co-simulation failed: {s.get('error')}")
+    w = s["wall_s"]
+    per_step = (w["loop_s"] - w.get("plan_s", 0.0)) / s["steps"]
+    return per_step, s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "case1.toml"))
+    ap.add_argument("--flow", type=float, default=1500.0, help="background flow [veh/h/lane]")
+    ap.add_argument("--steps", type=int, default=1200, help="steps after the warm-up")
+    ap.add_argument("--repeat", type=int, default=2, help="repetitions (best is reported)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="bench_cosim_") as tmpd:
+        tmp = Path(tmpd)
+        for mode in ("sublane", "fast"):
+            sc = load_scenario(args.scenario, {
+                "traffic.flow_veh_h_lane": args.flow, "simulation.lateral_mode": mode,
+                "simulation.duration_s": args.steps * 0.05, "simulation.after_change_s": 3600.0,
+                "simulation.step_s": 0.05})
+            best_plain, best_co, summary = float("inf"), float("inf"), None
+            for r in range(args.repeat):
+                best_plain = min(best_plain, plain_sumo(sc, args.steps, tmp))
+                co, s = cosim(sc, tmp, f"co_{mode}_{r}")
+                if co < best_co:
+                    best_co, summary = co, s
+            steps = summary["steps"]
+            results[mode] = {
+                "plain_ms_per_step": 1e3 * best_plain,
+                "cosim_ms_per_step": 1e3 * best_co,
+                "ratio": best_co / best_plain,
+                "goal": 1.3 if mode == "sublane" else 2.0,
+                "cosim_steps": steps,
+                "plan_s": summary["wall_s"].get("plan_s", 0.0),
+                "boundary": summary.get("boundary"),
+                "lane_change_executed": summary["lane_change_executed"],
+                "flow_veh_h_lane": args.flow,
+            }
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        print(f"co-simulation vs plain SUMO, {Path(args.scenario).name}, {args.flow:.0f} veh/h/lane, "
+              f"{args.steps} steps of 0.05 s (best of {args.repeat})")
+        for mode, r in results.items():
+            print(f"  {mode:8s} plain {r['plain_ms_per_step']:.3f} ms/step  co-sim {r['cosim_ms_per_step']:.3f} ms/step  "
+                  f"ratio {r['ratio']:.2f}x (goal <= {r['goal']}x)  one-off plan {r['plan_s']:.2f} s [{r['boundary']}]  "
+                  f"lane change {'yes' if r['lane_change_executed'] else 'no'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
