@@ -52,21 +52,22 @@ def cli():
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Parquet file to write (metadata JSON beside it).")
 @click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the cluster's ratios).")
 @click.option("--heldout", "n_heldout", default=368, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the Latin hypercube.")
+@click.option("--calib", "n_calib", default=368, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for the conformal calibration.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the Latin hypercubes.")
 @click.option("--cluster", "cluster_dir", default=None, type=click.Path(exists=True), help="Path-cluster folder (default: shipped).")
 @click.option("--chunk", default=256, show_default=True, type=click.IntRange(1, 100_000), help="Runs per batched simulation call.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def dataset_cmd(out, size, n_heldout, seed, cluster_dir, chunk, quiet):
+def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, quiet):
     """Simulate the LTR_max dataset with the embedded roll model."""
     from stplan.cluster import load_cluster
     from stplan.stability.dataset import DatasetDesign, generate_dataset, write_dataset
 
-    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, seed=seed)
+    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, n_calib=n_calib, seed=seed)
     cluster = load_cluster(cluster_dir)
     df, meta = generate_dataset(cluster, design, chunk=chunk, progress=not quiet)
     pq, js = write_dataset(df, meta, out)
     t = meta["timing"]
-    click.echo(f"{len(df)} runs ({meta['n_grid']} grid + {meta['n_heldout']} off-grid) in {t['seconds']:.1f} s "
+    click.echo(f"{len(df)} runs ({meta['n_grid']} grid + {meta['n_heldout']} held-out + {meta['n_calib']} calibration, off-grid) in {t['seconds']:.1f} s "
                f"({t['runs_per_second']:.0f} runs/s); unsafe (LTR_max >= 0.9) {100 * meta['unsafe_share']:.1f} %; "
                f"status {meta['status_counts']}", err=True)
     click.echo(str(pq))

@@ -51,7 +51,7 @@ def default_model_dir() -> Path:
 def current_model_hash() -> str | None:
     """``stplan.vehicle.MODEL_HASH``, or None when the vehicle package is not available."""
     try:
-        from stplan.vehicle.params import MODEL_HASH
+        from stplan.vehicle import MODEL_HASH
     except ImportError:
         return None
     return str(MODEL_HASH)

@@ -16,6 +16,10 @@ Design (paper section 4.1.1 used 1472 TruckSim runs; the grid reproduces that co
   and a stratified draw of the cluster's ratios (only the cluster's paths exist, and
   only they are ever queried by the planner). It measures generalisation between grid
   nodes, which the random test split of a grid cannot.
+* ``calib``: a second, independent Latin hypercube of the same kind, used only for the
+  conformal quantile (see :mod:`stplan.stability.train` for why the calibration rows
+  must be off-grid too). ``calib`` and ``heldout`` use the two children of
+  ``SeedSequence(seed)``.
 
 Failed runs. At low friction and high speed the truck can lose the path (the rear axle
 more than 3 m off it: ``diverged``), jackknife (articulation > 30 deg) or roll over. The
@@ -56,7 +60,8 @@ class DatasetDesign:
     speed_range_kmh: tuple[float, float] = (50.0, 110.0)  # [km/h]
     payload_range_t: tuple[float, float] = (0.0, 40.0)  # [t]
     grid: tuple[int, int, int] = (4, 4, 4)  # levels of (mu, speed, payload); x the cluster's ratios
-    n_heldout: int = 368  # off-grid Latin-hypercube runs (a quarter of the grid)
+    n_heldout: int = 368  # off-grid Latin-hypercube runs for evaluation (a quarter of the grid)
+    n_calib: int = 368  # off-grid Latin-hypercube runs for the conformal quantile
     seed: int = 0  # seed of the Latin hypercube
 
     def to_json(self) -> dict:
@@ -72,8 +77,8 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
 
     ratios = np.asarray(ratios, dtype=float)
     nm, nv, npay = design.grid
-    if min(nm, nv, npay) < 1 or design.n_heldout < 0:
-        raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}")
+    if min(nm, nv, npay) < 1 or design.n_heldout < 0 or design.n_calib < 0:
+        raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}, calib {design.n_calib}")
     lo = np.array([design.mu_range[0], kmh_to_mps(design.speed_range_kmh[0]), t_to_kg(design.payload_range_t[0])])
     hi = np.array([design.mu_range[1], kmh_to_mps(design.speed_range_kmh[1]), t_to_kg(design.payload_range_t[1])])
     if np.any(hi < lo) or lo[0] <= 0 or lo[1] <= 0 or lo[2] < 0:
@@ -82,13 +87,15 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
     mu, v, p, r = np.meshgrid(*levels, np.arange(ratios.size), indexing="ij")
     grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(), "payload_kg": p.ravel()})
     rows = [grid]
-    if design.n_heldout:
-        u = qmc.LatinHypercube(d=4, rng=np.random.default_rng(design.seed)).random(design.n_heldout)
-        x = qmc.scale(u[:, :3], lo, hi)
-        held = pd.DataFrame({"design": "heldout",
-                             "ratio_index": np.minimum((u[:, 3] * ratios.size).astype(int), ratios.size - 1),
-                             "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2]})
-        rows.append(held)
+    seeds = np.random.SeedSequence(design.seed).spawn(2)
+    for name, count, ss in (("heldout", design.n_heldout, seeds[0]), ("calib", design.n_calib, seeds[1])):
+        if not count:
+            continue
+        u = qmc.LatinHypercube(d=4, rng=np.random.default_rng(ss)).random(count)
+        x = lo + u[:, :3] * (hi - lo)  # qmc.scale refuses a degenerate (fixed) range
+        rows.append(pd.DataFrame({"design": name,
+                                  "ratio_index": np.minimum((u[:, 3] * ratios.size).astype(int), ratios.size - 1),
+                                  "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2]}))
     df = pd.concat(rows, ignore_index=True)
     df.insert(0, "sample_id", np.arange(len(df)))
     df["speed_kmh"] = df["speed"] * 3.6
@@ -122,8 +129,7 @@ def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, drive
     from tqdm.auto import tqdm
 
     from stplan.cluster import load_cluster
-    from stplan.vehicle.driver import DEFAULT_DRIVER
-    from stplan.vehicle.simulate import simulate_lane_changes
+    from stplan.vehicle import DEFAULT_DRIVER, simulate_lane_changes
 
     t0 = time.perf_counter()
     cluster = load_cluster() if cluster is None else cluster
@@ -174,7 +180,7 @@ def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, drive
 
 def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
     from stplan import __version__
-    from stplan.vehicle.params import MODEL_HASH, MODEL_VERSION
+    from stplan.vehicle import MODEL_HASH, MODEL_VERSION
 
     counts = df.groupby(["design", "status"]).size()
     cmeta = dict(getattr(cluster, "metadata", {}) or {})
@@ -187,6 +193,7 @@ def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
         "n_rows": int(len(df)),
         "n_grid": int((df["design"] == "grid").sum()),
         "n_heldout": int((df["design"] == "heldout").sum()),
+        "n_calib": int((df["design"] == "calib").sum()),
         "status_counts": {f"{d}/{s}": int(c) for (d, s), c in counts.items()},
         "unsafe_share": float(df["unsafe"].mean()),
         "ltr_max_range": [float(df["ltr_max"].min()), float(df["ltr_max"].max())],

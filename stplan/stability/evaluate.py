@@ -23,11 +23,11 @@ import pandas as pd
 from stplan.stability.artefact import SurrogateModel
 from stplan.stability.conformal import conformal_quantile
 from stplan.stability.metrics import PAPER_TABLE3, conformal_metrics, regression_metrics
-from stplan.stability.pipeline import TARGET, features_of, score_model, split_frames
+from stplan.stability.pipeline import TARGET, calibration_rows, features_of, score_model, split_frames
 
 __all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_table3", "plot_predictions"]
 
-_SPLITS = {"fit": "train", "val": "val", "calib": "calib", "test": "test"}
+_SPLITS = {"fit": "train", "val": "val", "test": "test"}
 
 
 def gbm_baseline(df: pd.DataFrame, splits: dict[str, np.ndarray], alpha: float = 0.01, threshold: float = 0.9) -> dict:
@@ -43,7 +43,10 @@ def gbm_baseline(df: pd.DataFrame, splits: dict[str, np.ndarray], alpha: float =
     fit_s = time.perf_counter() - t0
     f = gbm.predict(X)
     out = {name: regression_metrics(y[splits[k]], f[splits[k]]) for k, name in _SPLITS.items()}
-    q = conformal_quantile(y[splits["calib"]], f[splits["calib"]], alpha) if splits["calib"].size else float("inf")
+    Xc, yc, _ = calibration_rows(df, splits)
+    fc = gbm.predict(Xc) if yc.size else np.empty(0)
+    out["calib"] = regression_metrics(yc, fc)
+    q = conformal_quantile(yc, fc, alpha) if yc.size else float("inf")
     conf = {"q": q, "alpha": alpha, "test": conformal_metrics(y[splits["test"]], f[splits["test"]] + q, threshold)}
     if len(held):
         yh, fh = held[TARGET].to_numpy(float), gbm.predict(features_of(held))
@@ -63,8 +66,7 @@ def gbm_baseline(df: pd.DataFrame, splits: dict[str, np.ndarray], alpha: float =
 def physics_baseline(df: pd.DataFrame, cluster=None, driver=None, seed: int = 0) -> dict:
     """Time of one physics-bounded query (every cluster ratio at one held-out condition) and a re-check of the data."""
     from stplan.cluster import load_cluster
-    from stplan.vehicle.driver import DEFAULT_DRIVER
-    from stplan.vehicle.simulate import simulate_lane_changes
+    from stplan.vehicle import DEFAULT_DRIVER, simulate_lane_changes
 
     cluster = load_cluster() if cluster is None else cluster
     driver = DEFAULT_DRIVER if driver is None else driver

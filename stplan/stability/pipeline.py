@@ -2,8 +2,9 @@
 
 The dataset table is the one :mod:`stplan.stability.dataset` writes: one row per
 closed-loop run with the feature columns ``mu, speed, payload_kg, w1, w2``, the target
-``ltr_max`` and a ``design`` column (``grid`` rows are split for training / test,
-``heldout`` rows are the off-grid set, used only for evaluation).
+``ltr_max`` and a ``design`` column: ``grid`` rows are split for training / validation /
+test, ``calib`` rows (off-grid) give the conformal quantile, ``heldout`` rows (off-grid,
+independent of ``calib``) are used only for evaluation.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from stplan.stability.metrics import conformal_metrics, regression_metrics
 from stplan.stability.model import ModelConfig
 from stplan.stability.train import TrainConfig, make_splits, train_model
 
-__all__ = ["TARGET", "split_frames", "features_of", "train_surrogate", "score_model"]
+__all__ = ["TARGET", "split_frames", "calibration_rows", "features_of", "train_surrogate", "score_model"]
 
 TARGET = "ltr_max"
 
@@ -44,16 +45,27 @@ def split_frames(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     return grid, held
 
 
+def calibration_rows(df: pd.DataFrame, splits: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, str]:
+    """(X, y, source) of the conformal calibration: the ``calib`` design if present, else the grid's calib split."""
+    if "design" in df.columns and (df["design"] == "calib").any():
+        cal = df[df["design"] == "calib"]
+        return features_of(cal), cal[TARGET].to_numpy(float), "calib design (off-grid Latin hypercube)"
+    grid, _ = split_frames(df)
+    idx = splits["calib"]
+    return features_of(grid)[idx], grid[TARGET].to_numpy(float)[idx], "calib split of the grid rows"
+
+
 def score_model(model: SurrogateModel, df: pd.DataFrame, splits: dict[str, np.ndarray]) -> dict:
     """Metrics of ``model`` on each split and the held-out set, and the conformal checks."""
     grid, held = split_frames(df)
     Xg, yg = features_of(grid), grid[TARGET].to_numpy(float)
     fg = model.predict(Xg)
     out: dict = {}
-    names = {"fit": "train", "val": "val", "calib": "calib", "test": "test"}
-    for key, name in names.items():
+    for key, name in {"fit": "train", "val": "val", "test": "test"}.items():
         idx = splits[key]
         out[name] = regression_metrics(yg[idx], fg[idx])
+    Xc, yc, _ = calibration_rows(df, splits)
+    out["calib"] = regression_metrics(yc, model.predict(Xc)) if yc.size else regression_metrics([], [])
     conf = {"q": model.q, "alpha": model.alpha, "threshold": model.threshold}
     test = splits["test"]
     conf["test"] = conformal_metrics(yg[test], fg[test] + model.q, model.threshold)
@@ -104,11 +116,12 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
     X, y = features_of(grid), grid[TARGET].to_numpy(float)
     if not np.all(np.isfinite(y)):
         raise InputError("dataset target ltr_max contains non-finite values")
-    splits = make_splits(len(grid), config)
+    external = "design" in df.columns and bool((df["design"] == "calib").any())
+    splits = make_splits(len(grid), config, external_calib=external)
     res = train_model(X[splits["fit"]], y[splits["fit"]], X[splits["val"]], y[splits["val"]], model_config, config, progress)
     model = SurrogateModel(res.net, res.scaling, res.y_mean, res.y_std, alpha=alpha, threshold=threshold, splits=splits)
-    cal = splits["calib"]
-    model.q = conformal_quantile(y[cal], model.predict(X[cal]), alpha) if cal.size else float("inf")
+    Xc, yc, cal_source = calibration_rows(df, splits)
+    model.q = conformal_quantile(yc, model.predict(Xc), alpha) if yc.size else float("inf")
     roll_hash = dataset_meta.get("roll_model_hash") or current_model_hash()
     hist = res.history
     model.meta = {
@@ -132,8 +145,8 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
         "versions": {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version()},
     }
     model.meta["metrics"] = score_model(model, df, splits)
-    model.meta["conformal"] = {"q": model.q, "alpha": model.alpha, "n_calib": int(cal.size),
-                               "rank": "ceil((n+1)(1-alpha))-th smallest signed residual on the calib split"}
+    model.meta["conformal"] = {"q": model.q, "alpha": model.alpha, "n_calib": int(yc.size), "calibration": cal_source,
+                               "rank": "ceil((n+1)(1-alpha))-th smallest signed residual y - f on the calibration rows"}
     return model
 
 

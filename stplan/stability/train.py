@@ -1,19 +1,29 @@
 """Training of the LTR_max Transformer: splits, schedule, early stopping.
 
-Splits (all from one seeded permutation of the grid dataset; the off-grid held-out set
-is never touched here):
+Splits (from one seeded permutation of the grid rows of the dataset):
 
 * test  = 30 % of the grid samples (the paper's 7:3 split);
-* the 70 % training part is cut again into
-  ``fit`` (the rows the optimiser sees, 70 % of the part),
-  ``val`` (10 %, early stopping and the choice of the best epoch) and
-  ``calib`` (20 %, only for the split-conformal quantile, so q is computed on rows that
-  influenced neither the weights nor the stopping epoch).
+* the 70 % training part is cut again into ``fit`` (the rows the optimiser sees, 90 %
+  of the part) and ``val`` (10 %, early stopping and the choice of the best epoch).
+* calibration rows for the conformal quantile: the dataset's own ``calib`` design (a
+  separate off-grid Latin hypercube, see :mod:`stplan.stability.dataset`). Only when a
+  dataset has none, ``calib_fraction`` of the training part is held back from the grid
+  instead. Why off-grid: the planner queries continuous conditions, and split conformal
+  covers only queries exchangeable with the calibration rows. Calibrated on grid nodes
+  (rows whose mu, speed and payload all occur in training, with other ratios), q came
+  out at 0.017 and covered only 80 % of the off-grid set (first dataset of the roll
+  model, 930 epochs); the grid test split is an interpolation-free test.
 
 Reported "train" metrics are on ``fit``.
 
-Schedule (paper section 4.2): up to 5000 epochs, piecewise learning rate starting at
-0.01, halved every 80 epochs. The paper trains in MATLAB and names no optimiser;
+Schedule (paper section 4.2): up to 5000 epochs, piecewise learning rate halved every
+80 epochs. The paper starts at 0.01; here the default start is 1e-3 because 0.01 is
+unstable for this post-norm Transformer with Adam: on the synthetic test function
+(tests/stplan/stability/conftest.py, 1 030 rows) lr 0.01 collapsed to the constant
+predictor within 10 epochs (train MSE stuck at the target variance 0.0101 for 100
+epochs, test RMSE 0.108), while lr 1e-3 reached test RMSE 0.010 in 60 epochs; a
+pre-norm stack survives 0.01 but ends at twice the error of 1e-3 (0.018 vs 0.009).
+``--lr 0.01`` reproduces the paper's setting. The paper trains in MATLAB and names no optimiser;
 MATLAB's ``trainingOptions`` for regression layers is used with Adam in the great
 majority of such papers, so the optimiser is Adam (betas 0.9/0.999). The target is
 standardised with the ``fit`` mean and standard deviation; the loss is MSE (MATLAB's
@@ -46,7 +56,7 @@ class TrainConfig:
     """Training settings (defaults follow the paper's schedule)."""
 
     epochs: int = 5000  # upper limit of epochs
-    lr: float = 0.01  # initial learning rate
+    lr: float = 1e-3  # initial learning rate (paper: 0.01, unstable here; module docstring)
     lr_decay: float = 0.5  # factor per step
     lr_step_epochs: int = 80  # epochs between lr steps
     optimizer: str = "adam"  # "adam" or "adamw"
@@ -56,7 +66,7 @@ class TrainConfig:
     patience: int = 300  # early-stopping patience [epochs]
     test_fraction: float = 0.3  # of the grid dataset
     val_fraction: float = 0.1  # of the training part
-    calib_fraction: float = 0.2  # of the training part
+    calib_fraction: float = 0.2  # of the training part, only for datasets without a calib design
     log_w2: bool = True  # scale w2 on a log10 axis (see features.py)
     seed: int = 0
     threads: int | None = 1  # torch intra-op threads during training (1: small batches gain nothing from more, and 1 survives a loaded machine; None: leave as is)
@@ -81,14 +91,17 @@ class TrainResult:
     stopped_by: str = ""
 
 
-def make_splits(n: int, config: TrainConfig = TrainConfig()) -> dict[str, np.ndarray]:
-    """Seeded disjoint index splits ``fit``, ``val``, ``calib``, ``test`` of ``range(n)`` (sorted)."""
+def make_splits(n: int, config: TrainConfig = TrainConfig(), external_calib: bool = False) -> dict[str, np.ndarray]:
+    """Seeded disjoint index splits ``fit``, ``val``, ``calib``, ``test`` of ``range(n)`` (sorted).
+
+    With ``external_calib`` the calibration rows come from elsewhere and ``calib`` is empty.
+    """
     rng = np.random.default_rng(config.seed)
     perm = rng.permutation(n)
     n_test = int(round(config.test_fraction * n))
     test, part = perm[:n_test], perm[n_test:]
     n_val = int(round(config.val_fraction * part.size))
-    n_cal = int(round(config.calib_fraction * part.size))
+    n_cal = 0 if external_calib else int(round(config.calib_fraction * part.size))
     val, calib, fit = part[:n_val], part[n_val:n_val + n_cal], part[n_val + n_cal:]
     if fit.size == 0 or val.size == 0:
         raise ValueError(f"dataset of {n} rows too small for the split fractions")

@@ -1,0 +1,72 @@
+"""The LTR dataset from the real roll model (a few runs) and its design."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stplan.cli import main
+from stplan.stability.dataset import DatasetDesign, design_table, generate_dataset, read_dataset
+
+
+@pytest.fixture(scope="module")
+def small_cluster(tmp_path_factory):
+    from stplan.cluster import build_cluster, save_cluster
+
+    c = build_cluster(ratios=[100.0, 10_000.0], n_particles=12, n_iter=25)
+    return save_cluster(c, tmp_path_factory.mktemp("cluster") / "c")
+
+
+def test_design_has_paper_size_and_off_grid_sets():
+    ratios = np.geomspace(100, 10_000, 23)
+    df = design_table(ratios)
+    grid = df[df.design == "grid"]
+    assert len(grid) == 1472 == 4 * 4 * 4 * 23
+    assert sorted(np.round(grid.mu.unique(), 6)) == pytest.approx([0.2, 0.466667, 0.733333, 1.0], abs=1e-6)
+    assert grid.speed_kmh.min() == pytest.approx(50) and grid.speed_kmh.max() == pytest.approx(110)
+    assert grid.payload_kg.max() == pytest.approx(40_000)
+    for name in ("heldout", "calib"):
+        d = df[df.design == name]
+        assert len(d) == 368 and d.mu.between(0.2, 1.0).all() and d.payload_kg.between(0, 40_000).all()
+        # off the grid: no held-out condition coincides with a grid node
+        assert not np.isin(np.round(d.mu, 9), np.round(grid.mu.unique(), 9)).any()
+        # Latin hypercube: one sample per stratum in each dimension
+        assert np.bincount((((d.mu - 0.2) / 0.8) * len(d)).astype(int).clip(0, len(d) - 1), minlength=len(d)).max() == 1
+    held, cal = df[df.design == "heldout"], df[df.design == "calib"]
+    assert not np.isin(held.mu.to_numpy(), cal.mu.to_numpy()).any()  # independent draws
+    np.testing.assert_array_equal(df.w2, ratios[df.ratio_index])
+    assert (df.w1 == 1).all() and df.sample_id.is_unique
+
+
+def test_real_runs_follow_physical_expectations(small_cluster):
+    from stplan.cluster import load_cluster
+    from stplan.vehicle import MODEL_HASH
+
+    design = DatasetDesign(mu_range=(1.0, 1.0), speed_range_kmh=(50, 100), payload_range_t=(20, 20), grid=(1, 2, 1),
+                           n_heldout=2, n_calib=0)
+    df, meta = generate_dataset(load_cluster(small_cluster), design, progress=False)
+    assert len(df) == 4 + 2 and meta["roll_model_hash"] == MODEL_HASH and meta["n_grid"] == 4
+    ok = df[~df.failed]
+    # target = largest of tractor, trailer and whole-vehicle LTR
+    np.testing.assert_allclose(ok.ltr_max, ok[["ltr_tractor", "ltr_trailer", "ltr_total"]].max(axis=1).clip(upper=1), atol=1e-12)
+    assert (df.loc[df.failed, "ltr_max"] == 1.0).all() and df.ltr_max.between(0, 1).all()
+    g = df[df.design == "grid"].set_index(["ratio_index", "speed_kmh"]).ltr_max
+    for r in (0, 1):  # faster -> more load transfer on the same path
+        assert g.loc[(r, 100.0)] > g.loc[(r, 50.0)]
+    assert g.loc[(0, 100.0)] >= g.loc[(1, 100.0)]  # the short, sharp path (small w2) transfers more load
+    assert (df.unsafe == (df.ltr_max >= 0.9)).all()
+    assert meta["timing"]["simulation_seconds"] > 0 and meta["status_counts"]
+
+
+def test_dataset_cli_writes_parquet_and_metadata(small_cluster, tmp_path, capsys):
+    out = tmp_path / "ds.parquet"
+    rc = main(["stability", "dataset", "--out", str(out), "--size", "1x1x1", "--heldout", "2", "--calib", "1",
+               "--cluster", str(small_cluster), "--quiet"])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert cap.out.strip() == str(out)
+    df, meta = read_dataset(out)
+    assert len(df) == 2 + 2 + 1 and set(df.design) == {"grid", "heldout", "calib"}
+    assert json.loads(out.with_suffix(".json").read_text())["design"]["grid"] == [1, 1, 1]
+    assert {"ltr_max", "wheel_lift", "max_cross_track", "status", "failed", "unsafe", "ltr_bound_by"} <= set(df.columns)
