@@ -150,7 +150,10 @@ class _PathSource:
             else:
                 boundary = sc.planner.boundary
                 if boundary == "auto":
-                    boundary = "surrogate" if _surrogate_available(sc.planner.surrogate) else "physics"
+                    # the surrogate learnt LTR_max per weight ratio of the shipped cluster: it is only
+                    # valid for that cluster (or for a surrogate the scenario names explicitly)
+                    usable = sc.planner.surrogate or not sc.planner.cluster
+                    boundary = "surrogate" if usable and _surrogate_available(sc.planner.surrogate) else "physics"
             kwargs = {}
             if boundary == "surrogate" and sc.planner.surrogate:
                 kwargs["model"] = _load_surrogate(sc.planner.surrogate)
