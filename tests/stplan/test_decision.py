@@ -382,7 +382,7 @@ def test_decision_invariants(mu, vs, vl, gap, a1, a2):
     assert 0.0 < d.E_r < 1.0 and 0.0 < d.E_steer < 1.0
     assert d.D_safe >= 1.0 and d.D_sp >= 10.0
     assert d.change == (d.E_steer > 0.5 + 1e-9)
-    if vl * 1.0 >= vs + (a1 - a2) * 0.2 and vl + a2 * 0.2 >= max(vs + a1 * 0.2, 0.0):
+    if max(vl + a2 * 0.2, 0.0) >= max(vs + a1 * 0.2, 0.0):  # speeds after t_x: not closing in
         assert not d.change  # an opening gap is never a reason to change lanes
 
 
