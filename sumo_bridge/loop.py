@@ -697,8 +697,9 @@ class _Run:
         return _Manoeuvre("lane_change", world, speed, y_origin, y_target, t, x_rear, x_end)
 
     def _lead_in(self, speed: float) -> float:
-        """Distance from the rear axle to the driver's preview point [m]."""
-        return speed * float(self.truck.driver.preview_time_s)
+        """Distance from the rear axle to the driver's preview point on a straight run [m]."""
+        d = self.truck.driver
+        return speed * float(d.preview_time_s) + float(getattr(d, "preview_origin_m", 0.0))
 
     def _clearance_check(self, lead: Neighbour, speed: float, y_ego: float, origin: int):
         """Traffic check of a candidate path (the paper leaves it implicit).
