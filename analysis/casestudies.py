@@ -32,6 +32,13 @@ __all__ = ["DEFAULT_PLANNERS", "BASELINES", "CaseStudyResult", "run_case_studies
 
 DEFAULT_PLANNERS = ("stplan", "sigmoid", "quintic", "sumo", "stplan-unconstrained")
 BASELINES = ("sigmoid", "quintic", "sumo", "stplan-unconstrained")
+# rows after the paper's five: what a reader needs to judge them (no paper values)
+EXTRA_ROWS = {
+    "lane_change_executed": "Lane change completed (1 = yes)",
+    "lane_change_distance_m": "Lane-change distance [m]",
+    "wheel_lift": "Wheel lift (1 = yes)",
+    "collisions": "Collisions of the truck",
+}
 
 
 @dataclass(frozen=True)
@@ -51,7 +58,14 @@ def _case_of(scenario_stem: str) -> int | None:
 
 
 def case_tables(wide: pd.DataFrame) -> dict[int, pd.DataFrame]:
-    """Per case: rows = the metrics of tables 5-8, columns = planners + the paper's values."""
+    """Per case: rows = the metrics of tables 5-8, columns = planners + the paper's values.
+
+    The paper's five metrics come from the run summary: averages over the lane-change
+    window, ``ltr_max`` over the whole run (the approach is straight, so this is the
+    manoeuvre and its settling, and it still counts a run that rolled over before the
+    change completed). Blank cells: the planner did not complete the change (see the
+    "Lane change completed" row), so there is no window to average over.
+    """
     out: dict[int, pd.DataFrame] = {}
     if wide.empty:
         return out
@@ -62,12 +76,12 @@ def case_tables(wide: pd.DataFrame) -> dict[int, pd.DataFrame]:
             continue
         planners = [p for p in DEFAULT_PLANNERS if p in set(g["planner"])] + sorted(set(g["planner"]) - set(DEFAULT_PLANNERS))
         rows = []
-        for key, label in paper.METRICS.items():
+        for key, label in {**paper.METRICS, **EXTRA_ROWS}.items():
             row = {"metric": label}
             for p in planners:
                 sel = g[(g["planner"] == p) & (g["finished"] > 0)]
                 row[p] = float(sel[key].iloc[0]) if key in sel.columns and len(sel) else float("nan")
-            ours, sig = paper.PAPER_TABLES[case][key]
+            ours, sig = paper.PAPER_TABLES[case].get(key, (float("nan"), float("nan")))
             row["paper: ours"] = ours
             row["paper: Sigmoid"] = sig
             rows.append(row)

@@ -187,7 +187,7 @@ def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planne
     """
     from analysis.tables import mean_ci, success_flags, traffic_speed_column, wilson_ci
 
-    df = wide[wide["finished"] > 0].copy() if "finished" in wide else wide.copy()
+    df = wide[wide["status"] == "ok"].copy() if "status" in wide else wide.copy()
     if df.empty or flow_col not in df or planner_col not in df:
         return None
     df["lane_change_success"] = success_flags(df)
@@ -241,7 +241,7 @@ def ltr_distribution_figure(wide: pd.DataFrame, planner_col: str = "planner", th
     -------
     matplotlib.figure.Figure or None
     """
-    df = wide[wide["finished"] > 0] if "finished" in wide else wide
+    df = wide[wide["status"] == "ok"] if "status" in wide else wide
     if df.empty or "ltr_max" not in df or planner_col not in df:
         return None
     order = [p for p in PLANNER_STYLE if p in set(df[planner_col])] + sorted(set(df[planner_col]) - set(PLANNER_STYLE))

@@ -7,9 +7,9 @@ decision-to-end time ``decision_to_end_s``, ``postponed`` / ``aborted`` counts,
 from ``timeseries.parquet`` (and ``fcd.parquet`` when the scenario asked for SUMO's FCD):
 
 ``min_ttc_s``
-    Smallest time-to-collision between the truck and the leader / follower of the lanes it
-    occupies: the origin lane until the change ends, the target lane from its start;
-    TTC = gap / closing speed where they close in [s]. NaN when they never close in.
+    Smallest time-to-collision between the truck and the leader / follower of the lanes its
+    body overlaps (see :func:`timeseries_metrics`); TTC = gap / closing speed where they
+    close in [s]. NaN when they never close in.
 ``hard_brakes_caused``
     Onsets of hard braking (deceleration beyond :data:`HARD_BRAKE_MPS2`) of the truck's
     followers (origin- and target-lane follower) from the start of the lane change to the
@@ -33,6 +33,7 @@ import numpy as np
 
 __all__ = ["run_metrics", "summary_scalars", "timeseries_metrics", "fcd_metrics", "ttc", "brake_onsets", "HARD_BRAKE_MPS2", "CONDITION_KEYS"]
 
+EGO_HALF_WIDTH_M = 1.275  # half the width of the truck's SUMO footprint (2.55 m, sumo_bridge.demand.EgoGeometry)
 HARD_BRAKE_MPS2 = 4.0  # deceleration that counts as hard braking [m/s^2] (SUMO's default car decel is 4.5)
 
 #: summary keys that describe the run's conditions rather than measure it: in the tables
@@ -79,28 +80,44 @@ def brake_onsets(ids, accel, threshold: float = HARD_BRAKE_MPS2) -> int:
     return int(np.sum(hard & ~(prev_hard & same)))
 
 
-def timeseries_metrics(ts, t_start: float = math.nan, t_end: float = math.nan) -> dict[str, float]:
+def timeseries_metrics(
+    ts,
+    t_start: float = math.nan,
+    lane_width: float = 3.75,
+    direction: int = 1,
+    half_width: float = EGO_HALF_WIDTH_M,
+) -> dict[str, float]:
     """Measures from a run's time series (pandas DataFrame with the bridge's columns).
 
     Parameters
     ----------
     ts : DataFrame
-    t_start, t_end : float
-        Simulation times of the lane change's start and end [s] (NaN if it did not happen):
-        the origin lane counts until ``t_end``, the target lane from ``t_start``.
+    t_start : float
+        Simulation time of the lane change's start [s] (NaN if there was none).
+    lane_width : float
+        [m]
+    direction : int
+        +1 for a change to the left (SUMO's +y), -1 to the right.
+    half_width : float
+        Half the truck's width [m].
+
+    Notes
+    -----
+    A lane counts while the truck's body (SUMO's footprint, centred on ``obs_y``) overlaps
+    it: the origin lane until the body has left it, the target lane from the moment the body
+    crosses into it. Counting lanes by time instead would take the lead vehicle the truck is
+    passing in the other lane, longitudinally close but laterally clear, as a near-collision.
     """
     out: dict[str, float] = {}
     cols = set(ts.columns)
-    if "time" not in cols:
+    if "time" not in cols or "obs_y" not in cols:
         return out
     t = ts["time"].to_numpy(float)
-    v_ego = ts["obs_speed"].to_numpy(float) if "obs_speed" in cols else ts["speed"].to_numpy(float) if "speed" in cols else None
-    if v_ego is None:
-        return out
-    lanes = {
-        "origin": t <= t_end if math.isfinite(t_end) else np.ones_like(t, bool),
-        "target": t >= t_start if math.isfinite(t_start) else np.zeros_like(t, bool),
-    }
+    v_ego = ts["obs_speed"].to_numpy(float) if "obs_speed" in cols else ts["speed"].to_numpy(float)
+    y = ts["obs_y"].to_numpy(float)
+    y0 = y[0]  # the truck starts centred in its lane
+    reach = lane_width / 2 + half_width - 0.05  # overlap of more than 5 cm counts
+    lanes = {"origin": np.abs(y - y0) < reach, "target": np.abs(y - (y0 + direction * lane_width)) < reach}
     mins = []
     speeds = []
     for tag, active in lanes.items():
@@ -156,6 +173,20 @@ def fcd_metrics(fcd, t_from: float, ego_id: str = "ego") -> dict[str, float]:
     return out
 
 
+def _road_of(run_dir: Path) -> tuple[float, int]:
+    """Lane width [m] and change direction (+1 left, -1 right) from the run's resolved scenario."""
+    import tomllib
+
+    p = run_dir / "scenario.toml"
+    try:
+        sc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError):
+        return 3.75, 1
+    width = float(sc.get("road", {}).get("lane_width_m", 3.75))
+    direction = -1 if sc.get("ego", {}).get("change_direction", "left") == "right" else 1
+    return width, direction
+
+
 def run_metrics(run_dir: Path, summary: dict | None = None) -> dict[str, float]:
     """All metrics of one finished run folder as a flat dict of floats.
 
@@ -180,8 +211,10 @@ def run_metrics(run_dir: Path, summary: dict | None = None) -> dict[str, float]:
         import pandas as pd
 
         t0 = float(summary.get("t_depart_s") or 0.0)
-        rel = lambda k: t0 + float(summary[k]) if isinstance(summary.get(k), (int, float)) else math.nan  # noqa: E731
-        derived.update(timeseries_metrics(pd.read_parquet(ts_path), rel("lane_change_start_time_s"), rel("lane_change_end_time_s")))
+        start = summary.get("lane_change_start_time_s")
+        t_start = t0 + float(start) if isinstance(start, (int, float)) else math.nan
+        width, direction = _road_of(run_dir)
+        derived.update(timeseries_metrics(pd.read_parquet(ts_path), t_start, lane_width=width, direction=direction))
         fcd_path = run_dir / "fcd.parquet"
         if fcd_path.is_file():
             derived.update(fcd_metrics(pd.read_parquet(fcd_path), float(summary.get("t_depart_s") or 0.0)))

@@ -4,6 +4,9 @@ The folder may be a case-study folder, a batch folder, or a folder that holds se
 them (``stplan demo`` writes ``case_studies/`` and ``density_small/``): every
 ``manifest.json`` of an stplan batch up to two levels down is found and reported.
 
+Before reporting a batch, its ``results_long`` / ``results_wide`` tables are rebuilt from
+the run folders (derived data; the runs themselves are only read).
+
 The report is built once as a list of blocks (headings, text, tables, figures) and
 rendered twice: Markdown (figures as PNG files in ``report_files/``) and HTML (figures
 embedded as base64 PNG, inline CSS, no external asset; it opens from a mail attachment).
@@ -125,24 +128,45 @@ def _batch_section(blocks, d: Path, manifest: dict, files: Path) -> None:
         blocks.append(_Block("table", table=pd.DataFrame({"axis": list(axes), "values": [", ".join(map(str, v)) for v in axes.values()]})))
     stem = files / d.name
     if "flow_veh_h_lane" in wide.columns and "planner" in wide.columns:
+        from analysis.tables import traffic_speed_column, write_table
+
         summ = density_summary(wide)
-        blocks.append(_Block("h3", text="Per flow and planner"))
+        write_table(summ, d / "tables" / "density_summary", title=f"Density sweep {sweep.get('name')}: per flow and planner")
+        keys = ["flow_veh_h_lane", "planner"]
+        outcome = keys + ["runs", "ok", "success_rate", "decision_to_end_s", "postponed_per_run", "aborted_per_run",
+                          "collisions_total", "time_loss_s", "traffic_speed_kmh", "hard_brakes_caused_per_run"]
+        margins = keys + ["min_gap_m_mean", "min_gap_m_min", "min_ttc_s_mean", "min_ttc_s_min", "ltr_max_mean", "ltr_max_p95", "ltr_max_max"]
+        speed_src = {"traffic_mean_speed_mps": "all vehicles on the road (SUMO FCD)",
+                     "neighbour_mean_speed_mps": "the truck's neighbours"}.get(traffic_speed_column(wide) or "", "not recorded")
+        blocks.append(_Block("h3", text="Per flow and planner: outcome and effect on traffic"))
         blocks.append(_Block("p", text=(
-            "success = lane change executed without collision; decision-to-completion from the first positive decision "
-            "to the end of the change; postponed / aborted = events per run; min gap and min TTC to the surrounding "
-            "vehicles (mean over runs and smallest); LTR_max mean / 95th percentile / max; time loss against the "
-            "truck's cruise speed; surrounding traffic mean speed; hard-braking events of other vehicles.")))
-        blocks.append(_Block("table", table=summ))
+            "ok = runs whose simulation succeeded (the measures are over these); "
+            "success = lane change completed without a collision of the truck and without wheel lift; decision_to_end_s from the first positive "
+            "lane-change decision to the end of the change (none for `sumo`, whose own model decides); postponed / aborted "
+            "= changes per run; time loss against driving at the truck's cruise speed; traffic speed = mean speed of "
+            f"{speed_src} after the truck entered; hard brakes = onsets of braking beyond 4 m/s^2 of the truck's followers "
+            "from the start of its lane change. The planners of one flow and seed met the same traffic.")))
+        blocks.append(_Block("table", table=_drop_empty(summ[[c for c in outcome if c in summ]])))
+        blocks.append(_Block("h3", text="Per flow and planner: safety margins and roll stability"))
+        blocks.append(_Block("p", text=(
+            "min gap and min time-to-collision to the vehicles in the lanes the truck occupies (mean over runs, and the "
+            "smallest); LTR_max over each run: mean, 95th percentile and maximum over the runs (boundary 0.9).")))
+        blocks.append(_Block("table", table=_drop_empty(summ[[c for c in margins if c in summ]])))
         _fig(blocks, density_figure(wide), stem.with_name(stem.name + "_density"), "Density curves: mean and 95 % confidence band over seeds, per planner.")
     else:
         keys = [c for c in wide.columns if c in {_short(k) for k in axes} and c not in ("seed", "replicate")]
         metrics = [m for m in ("lane_change_executed", "collisions", "ltr_max", "min_gap_m", "avg_steer_deg") if m in wide.columns]
         if keys and metrics:
-            g = wide[wide["finished"] > 0].groupby(keys, sort=True)[metrics].mean().reset_index()
+            g = wide[wide["status"] == "ok"].groupby(keys, sort=True)[metrics].mean().reset_index()
             blocks.append(_Block("h3", text="Mean per condition"))
             blocks.append(_Block("table", table=g))
     _fig(blocks, ltr_distribution_figure(wide), stem.with_name(stem.name + "_ltr"), "LTR_max of every run per planner; dashed: the 0.9 boundary.")
     _failures(blocks, wide)
+
+
+def _drop_empty(df: pd.DataFrame) -> pd.DataFrame:
+    """Without the columns no run could fill (all NaN)."""
+    return df.loc[:, [c for c in df.columns if not (pd.api.types.is_numeric_dtype(df[c]) and df[c].isna().all())]]
 
 
 def _short(key: str) -> str:
@@ -245,8 +269,13 @@ def write_report(results: str | Path, title: str | None = None) -> tuple[Path, P
     title = title or f"stplan report: {results.resolve().name}"
     blocks = [_Block("h1", text=title),
               _Block("p", text=f"Generated {datetime.now(timezone.utc).isoformat(timespec='seconds')} from `{results}` by `stplan report`.")]
+    from analysis.tables import write_batch_tables
+
     for d in batches:
         m = read_manifest(d)
+        # the tables are derived data: rebuild them from the run folders, so that the report
+        # and the tables beside it use the metric definitions of this version
+        write_batch_tables(d, m)
         if m.get("batch_kind") == "case-studies":
             _case_section(blocks, d, m, files)
         else:

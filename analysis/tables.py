@@ -223,10 +223,12 @@ def _q(a: np.ndarray, q: float) -> float:
 
 
 def success_flags(df: pd.DataFrame) -> np.ndarray:
-    """Lane change executed without a collision of the truck (1/0 per row)."""
-    executed = df["lane_change_executed"].to_numpy(float) if "lane_change_executed" in df else np.zeros(len(df))
-    coll = df["collisions"].fillna(0).to_numpy(float) if "collisions" in df else np.zeros(len(df))
-    return ((executed > 0) & ~(coll > 0)).astype(float)
+    """A successful lane change (1/0 per row): completed, no collision of the truck, and no
+    wheel lift (LTR reaching 1 on some unit: the truck was about to roll over)."""
+    def col(name):
+        return df[name].fillna(0).to_numpy(float) if name in df else np.zeros(len(df))
+
+    return ((col("lane_change_executed") > 0) & ~(col("collisions") > 0) & ~(col("wheel_lift") > 0)).astype(float)
 
 
 def traffic_speed_column(df: pd.DataFrame) -> str | None:
@@ -240,7 +242,8 @@ def traffic_speed_column(df: pd.DataFrame) -> str | None:
 def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planner_col: str = "planner") -> pd.DataFrame:
     """Per flow and planner: the density-experiment measures (one row each).
 
-    Columns: runs, finished; lane-change success rate (executed without collision);
+    Columns: runs, ok (runs whose simulation succeeded; the measures are over these);
+    lane-change success rate (completed, no collision, no wheel lift);
     mean decision-to-completion time [s]; postponed / aborted changes per run; min gap
     (mean over runs, smallest) [m]; min TTC (mean, smallest) [s]; LTR_max mean / 95th
     percentile / max; collisions (total, share of runs); truck time loss [s]; surrounding
@@ -253,7 +256,8 @@ def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", plann
     speed_col = traffic_speed_column(wide)
     rows = []
     for (flow, planner), g in wide.groupby([flow_col, planner_col], sort=True):
-        fin = g[g["finished"] > 0] if "finished" in g else g
+        # a run whose simulation failed (status "failed") has no measures: count it, do not average it
+        fin = g[g["status"] == "ok"] if "status" in g else g
 
         def col(name):
             return fin[name].to_numpy(float) if name in fin.columns else np.full(len(fin), np.nan)
@@ -266,7 +270,7 @@ def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", plann
                 flow_col: flow,
                 planner_col: planner,
                 "runs": len(g),
-                "finished": len(fin),
+                "ok": len(fin),
                 "success_rate": float(success_flags(fin).mean()) if len(fin) else math.nan,
                 "decision_to_end_s": _nanmean(col("decision_to_end_s")),
                 "postponed_per_run": _nanmean(col("postponed")),

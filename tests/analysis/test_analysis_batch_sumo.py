@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,12 +23,11 @@ from analysis.sweep import expand, load_sweep
 pytestmark = [pytest.mark.sumo, pytest.mark.timeout(240)]
 
 STPLAN = Path(sys.executable).with_name("stplan")
-CASE1 = scenario_dir() / "case1.toml"
 
 # 4 short co-simulations (fast lateral mode, short warm-up and run) of case study 1
-SWEEP = f"""
+SWEEP = """
 name = "sumo-small"
-base = "{CASE1}"
+base = "case1.toml"
 replicates = 1
 base_seed = 11
 [axes]
@@ -44,6 +44,13 @@ _VOLATILE = {"wall_time_s", "plan_compute_s"}
 
 
 def _sweep(tmp_path: Path) -> Path:
+    # a private copy of the base scenario: a batch refuses to resume when its base changed,
+    # and the shipped file may be edited while the tests run; relative artefact paths in it
+    # keep working through the links
+    shutil.copy(scenario_dir() / "case1.toml", tmp_path / "case1.toml")
+    for extra in scenario_dir().iterdir():
+        if extra.is_dir() and not (tmp_path / extra.name).exists():
+            (tmp_path / extra.name).symlink_to(extra, target_is_directory=True)
     p = tmp_path / "sweep.toml"
     p.write_text(SWEEP)
     return p

@@ -30,11 +30,14 @@ def test_brake_onsets_counts_episodes_per_vehicle():
     assert brake_onsets(ids, acc, threshold=10.0) == 0
 
 
-def _ts(n=100, dt=0.1, v_ego=25.0, v_lead=20.0, gap0=60.0):
+def _ts(n=100, dt=0.1, v_ego=25.0, v_lead=20.0, gap0=60.0, t_change=(5.0, 8.0)):
     t = np.arange(n) * dt
     gap = gap0 - (v_ego - v_lead) * t
+    # lateral position: origin lane centre -9.375, a 3.75 m change to the left between t_change
+    s = np.clip((t - t_change[0]) / (t_change[1] - t_change[0]), 0, 1)
+    y = -9.375 + 3.75 * (s - np.sin(2 * np.pi * s) / (2 * np.pi))
     return pd.DataFrame({
-        "time": t, "obs_speed": np.full(n, v_ego),
+        "time": t, "obs_speed": np.full(n, v_ego), "obs_y": y,
         "origin_leader_gap": gap, "origin_leader_speed": np.full(n, v_lead),
         "origin_follower_gap": np.full(n, np.nan), "origin_follower_speed": np.full(n, np.nan),
         "origin_follower_id": [""] * n, "origin_follower_accel": np.zeros(n),
@@ -44,21 +47,26 @@ def _ts(n=100, dt=0.1, v_ego=25.0, v_lead=20.0, gap0=60.0):
     })
 
 
-def test_timeseries_metrics_ttc_only_in_the_occupied_lanes():
-    ts = _ts()
+def test_timeseries_metrics_ttc_only_in_the_lanes_the_body_overlaps():
     # no lane change: only the origin lane counts; its leader closes at 5 m/s from 60 m,
     # smallest gap 60 - 5 * 9.9 = 10.5 m -> 2.1 s; the standing target-lane car is ignored
-    m = timeseries_metrics(ts)
+    m = timeseries_metrics(_ts(t_change=(20.0, 30.0)))
     assert m["min_ttc_s"] == pytest.approx(2.1)
     assert m["hard_brakes_caused"] == 0.0  # no lane change, nothing caused
-    # lane change from 5 s to 8 s: from 5 s the target lane counts, its leader stands 5 m
-    # ahead of the truck at 25 m/s -> 0.2 s (the follower: 30 m at +5 m/s -> 6 s)
-    m = timeseries_metrics(ts, t_start=5.0, t_end=8.0)
+    # lane change from 5 s to 8 s: once the body crosses into the target lane (offset > 0.6 m),
+    # its leader standing 5 m ahead of the truck at 25 m/s counts -> 0.2 s
+    ts = _ts()
+    m = timeseries_metrics(ts, t_start=5.0)
     assert m["min_ttc_s"] == pytest.approx(0.2)
     assert m["hard_brakes_caused"] == 1.0  # the target follower brakes hard once, after 7 s
-    # a lane change that starts after the braking began still counts the follower's onset
-    # only if it happens after the start
-    assert timeseries_metrics(ts, t_start=8.0, t_end=9.0)["hard_brakes_caused"] == 1.0
+    # the origin leader counts only while the body is still in the origin lane: without the
+    # target-lane cars, its TTC is taken before the body has left (offset < 3.15 m)
+    ts2 = ts.assign(target_leader_gap=np.nan, target_follower_gap=np.nan)
+    left = ts["time"][np.abs(ts["obs_y"] + 9.375) >= 3.15].min()
+    expect = (60.0 - 5.0 * (left - 0.1)) / 5.0
+    assert timeseries_metrics(ts2, t_start=5.0)["min_ttc_s"] == pytest.approx(expect)
+    # a change to the right makes the target lane the one below
+    assert timeseries_metrics(ts.assign(obs_y=-ts["obs_y"]), t_start=5.0, direction=-1)["min_ttc_s"] == pytest.approx(0.2)
 
 
 def test_markdown_formatter():
@@ -92,15 +100,18 @@ def test_density_summary_per_flow_and_planner():
     for flow in (400, 2200):
         for planner in ("stplan", "sumo"):
             for seed in range(4):
-                rows.append({"flow_veh_h_lane": flow, "planner": planner, "seed": seed, "finished": 1.0,
+                rows.append({"flow_veh_h_lane": flow, "planner": planner, "seed": seed, "finished": 1.0, "status": "ok",
+                             "wheel_lift": float(planner == "sumo" and seed == 1 and flow == 2200),
                              "lane_change_executed": float(flow == 400 or seed < 2), "collisions": float(planner == "sumo" and seed == 0),
                              "ltr_max": 0.3 + 0.1 * seed, "min_gap_m": 10.0 + seed, "postponed": float(flow == 2200)})
-    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 9, "finished": 0.0})
+    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 9, "finished": 0.0, "status": "error"})
+    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 10, "finished": 1.0, "status": "failed"})
     s = density_summary(pd.DataFrame(rows)).set_index(["flow_veh_h_lane", "planner"])
-    assert s.loc[(400, "stplan"), "runs"] == 5 and s.loc[(400, "stplan"), "finished"] == 4
+    assert s.loc[(400, "stplan"), "runs"] == 6 and s.loc[(400, "stplan"), "ok"] == 4
     assert s.loc[(400, "stplan"), "success_rate"] == 1.0
     assert s.loc[(400, "sumo"), "success_rate"] == 0.75  # one collision
     assert s.loc[(2200, "stplan"), "success_rate"] == 0.5
+    assert s.loc[(2200, "sumo"), "success_rate"] == 0.0  # seed 0 collided, seed 1 lifted a wheel, 2-3 not completed
     assert s.loc[(2200, "stplan"), "postponed_per_run"] == 1.0
     assert s.loc[(400, "stplan"), "ltr_max_max"] == pytest.approx(0.6)
     assert s.loc[(400, "stplan"), "ltr_max_p95"] == pytest.approx(np.quantile([0.3, 0.4, 0.5, 0.6], 0.95))
