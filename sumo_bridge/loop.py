@@ -76,8 +76,9 @@ from .session import SumoSession, first_error_line, sumo_version
 __all__ = ["run_scenario", "MAX_ATTEMPTS", "ego_geometry"]
 
 MAX_ATTEMPTS = 3  # lane-change attempts per run (an abort may be retried)
-MAX_PLANS = 20  # planning calls per run (a plan without a usable path is retried)
-REPLAN_S = 1.0  # wait before planning again when no path was usable [s]
+MAX_PLANS = 40  # planning calls per run (a plan without a usable path is retried)
+REPLAN_S = 0.25  # wait before planning again when no path was usable [s]
+MIN_CLEAR_GAP = 2.5  # smallest bumper gap to the leader while still overlapping it laterally [m]
 NEAR_MARGIN = 20.0  # decide every step when the gap is below D_safe + this (> D_dec = 10 m) [m]
 DECIDE_EVERY = 10  # otherwise every this many steps
 SLOWER_MARGIN = 0.5  # a leader counts as slower below cruise speed minus this [m/s]
@@ -716,7 +717,8 @@ class _Run:
         lw = self.api.vehicle.getWidth(lead.id) if lead.id else 2.55
         need = (self.geom.width + lw) / 2.0
         gap = lead.gap
-        margin = cfg.d_0 + closing * cfg.t_x
+        # eq 6's minimum distance and control delay, and never less than SUMO's standstill gap
+        margin = max(cfg.d_0 + closing * cfg.t_x, MIN_CLEAR_GAP)
         lead_in = self._lead_in(speed)
         d_fr = self.geom.front_to_rear_axle
 
