@@ -58,6 +58,11 @@ Readings of the paper (DESIGN.md section 3, items 1-4, and ours)
   0.5 by more than ``threshold_margin`` (1e-9): when only ZO fires the centroid is 0.5
   up to rounding, and the decision must not flip on the last bit.
 
+* Monotonicity: tables 1 and 2 are monotone, but Mamdani min/max with centroid does not
+  carry that over exactly where a table is flat; measured (not altered): E_r, E_steer
+  move against the rule by at most 0.030 per layer and 0.033 through the chain, and the
+  lane-change decision never does on dense grids. See docs/decision.md.
+
 What is scikit-fuzzy and what is hand-written, and why
 ------------------------------------------------------
 The membership functions are sampled with ``skfuzzy.zmf``/``trimf``/``smf`` on the
@@ -75,21 +80,26 @@ loop over the inputs), reproducing what skfuzzy computes step by step:
 2. skfuzzy does not defuzzify on the bare output universe: ``CrispValueCalculator.
    find_memberships`` first inserts, for every output term, the points where the sampled
    term crosses its cut level (``_interp_universe_fast``; ``> 0`` instead of ``>= cut``
-   when the cut is 0). A fixed-grid engine differs from skfuzzy by 1e-4 to 5e-3 for that
-   reason. Every term here is unimodal, so a level set is one interval and a term adds at
-   most two points: we find them vectorised (first and last change of ``mf >= cut``
-   along the universe), pad to a fixed count per input (padding and duplicates add
-   zero-width segments, which contribute nothing, just as ``np.union1d`` drops them),
-   sort, and evaluate the aggregated ``max_t min(cut_t, mf_t)`` at every point;
-3. ``skfuzzy.defuzzify.centroid`` is a Python loop over segments; we use the same exact
-   trapezoid moments, vectorised (the segment formula collapses to
-   ``A = dx (y1 + y2) / 2``, ``M = x1 A + dx^2 (y2 + y1/2) / 3``).
+   when the cut is 0), and defuzzifies the aggregated ``max_t min(cut_t, mf_t)`` sampled
+   on that union. A fixed-grid engine differs from skfuzzy by 1e-4 to 5e-3 for that
+   reason (a test shows it). Every term here is unimodal, so a level set is one interval
+   and a term adds at most two points: we find them with ``np.searchsorted`` on the
+   rising and falling halves of each term, padded to a fixed count of 10 per input (a
+   term with cut 0 only adds grid samples, and the padding is ``x[0]``: both split
+   nothing, as ``np.union1d`` drops duplicates), sorted per input;
+3. ``skfuzzy.defuzzify.centroid`` is a Python loop over segments with exact trapezoid
+   moments (the segment formula collapses to ``A = dx (y1 + y2) / 2``,
+   ``M = x1 A + dx^2 (y2 + y1/2) / 3``). We take the sums over the bare grid (two
+   weighted sums over the samples) and replace the grid segments that the inserted
+   points split by their pieces, all vectorised over the inputs.
+
+Because the five terms are evenly spaced, only terms q and q + 1 are nonzero between the
+peaks q and q + 1 ("quarter" q); both paths use that to touch two terms, not five.
 
 A scalar call (one decision per SUMO step, 20 Hz) goes through a separate pure-Python
-path (:class:`_Layer.evaluate_scalar`) of the same algorithm: numpy's per-call overhead on
-one-element arrays would cost about ten times more. It uses the centroid of the bare grid
-(two precomputed dot products) and corrects only the segments that the inserted points
-split. Both paths are tested against ``skfuzzy.control`` to 1e-9 or better.
+path (:meth:`_Layer.evaluate_scalar`) of the same algorithm, with the grid sums taken from
+prefix sums: numpy's per-call overhead on one-element arrays would cost several times
+more. Both paths are tested against ``skfuzzy.control`` (max difference ~2e-15).
 """
 from __future__ import annotations
 
@@ -581,7 +591,25 @@ _DEFAULT = DecisionConfig()
 
 
 def _is_scalar(*values) -> bool:
-    return all(isinstance(v, (int, float)) and not isinstance(v, bool) or (isinstance(v, np.generic)) for v in values)
+    for v in values:
+        if type(v) is float or type(v) is int:  # the common case first: this runs every SUMO step
+            continue
+        if isinstance(v, (float, int, np.floating, np.integer)) and not isinstance(v, (bool, np.bool_)):
+            continue
+        return False
+    return True
+
+
+def _engine_for(config: DecisionConfig) -> _Engine:
+    # identity shortcut: hashing a 12-field frozen dataclass costs a microsecond per call
+    if config is _DEFAULT:
+        return _DEFAULT_ENGINE()
+    return _engine(config)
+
+
+@lru_cache(maxsize=1)
+def _DEFAULT_ENGINE() -> _Engine:
+    return _engine(_DEFAULT)
 
 
 # --------------------------------------------------------------------------- public maths
@@ -603,7 +631,7 @@ def risk_factor(v_tilde, mu, config: DecisionConfig = _DEFAULT):
     float or ndarray
         E_r in [0, 1], broadcast shape of the inputs (a float for scalar inputs).
     """
-    layer = _engine(config).fis1
+    layer = _engine_for(config).fis1
     if _is_scalar(v_tilde, mu):
         return layer.evaluate_scalar(float(mu), float(v_tilde))
     return layer.evaluate(mu, v_tilde)
@@ -625,7 +653,7 @@ def decision_factor(E_r, E_ra, config: DecisionConfig = _DEFAULT):
     float or ndarray
         E_steer in [0, 1]; above 0.5 means "change lanes".
     """
-    layer = _engine(config).fis2
+    layer = _engine_for(config).fis2
     if _is_scalar(E_r, E_ra):
         return layer.evaluate_scalar(float(E_r), float(E_ra))
     return layer.evaluate(E_r, E_ra)
@@ -718,13 +746,16 @@ def _check(name: str, ok: bool, value) -> None:
 
 def _decide_scalar(mu: float, v_subj: float, v_sur: float, gap: float, a_subj: float, a_sur: float,
                    c: DecisionConfig) -> Decision:
-    _check("mu (must be >= 0)", mu >= 0 and math.isfinite(mu), mu)
-    _check("v_subj (must be a speed >= 0 m/s)", v_subj >= 0 and math.isfinite(v_subj), v_subj)
-    _check("v_sur (must be a speed >= 0 m/s)", v_sur >= 0 and math.isfinite(v_sur), v_sur)
-    _check("gap (must not be NaN)", not math.isnan(gap), gap)
-    _check("a_subj (must be finite)", math.isfinite(a_subj), a_subj)
-    _check("a_sur (must be finite)", math.isfinite(a_sur), a_sur)
-    eng = _engine(c)
+    inf = math.inf
+    if not (0 <= mu < inf and 0 <= v_subj < inf and 0 <= v_sur < inf and gap == gap
+            and -inf < a_subj < inf and -inf < a_sur < inf):
+        _check("mu (must be >= 0)", mu >= 0 and math.isfinite(mu), mu)
+        _check("v_subj (must be a speed >= 0 m/s)", v_subj >= 0 and math.isfinite(v_subj), v_subj)
+        _check("v_sur (must be a speed >= 0 m/s)", v_sur >= 0 and math.isfinite(v_sur), v_sur)
+        _check("gap (must not be NaN)", not math.isnan(gap), gap)
+        _check("a_subj (must be finite)", math.isfinite(a_subj), a_subj)
+        _check("a_sur (must be finite)", math.isfinite(a_sur), a_sur)
+    eng = _engine_for(c)
     e_r = eng.fis1.evaluate_scalar(mu, v_subj / c.v_max)
     if c.use_accelerations:
         v_s = max(v_subj + a_subj * c.t_x, 0.0)
@@ -794,7 +825,7 @@ def decide(mu, v_subj, v_sur, gap, a_subj=0.0, a_sur=0.0, config: DecisionConfig
     ):
         if not ok.all():
             _check(name, False, float(arr[~ok].flat[0]))
-    eng = _engine(c)
+    eng = _engine_for(c)
     e_r = eng.fis1.evaluate(mu, v_subj / c.v_max)
     if c.use_accelerations:
         v_s = np.maximum(v_subj + a_subj * c.t_x, 0.0)
