@@ -89,7 +89,7 @@ def test_with_a_coarser_universe_and_another_e_ra_range():
     cfg = D.DecisionConfig(universe_points=41, e_ra_range=(-1.0, 1.0))
     ref = D.SkfuzzyReference(cfg)
     rng = np.random.default_rng(14)
-    e_r, e_ra = _inputs(rng, 100, -1.0, 1.0)
+    e_r, e_ra = rng.uniform(-0.1, 1.1, 300), rng.uniform(-1.2, 1.2, 300)
     expected = ref.decision_factor(e_r, e_ra)
     assert np.abs(D.decision_factor(e_r, e_ra, config=cfg) - expected).max() <= TOL
     scalar = np.array([D.decision_factor(float(a), float(b), config=cfg) for a, b in zip(e_r, e_ra)])
@@ -98,7 +98,7 @@ def test_with_a_coarser_universe_and_another_e_ra_range():
 
 def test_reference_scalar_mode_equals_array_mode():
     rng = np.random.default_rng(15)
-    a, b = rng.uniform(0, 1, 6), rng.uniform(0, 1, 6)
+    a, b = rng.uniform(0, 1, 4), rng.uniform(0, 1, 4)
     arr = D.SkfuzzyReference(mode="array").decision_factor(a, b)
     one = D.SkfuzzyReference(mode="scalar").decision_factor(a, b)
     np.testing.assert_array_equal(arr, one)

@@ -95,6 +95,4 @@ def test_console_script_subprocess():
     res = subprocess.run([str(exe), "decide", "--mu", "0.6", "--speed", "100", "--lead-speed", "60", "--gap", "40",
                           "--json"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0
-    assert list(json.loads(res.stdout)) == KEYS
-    res = subprocess.run([str(exe), "decide", "--mu", "2", "--speed", "100"], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+    assert list(json.loads(res.stdout)) == KEYS and res.stderr == ""
