@@ -29,7 +29,7 @@ def _check(ok: bool, param: str, message: str) -> None:
 @click.option("--speed", type=float, default=None, help="Truck speed [km/h], >= 0.")
 @click.option("--lead-speed", type=float, default=None,
               help="Speed of the lead vehicle in the current lane [km/h], >= 0; needed with a finite --gap.")
-@click.option("--gap", type=float, default=math.inf, show_default="inf (no lead vehicle)",
+@click.option("--gap", type=float, default=math.inf, show_default="inf, no lead vehicle",
               help="Distance to the lead vehicle [m], > 0.")
 @click.option("--subj-acc", type=float, default=0.0, show_default=True, help="Current truck acceleration [m/s^2].")
 @click.option("--lead-acc", type=float, default=0.0, show_default=True, help="Current lead-vehicle acceleration [m/s^2].")
