@@ -73,7 +73,7 @@ from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import SumoSession, first_error_line, sumo_version
 
-__all__ = ["run_scenario", "MAX_ATTEMPTS", "ego_geometry"]
+__all__ = ["run_scenario", "MAX_ATTEMPTS", "ego_geometry", "TIMESERIES_COLUMNS"]
 
 MAX_ATTEMPTS = 3  # lane-change attempts per run (an abort may be retried)
 MAX_PLANS = 40  # planning calls per run (a plan without a usable path is retried)
@@ -101,6 +101,46 @@ def _vehicle(name: str):
         if hasattr(m, name):
             return getattr(m, name)
     raise ImportError(f"stplan.vehicle has no {name}")
+
+
+#: Columns of ``timeseries.parquet`` (one row per SUMO step, values at the end of the step).
+#: Written to every run folder as ``columns.json``. Poses are SUMO's world frame: x along the
+#: road [m], y to the left [m]; "origin"/"target" are the lanes of the manoeuvre, fixed for the run.
+TIMESERIES_COLUMNS: dict[str, str] = {
+    "time": "SUMO time [s]",
+    "state": "loop state: cruise (SUMO drives), approach (constant speed behind a slower leader), pending "
+             "(change decided, waiting for gaps / a usable path; SUMO drives), lane_change, abort, done, sumo (sumo planner)",
+    "x": "tractor rear-axle (drive-tandem) centre x [m]", "y": "tractor rear-axle centre y [m]",
+    "heading": "tractor heading, 0 = along the road, + = left [rad]",
+    "front_x": "tractor front-bumper centre x [m]", "front_y": "tractor front-bumper centre y [m]",
+    "speed": "truck speed [m/s]",
+    "steer": "front road-wheel angle [rad]", "steer_wheel_deg": "steering-wheel angle (road-wheel x steering ratio) [deg]",
+    "yaw_rate": "tractor yaw rate [rad/s]", "yaw_rate_trailer": "semitrailer yaw rate [rad/s]",
+    "lat_acc": "tractor lateral acceleration [m/s^2]", "lat_acc_trailer": "semitrailer lateral acceleration [m/s^2]",
+    "articulation": "tractor heading - trailer heading [rad]",
+    "roll_tractor": "tractor sprung-mass roll angle [rad]", "roll_trailer": "trailer sprung-mass roll angle [rad]",
+    "ltr_tractor": "load transfer ratio of the tractor, signed [-]", "ltr_trailer": "LTR of the semitrailer [-]",
+    "ltr_total": "LTR of the whole vehicle [-]", "ltr_rear_axle": "LTR of the rearmost trailer axle [-]",
+    "ltr_max_abs": "max(|LTR tractor|, |trailer|, |total|), capped at 1 [-]", "wheel_lift": "an axle has lifted [bool]",
+    "cross_track": "rear-axle distance to the reference path, + = path to the left [m]",
+    "trailer_x": "trailer-tandem centre x [m]", "trailer_y": "trailer-tandem centre y [m]",
+    "ref_y": "reference path y at the rear axle's x during a manoeuvre [m] (NaN otherwise)",
+    "lane": "SUMO lane index of the ego's front-bumper centre",
+    "obs_x": "SUMO front-bumper x at the start of the step [m]", "obs_y": "SUMO front-bumper y at the start of the step [m]",
+    "obs_speed": "SUMO speed at the start of the step [m/s]", "obs_accel": "SUMO acceleration at the start of the step [m/s^2]",
+    "E_r": "FIS1 risk factor [-]", "E_ra": "risk-avoidance factor, eq 5 [-]", "E_steer": "FIS2 decision factor [-]",
+    "D_safe": "safety distance, eq 6 [m]", "D_sp": "start distance, eq 7 [m]",
+    "change": "E_steer > 0.5 [bool] (decision values only while behind a slower leader; NaN otherwise)",
+    "origin_leader_gap": "bumper gap to the origin-lane leader [m] (NaN: none within the sensing range)",
+    "origin_leader_speed": "[m/s]", "origin_leader_accel": "[m/s^2]", "origin_leader_id": "SUMO id",
+    "origin_follower_gap": "[m]", "origin_follower_speed": "[m/s]", "origin_follower_accel": "[m/s^2]", "origin_follower_id": "",
+    "target_leader_gap": "[m]", "target_leader_speed": "[m/s]", "target_leader_accel": "[m/s^2]", "target_leader_id": "",
+    "target_follower_gap": "[m]", "target_follower_speed": "[m/s]", "target_follower_accel": "[m/s^2]", "target_follower_id": "",
+    "min_gap": "smallest bumper gap to any vehicle overlapping the ego laterally [m]",
+    "n_neighbours": "vehicles within the sensing radius",
+    "sumo_x": "sumo planner: SUMO front-bumper x [m]", "sumo_y": "sumo planner: SUMO front-bumper y [m]",
+    "sumo_angle": "sumo planner: SUMO angle (0 = north, clockwise) [deg]",
+}
 
 
 def ego_geometry(payload_kg: float) -> EgoGeometry:
@@ -778,7 +818,6 @@ class _Run:
                        ltr_trailer=0.0, ltr_total=0.0, ltr_rear_axle=0.0, ltr_max_abs=0.0, wheel_lift=False,
                        cross_track=0.0, trailer_x=math.nan, trailer_y=kin["y"])
         row["ref_y"] = ref_y
-        row["sumo_speed"] = math.nan  # filled below
         row["lane"] = obs.lane
         row["obs_x"], row["obs_y"], row["obs_speed"], row["obs_accel"] = obs.x, obs.y, obs.speed, obs.accel
         if dec is not None:
@@ -839,6 +878,7 @@ class _Run:
 
         sc = self.sc
         df = pd.DataFrame(self.rows)
+        df = df[[c for c in TIMESERIES_COLUMNS if c in df] + [c for c in df if c not in TIMESERIES_COLUMNS]]
         self.df = df
         out: dict[str, Any] = {}
         executed = self.lc_start is not None and self.lc_end is not None
@@ -999,6 +1039,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False
 
             df = getattr(run, "df", None)
             folder.write_table("timeseries.parquet", df if df is not None else pd.DataFrame(run.rows))
+        folder.write_json("columns.json", TIMESERIES_COLUMNS)
         paths = getattr(run, "paths", None)
         folder.write_json("versions.json", _versions({"artefacts": paths.artefacts} if paths is not None else {}))
     except Exception as exc:  # noqa: BLE001 - writing outputs failed: say so in the summary

@@ -7,6 +7,7 @@ Layout of ``OUT``::
     OUT/events.jsonl        decision, plan (with candidates), lane-change start/end/abort, collisions
     OUT/scenario.toml       the resolved scenario (every field, overrides applied)
     OUT/versions.json       stplan, SUMO, python, numpy, artefact ids
+    OUT/columns.json        meaning and unit of every time-series column
     OUT/routes.rou.xml      the SUMO demand of the run; sumo.log SUMO's messages
     OUT/fcd.parquet         SUMO floating-car data (outputs.fcd = true)
 

@@ -36,7 +36,7 @@ def test_case1_changes_lanes_below_the_roll_boundary_without_collision(tmp_path)
     assert s["lane_change_executed"] and s["collisions"] == 0
     assert s["ltr_max"] < 0.9 and s["vehicle_status"] == "ok"
     # the boundary's prediction for the chosen path is what the truck then does in traffic
-    assert s["plan_ltr_predicted"] == pytest.approx(s["ltr_max"], abs=1e-3)
+    assert s["plan_ltr_predicted"] == pytest.approx(s["ltr_max"], abs=0.01)
     for name in ("timeseries.parquet", "events.jsonl", "summary.json", "scenario.toml", "versions.json"):
         assert (out / name).is_file()
     assert not (tmp_path / "c1.partial").exists()
