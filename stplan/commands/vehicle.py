@@ -71,10 +71,10 @@ def srt(load_t, speed_kmh, ramp_deg_s, mu, as_json):
         click.echo(f"  LTR_total per g at 0.1 g       {res['ltr_per_g']:.2f}")
 
 
-def _bspline_path(ratio, mu, speed, payload_kg, boundary):
+def _bspline_path(ratio, mu, speed, payload_kg, boundary, cluster_path=None):
     from stplan.cluster import load_cluster
 
-    cluster = load_cluster()
+    cluster = load_cluster(cluster_path)
     if ratio is not None:
         i = cluster.nearest(ratio)
         return cluster.path(i), {"source": "cluster", "index": int(i), "ratio": float(cluster.ratios[i])}
@@ -157,7 +157,8 @@ def _plot(png_path, path, df, metrics, title):
     d = df["station"].to_numpy()
     fig, axes = plt.subplots(5, 1, figsize=(8, 11), sharex=True)
     ax = axes[0]
-    ax.plot(path.x, path.y, "k--", lw=1.2, label="planned (rear axle)")
+    xs = np.linspace(min(float(np.nanmin(d)), float(path.x[0])), max(float(np.nanmax(d)), float(path.x[-1])), 600)
+    ax.plot(xs, path.y_at(xs), "k--", lw=1.2, label="planned (rear axle)")
     ax.plot(df["x_rear"], df["y_rear"], lw=1.2, label="tractor rear axle")
     ax.plot(df["x_trailer"], df["y_trailer"], lw=1.0, label="trailer tandem")
     ax.set_ylabel("y [m]")
@@ -195,10 +196,11 @@ def _plot(png_path, path, df, metrics, title):
 @click.option("--speed", "speed_kmh", type=float, required=True, callback=_range(20.0, 150.0), help="Speed [km/h].")
 @click.option("--ratio", type=float, default=None, help="bspline: use the cluster path of the weight ratio w2/w1 nearest R (default: the planner's choice).")
 @click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="bspline without --ratio: the planner's boundary (default: the planner's default).")
+@click.option("--cluster", "cluster_path", type=click.Path(exists=True, file_okay=False), default=None, help="bspline: path-cluster folder (default: the shipped one).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output folder (must not exist unless --overwrite).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print metrics.json on stdout.")
-def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, out_dir, overwrite, as_json):
+def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, cluster_path, out_dir, overwrite, as_json):
     """One closed-loop lane change on an empty road with the default preview driver.
 
     Writes OUT/timeseries.parquet (SI units; station = rear-axle x along the road),
@@ -214,10 +216,10 @@ def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, out_dir, overwrite
 
     speed = kmh_to_mps(speed_kmh)
     payload = t_to_kg(load_t)
-    if kind != "bspline" and ratio is not None:
-        raise click.UsageError("--ratio applies to --path bspline only")
+    if kind != "bspline" and (ratio is not None or boundary is not None or cluster_path is not None):
+        raise click.UsageError("--ratio, --boundary and --cluster apply to --path bspline only")
     if kind == "bspline":
-        path, origin = _bspline_path(ratio, mu, speed, payload, boundary)
+        path, origin = _bspline_path(ratio, mu, speed, payload, boundary, cluster_path)
     else:
         path, origin = _baseline_path(kind, speed)
     out = Path(out_dir)

@@ -49,8 +49,16 @@ NP = 24
 NA = 14
 NAX = 5
 # ----------------------------------------------------------------------------- driver params
-D_TP, D_TAU, D_MAXD, D_MAXR, D_GV0, D_GDV, D_XP = range(7)
-ND = 7
+D_TP, D_TAU, D_MAXD, D_MAXR, D_GV0, D_GDV, D_XP, D_LAW, D_DTC, D_NW, D_NG, D_HOLD, D_TCTRL = range(13)
+ND = 13
+# D_LAW: 0 single-point preview (continuous), 1 LQ preview (command held over each step);
+# D_NG: length of the steady-gain table at the start of ``gtab``; the LQ gains follow it:
+# NKX state gains (order LQ_STATES) then D_NW preview gains. D_HOLD is scratch space: the LQ
+# command of the current step, written by the steppers (each run has its own row); D_TCTRL
+# the period of the LQ controller (the command is updated every round(D_TCTRL / dt) steps, at
+# least every step).
+LQ_STATES = (S_PSI, S_GAM, S_V1, S_R1, S_R2, S_PHI1, S_DPHI1, S_PHI2, S_DPHI2, S_DEL)
+NKX = 10
 # ----------------------------------------------------------------------------- aux outputs
 X_AY1 = 0  # tractor lateral acceleration at O_1 [m/s^2]
 X_AY2 = 1  # trailer lateral acceleration at O_2 [m/s^2]
@@ -90,11 +98,16 @@ SAT_UTIL = 0.95  # utilisation above which a tyre side counts as saturated [-]
 
 
 @njit(cache=True, inline="always")
-def _fiala(z, fzt, cc, mu, kmu, cdeg, floor, fzn):
-    """Brush/Fiala lateral force per tyre for z = tan(slip), load fzt; returns (F, utilisation)."""
+def _fiala(z, fzt, cc, mu, kmu, cdeg, floor, inv_fzn):
+    """Brush/Fiala lateral force per tyre for z = tan(slip), load fzt; returns (F, utilisation).
+
+    Written with q = C_alpha / (3 mu_t Fz) so that one division serves the whole law:
+    F = C_alpha z (1 - q |z| + q^2 z^2 / 3) for q |z| < 1, else mu_t Fz sign(z);
+    utilisation |F| / (mu_t Fz) = 3 q |z| (1 - q |z| + q^2 z^2 / 3).
+    """
     if fzt <= 0.0:
         return 0.0, 0.0
-    dfz = (fzt - fzn) / fzn
+    dfz = fzt * inv_fzn - 1.0
     fc = 1.0 - cdeg * dfz
     if fc < floor:
         fc = floor
@@ -105,11 +118,12 @@ def _fiala(z, fzt, cc, mu, kmu, cdeg, floor, fzn):
     fmax = mu * fm * fzt
     if fmax <= 0.0:
         return 0.0, 1.0
-    zsl = 3.0 * fmax / ca
+    q = ca / (3.0 * fmax)
     az = abs(z)
-    if az < zsl:
-        f = ca * z - ca * ca * az * z / (3.0 * fmax) + ca * ca * ca * z * z * z / (27.0 * fmax * fmax)
-        return f, abs(f) / fmax
+    qz = q * az
+    if qz < 1.0:
+        shape = 1.0 - qz + qz * qz / 3.0
+        return ca * z * shape, 3.0 * qz * shape
     if z > 0.0:
         return fmax, 1.0
     return -fmax, 1.0
@@ -212,15 +226,15 @@ def mech_rhs(y, delta, ps, pa, mu, u, dy, aux, wk, piv):
     # ---- slip: z = tan(alpha) per axle (alpha > 0 -> force to the left)
     zt = wk[7]
     cd = math.cos(delta)
-    for i in range(NAX):
-        x = pa[i, A_X]
+    # z = tan(alpha): tan(-atan(s)) = -s for the unsteered axles, tan(delta - atan(s)) for the steer axle
+    s0 = (v1 + pa[0, A_X] * r1) / u
+    td = math.tan(delta)
+    zt[0] = (td - s0) / (1.0 + s0 * td)
+    for i in range(1, NAX):
         if i < 3:
-            a = -math.atan((v1 + x * r1) / u)
-            if i == 0:
-                a += delta
+            zt[i] = -(v1 + pa[i, A_X] * r1) / u
         else:
-            a = -math.atan((v2 + x * r2) / u2)
-        zt[i] = math.tan(a)
+            zt[i] = -(v2 + pa[i, A_X] * r2) / u2
 
     # ---- the 7x7 matrix (state only): z = [dv1, dr1, dr2, ddphi1, ddphi2, Fhx, Fhy]
     am = wk[0:7]
@@ -266,7 +280,7 @@ def mech_rhs(y, delta, ps, pa, mu, u, dy, aux, wk, piv):
     _lu(am, piv)
 
     m5 = ps[P_K5] * (phi1 - phi2) + ps[P_C5] * (dphi1 - dphi2)
-    fzn = ps[P_FZN]
+    fzn = 1.0 / ps[P_FZN]  # the tyre law takes 1 / Fz_nom
     cdeg = ps[P_CDEG]
     floor = ps[P_FLOOR]
 
@@ -442,22 +456,26 @@ def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dy,
     py_ = y[S_Y] + xq * sp + tp * (u * sp + vq * cp)
     ep, _xl = _lateral_error(px, py_, frame, x0, dx, pyv, psl, n)
     xt, xl = _lateral_error(rx, ry, frame, x0, dx, pyv, psl, n)
-    # steady-state gain a_y/delta at this speed, from the table
-    ng = gtab.shape[0]
-    s = (u - drv[D_GV0]) / drv[D_GDV]
-    if s <= 0.0:
-        gain = gtab[0]
-    elif s >= ng - 1:
-        gain = gtab[ng - 1]
-    else:
-        k = int(s)
-        gain = gtab[k] + (s - k) * (gtab[k + 1] - gtab[k])
     maxd = drv[D_MAXD]
-    dcmd = 2.0 * ep / (gain * tp * tp)
-    if dcmd > maxd:
-        dcmd = maxd
-    elif dcmd < -maxd:
-        dcmd = -maxd
+    if drv[D_LAW] == 1.0:
+        dcmd = drv[D_HOLD]
+        ep = xt
+    else:
+        # steady-state gain a_y/delta at this speed, from the table
+        ng = int(drv[D_NG])
+        s = (u - drv[D_GV0]) / drv[D_GDV]
+        if s <= 0.0:
+            gain = gtab[0]
+        elif s >= ng - 1:
+            gain = gtab[ng - 1]
+        else:
+            k = int(s)
+            gain = gtab[k] + (s - k) * (gtab[k + 1] - gtab[k])
+        dcmd = 2.0 * ep / (gain * tp * tp)
+        if dcmd > maxd:
+            dcmd = maxd
+        elif dcmd < -maxd:
+            dcmd = -maxd
     delta = y[S_DEL]
     rate = (dcmd - delta) / drv[D_TAU]
     maxr = drv[D_MAXR]
@@ -474,6 +492,43 @@ def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dy,
     aux[X_EP] = ep
     aux[X_XT] = xt
     aux[X_XL] = xl
+
+
+@njit(cache=True)
+def lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n):
+    """LQ optimal-preview steering command (road wheel, rad) at state ``y``.
+
+    ``delta_cmd = -Kx . x - sum_i Kw_i (y_path(x_r + i u dt_c) - y_r)``, in the path frame, with
+    x the LQ_STATES (heading relative to the path frame) and (x_r, y_r) the rear-axle centre.
+    """
+    cf = frame[2]
+    sf = frame[3]
+    psi = y[S_PSI]
+    xr = ps[P_XR]
+    dxw = y[S_X] + xr * math.cos(psi) - frame[0]
+    dyw = y[S_Y] + xr * math.sin(psi) - frame[1]
+    xl = cf * dxw + sf * dyw
+    yl = -sf * dxw + cf * dyw
+    k0 = int(drv[D_NG])
+    d = 0.0
+    for j in range(NKX):
+        v = y[LQ_STATES[j]]
+        if j == 0:
+            v = psi - math.atan2(sf, cf)
+            v = math.atan2(math.sin(v), math.cos(v))
+        d -= gtab[k0 + j] * v
+    nw = int(drv[D_NW])
+    step = u * drv[D_DTC]
+    kw = k0 + NKX
+    for i in range(nw):
+        yp, _sl = _path_eval(xl + i * step, x0, dx, pyv, psl, n)
+        d -= gtab[kw + i] * (yp - yl)
+    maxd = drv[D_MAXD]
+    if d > maxd:
+        d = maxd
+    elif d < -maxd:
+        d = -maxd
+    return d
 
 
 @njit(cache=True)
@@ -604,6 +659,7 @@ def run_one(mode, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0,
     wk = np.zeros((WK_ROWS, 7))
     piv = np.zeros(7, dtype=np.int64)
     nrec = series.shape[0]
+    every = max(int(round(drv[D_TCTRL] / dt)), 1)
     for j in range(NM):
         summ[j] = 0.0
     summ[M_TLIFT] = np.nan
@@ -612,6 +668,8 @@ def run_one(mode, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0,
     k = 0
     for k in range(nsteps + 1):
         t = k * dt
+        if mode == 0 and drv[D_LAW] == 1.0 and k % every == 0:
+            drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n)
         # k1 = f(t, y) also gives the outputs at (t, y)
         _rhs(mode, t, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv, k1, aux, wk, piv)
         status = _check(mode, y, aux)
@@ -661,10 +719,15 @@ def advance_one(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dt, nsu
     piv = np.zeros(7, dtype=np.int64)
     olv = np.zeros(1)
     status = ST_OK
-    for _ in range(nsub):
+    every = max(int(round(drv[D_TCTRL] / dt)), 1)
+    for isub in range(nsub):
+        if drv[D_LAW] == 1.0 and isub % every == 0:
+            drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n)
         closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, k1, aux, wk, piv)
         rk4_step(0, 0.0, y, dt, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, 0.0, 1.0, olv,
                  k1, k2, k3, k4, ytmp, aux, auxtmp, wk, piv)
+    if drv[D_LAW] == 1.0:
+        drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n)
     closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, k1, aux, wk, piv)
     status = _check(0, y, aux)
     _update_summary(summ, y, aux, 0.0)

@@ -1,34 +1,39 @@
-"""Path-following driver: single-point optimal preview steering the tractor rear-axle centre along a path (notes 4.2).
+"""Path-following driver: steers the tractor so that its rear-axle centre follows a reference path.
 
-The lane-change paths describe the **tractor rear-axle centre** (drive-tandem centre). The
-controller (MacAdam's optimal preview in its single-point limit, the law of the MathWorks
-"Predictive Driver" block) predicts where the tractor's centre of gravity (``preview_origin_m``
-= 3.57 m ahead of the rear-axle centre) will be ``Tp`` seconds ahead if it kept its current
-velocity, takes the signed normal distance ``e_p`` from that point to the path (+ when the path
-lies to the left) and commands the road-wheel angle that would close it within ``Tp`` with this
-vehicle's own steady-state gain::
+The lane-change paths describe the **tractor rear-axle centre** (drive-tandem centre). Two laws:
 
-    delta_cmd = 2 e_p / (G(u) Tp^2),     |delta_cmd| <= max_steer
-    d(delta)/dt = (delta_cmd - delta) / tau_s,   |d(delta)/dt| <= max_steer_rate
+``law="lq_preview"`` (the default, :data:`DEFAULT_DRIVER`)
+    Discrete linear-quadratic optimal preview control, the multi-point form of MacAdam's
+    optimal preview (MacAdam 1980/81; Sharp & Valtetsiotis 2001; notes 4.3): the driver's
+    internal model is the linearisation of *this* vehicle model about straight running
+    (:func:`linear_model`: finite differences of the kernel RHS, steering lag included), the
+    previewed path is a shift register of lateral positions ``w_i = y_path(x_r + i u dt_c)``,
+    ``i = 0..N`` (``preview_window_s`` = 3 s, ``dt_c = preview_step_s`` = 0.05 s), and the
+    cost is ``sum (y_r - w_0)^2 + steer_weight * delta_cmd^2`` (``steer_weight`` = 1 m^2/rad^2).
+    The Riccati solution gives ``delta_cmd = -Kx . x - sum_i Kw_i (w_i - y_r)``; gains are
+    cached on a 5 t x 1 m/s grid of (payload, speed) and interpolated. The command is
+    recomputed every ``control_period_s`` (5 ms, a 200 Hz digital controller) and held in
+    between; it then passes the first-order steering lag ``tau_s`` = 0.15 s and the angle and
+    rate limits (0.5 rad; 20 deg/s at the road wheels = 500 deg/s at the steering wheel).
 
-``G(u) = a_y / delta`` of the steady turn of *this* model at the run's payload, from a table
-over speed (0.5 deg steady turns, :func:`gain_table`, cached per payload).
+``law="single_point"``
+    The single-point preview of notes 4.2 (MacAdam's single-point limit, the MathWorks
+    "Predictive Driver"): predict the tractor CG (``preview_origin_m`` = 3.57 m ahead of the
+    rear axle) ``Tp`` = 1.0 s ahead along its velocity, take the normal distance ``e_p`` to the
+    path and command ``delta_cmd = 2 e_p / (G(u) Tp^2)`` with ``G`` the model's steady-state
+    a_y/delta (:func:`gain_table`, 0.5 deg steady turns per payload and speed).
 
-Why the CG and not the rear axle as the predicted point: the rear axle's lateral motion lags
-the steering (it only follows the tractor's yaw), and a preview law on it is lightly damped:
-with Tp 1.0-1.2 s and tau_s 0.15 s it left a 0.15-0.25 m weave 4 s after a 4-s lane change at
-100 km/h. The CG's side-slip velocity responds at once to the front-tyre force, which gives
-the loop its damping (residual 0.05-0.07 m, as in the notes' prototype). The rear axle still
-follows the path: in a steady curve of radius R the CG-prediction offset is only
-~(3.57 m)^2 / (2 R), 2 cm at R = 300 m. The cross-track error is always reported at the
-rear-axle centre.
-
-LTR depends on the driver as much as on the path (notes 4.4: preview and lag change LTR by
-tens of per cent), so :data:`DEFAULT_DRIVER` is fixed once and used by every planner and
-every baseline: Tp = 1.0 s (with it the tractor's peak a_y in a 4-s, 3.5-m lane change at
-100 km/h is the path's own, 0.114 vs 0.110 g, i.e. the path is tracked rather than cut; 1.2 s
-gives 0.100 g), tau_s = 0.15 s, |delta| <= 0.5 rad (GOPS max_steer), |d delta/dt| <= 20 deg/s at
-the road wheels (500 deg/s at the steering wheel, ratio 25).
+Why the LQ law is the default: the single-point law cannot be damped for the whole payload
+range with one setting. Predicting the rear axle itself weaves (it only follows the yaw);
+predicting the CG is well damped empty (0.05 m residual 4 s after a 4-s lane change at
+100 km/h, as the notes' prototype) but at 40 t the combination's slow yaw response leaves a
+0.2-0.3 m weave after the manoeuvre whose overshoot, not the manoeuvre, sets LTR_max (0.77
+instead of 0.62 on the gentlest cluster path). Longer Tp damps it but cuts corners and
+under-reports LTR (notes 4.4). The LQ law knows the vehicle's dynamics, tracks within a few
+centimetres at 0-40 t and 50-110 km/h without residual weave, and is what an automated
+truck's path-following controller is. LTR therefore reflects the path, which is what the
+planner comparisons need. Driver settings change LTR by tens of per cent (notes 4.4): keep
+:data:`DEFAULT_DRIVER` for every planner compared; it enters :data:`MODEL_HASH`.
 """
 from __future__ import annotations
 
@@ -37,36 +42,80 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
+
+try:  # comes with scikit-learn; only a speed-up
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover
+    import contextlib
+
+    def threadpool_limits(_n):
+        return contextlib.nullcontext()
 
 from stplan.errors import InputError
 from stplan.vehicle import _kernels as K
-from stplan.vehicle.dynamics import steady_turn
+from stplan.vehicle.dynamics import pack, steady_turn
 from stplan.vehicle.params import Geometry, make_params
 
-__all__ = ["DriverConfig", "DEFAULT_DRIVER", "GAIN_SPEEDS", "GAIN_DELTA", "GAIN_MU", "gain_table", "steady_gain", "pack_driver"]
+__all__ = [
+    "DriverConfig",
+    "DEFAULT_DRIVER",
+    "LAWS",
+    "GAIN_SPEEDS",
+    "GAIN_DELTA",
+    "GAIN_MU",
+    "gain_table",
+    "steady_gain",
+    "linear_model",
+    "lq_gains",
+    "pack_driver",
+    "driver_vector",
+]
 
 GAIN_SPEEDS = np.arange(2.0, 46.0, 1.0)  # speed grid of the gain table [m/s]
 GAIN_DELTA = math.radians(0.5)  # road-wheel angle of the gain turns [rad]
 GAIN_MU = 1.0  # friction of the gain turns [-]; the initial cornering stiffness does not depend on mu
+LAWS = ("lq_preview", "single_point")
+LQ_PAYLOAD_STEP = 5_000.0  # payload grid of the LQ gains (bilinear interpolation) [kg]
+LQ_SPEED_STEP = 1.0  # speed grid of the LQ gains [m/s]
 
 
 @dataclass(frozen=True)
 class DriverConfig:
-    """Preview path-following driver (notes 4.2). One fixed default for every planner."""
+    """Path-following driver. One fixed default (:data:`DEFAULT_DRIVER`) for every planner.
 
-    preview_time_s: float = 1.0  # preview time Tp [s]
+    ``law="lq_preview"`` (default): discrete LQ optimal preview (MacAdam; Sharp & Valtetsiotis)
+    on this model's own linearisation; ``law="single_point"``: single-point preview of notes 4.2.
+    """
+
+    preview_time_s: float = 1.0  # single_point: preview time Tp [s]
     steer_lag_s: float = 0.15  # first-order steering lag tau_s [s]
     max_steer_rad: float = 0.5  # road-wheel angle limit [rad]
     max_steer_rate_rad_s: float = math.radians(20.0)  # road-wheel rate limit [rad/s]
-    preview_origin_m: float = 3.57  # predicted point ahead of the tractor rear-axle centre (3.57: tractor CG) [m]
+    law: str = "lq_preview"  # "lq_preview" or "single_point"
+    preview_window_s: float = 3.0  # lq_preview: length of the previewed path [s]
+    preview_step_s: float = 0.05  # lq_preview: controller sample time = spacing of the preview points [s]
+    steer_weight: float = 1.0  # lq_preview: weight of delta_cmd^2 [1/rad^2] against cross-track^2 [1/m^2]
+    control_period_s: float = 0.005  # lq_preview: the command is recomputed at this period (held between) [s]
+    preview_origin_m: float = 3.57  # single_point: predicted point ahead of the rear-axle centre (tractor CG) [m]
 
     def __post_init__(self):
+        if self.law not in LAWS:
+            raise InputError(f"DriverConfig.law must be one of {', '.join(LAWS)}, got {self.law!r}")
         if not (isinstance(self.preview_origin_m, (int, float)) and math.isfinite(self.preview_origin_m)):
             raise InputError(f"DriverConfig.preview_origin_m must be a finite number, got {self.preview_origin_m!r}")
-        for name in ("preview_time_s", "steer_lag_s", "max_steer_rad", "max_steer_rate_rad_s"):
+        for name in ("preview_time_s", "steer_lag_s", "max_steer_rad", "max_steer_rate_rad_s",
+                     "preview_window_s", "preview_step_s", "steer_weight", "control_period_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"DriverConfig.{name} must be a positive number, got {v!r}")
+        if self.preview_window_s < 2 * self.preview_step_s:
+            raise InputError("DriverConfig.preview_window_s must cover at least two preview steps")
+
+    @property
+    def n_preview(self) -> int:
+        """Number of preview points of the LQ law (current position included)."""
+        return int(round(self.preview_window_s / self.preview_step_s)) + 1
 
 
 DEFAULT_DRIVER = DriverConfig()
@@ -95,8 +144,113 @@ def steady_gain(speed: float, payload_kg: float, geometry: Geometry | None = Non
     return float(np.interp(speed, GAIN_SPEEDS, gain_table(payload_kg, geometry)))
 
 
+def linear_model(params, speed: float, steer_lag_s: float, mu: float = GAIN_MU) -> tuple[np.ndarray, np.ndarray]:
+    """Linearisation of the model about straight running, for the LQ driver.
+
+    States ``[y_r, psi, gamma, v1, r1, r2, phi1, dphi1, phi2, dphi2, delta]`` (``y_r`` the
+    rear-axle centre's lateral position), input ``delta_cmd`` through the steering lag.
+    The vehicle rows are central finite differences of the model's own right-hand side.
+
+    Returns
+    -------
+    A : ndarray (11, 11), B : ndarray (11,)
+    """
+    ps, pa = pack(params)
+    wk = np.zeros((K.WK_ROWS, 7))
+    piv = np.zeros(7, dtype=np.int64)
+    u = float(speed)
+
+    def f(y, d):
+        dy = np.zeros(K.NS)
+        K.mech_rhs(y, d, ps, pa, float(mu), u, dy, np.zeros(K.NX), wk, piv)
+        return dy
+
+    rows = [K.S_GAM, K.S_V1, K.S_R1, K.S_R2, K.S_PHI1, K.S_DPHI1, K.S_PHI2, K.S_DPHI2]
+    a = np.zeros((11, 11))
+    b = np.zeros(11)
+    a[0, 1] = u
+    a[0, 3] = 1.0
+    a[0, 4] = params.x_rear
+    a[1, 4] = 1.0
+    h = 1e-6
+    for col, j in enumerate(rows + [None]):
+        yp = np.zeros(K.NS)
+        ym = np.zeros(K.NS)
+        dp = dm = 0.0
+        if j is None:
+            dp, dm = h, -h
+        else:
+            yp[j], ym[j] = h, -h
+        a[2:10, 2 + col] = (f(yp, dp) - f(ym, dm))[rows] / (2 * h)
+    a[10, 10] = -1.0 / steer_lag_s
+    b[10] = 1.0 / steer_lag_s
+    return a, b
+
+
+@functools.lru_cache(maxsize=2048)
+def _lq_node(payload_kg: float, speed: float, steer_lag_s: float, window_s: float, step_s: float, weight: float,
+             geometry: Geometry) -> np.ndarray:
+    """LQ preview gains ``[Kx (10), Kw (n_preview)]`` at one (payload, speed) node."""
+    a, b = linear_model(make_params(payload_kg, geometry), speed, steer_lag_s)
+    n = a.shape[0]
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n] = a * step_s
+    m[:n, n] = b * step_s
+    e = sla.expm(m)
+    phi, gam = e[:n, :n], e[:n, n]
+    npv = int(round(window_s / step_s)) + 1
+    na = n + npv
+    # augmented state [x, w_0 .. w_N]: the previewed path positions shift one step per sample
+    pa = np.zeros((na, na))
+    pa[:n, :n] = phi
+    for i in range(npv - 1):
+        pa[n + i, n + i + 1] = 1.0
+    ga = np.zeros((na, 1))
+    ga[:n, 0] = gam
+    c = np.zeros((1, na))
+    c[0, 0] = 1.0
+    c[0, n] = -1.0  # cross-track error e = y_r - w_0
+    q = c.T @ c
+    r = np.array([[weight]])
+    with threadpool_limits(1):  # small matrices: BLAS threads only add overhead (5x here)
+        p = sla.solve_discrete_are(pa, ga, q, r)
+    k = np.linalg.solve(r + ga.T @ p @ ga, ga.T @ p @ pa)[0]
+    # kernel order: LQ_STATES = psi, gamma, v1, r1, r2, phi1, dphi1, phi2, dphi2, delta; then Kw.
+    # y_r is not used: the law is applied to (w_i - y_r), exact when K_y + sum(Kw) = 0, which the
+    # shift invariance of the problem gives up to the far end of the window.
+    out = np.concatenate([k[1:n], k[n:]])
+    out.setflags(write=False)
+    return out
+
+
+def lq_gains(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER, geometry: Geometry | None = None) -> np.ndarray:
+    """LQ preview gains at (payload, speed): bilinear in the cached node grid (5 t x 1 m/s).
+
+    The gains of a driver are those of its internal model; interpolating them between nearby
+    payloads and speeds is what a driver adapting to the vehicle does, and keeps a batch over
+    many payloads and speeds from solving one Riccati equation per run.
+    """
+    geo = geometry or Geometry()
+    key = (driver.steer_lag_s, driver.preview_window_s, driver.preview_step_s, driver.steer_weight, geo)
+    mp = min(max(float(payload_kg), 0.0), 40_000.0)
+    u = min(max(float(speed), GAIN_SPEEDS[0]), GAIN_SPEEDS[-1])
+    p0 = math.floor(mp / LQ_PAYLOAD_STEP) * LQ_PAYLOAD_STEP
+    u0 = math.floor(u / LQ_SPEED_STEP) * LQ_SPEED_STEP
+    wp = (mp - p0) / LQ_PAYLOAD_STEP
+    wu = (u - u0) / LQ_SPEED_STEP
+    out = 0.0
+    for pp, w1 in ((p0, 1.0 - wp), (min(p0 + LQ_PAYLOAD_STEP, 40_000.0), wp)):
+        if w1 == 0.0:
+            continue
+        for uu, w2 in ((u0, 1.0 - wu), (u0 + LQ_SPEED_STEP, wu)):
+            if w2 == 0.0:
+                continue
+            out = out + w1 * w2 * _lq_node(pp, uu, *key)
+    return np.asarray(out, dtype=float)
+
+
 def pack_driver(driver: DriverConfig) -> np.ndarray:
-    """Driver parameter vector for the kernels (gain-table grid included)."""
+    """Driver parameter vector for the kernels."""
     d = np.zeros(K.ND)
     d[K.D_TP] = driver.preview_time_s
     d[K.D_TAU] = driver.steer_lag_s
@@ -105,4 +259,17 @@ def pack_driver(driver: DriverConfig) -> np.ndarray:
     d[K.D_GV0] = GAIN_SPEEDS[0]
     d[K.D_GDV] = GAIN_SPEEDS[1] - GAIN_SPEEDS[0]
     d[K.D_XP] = driver.preview_origin_m
+    d[K.D_LAW] = 1.0 if driver.law == "lq_preview" else 0.0
+    d[K.D_DTC] = driver.preview_step_s
+    d[K.D_NW] = driver.n_preview
+    d[K.D_NG] = GAIN_SPEEDS.size
+    d[K.D_TCTRL] = driver.control_period_s
     return d
+
+
+def driver_vector(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER) -> np.ndarray:
+    """The kernel's per-run gain vector: steady-gain table, then (lq_preview) the LQ gains at ``speed``."""
+    g = np.asarray(gain_table(payload_kg))
+    if driver.law != "lq_preview":
+        return np.concatenate([g, np.zeros(K.NKX + driver.n_preview)])
+    return np.concatenate([g, lq_gains(payload_kg, speed, driver)])

@@ -28,7 +28,7 @@ import numpy as np
 
 from stplan.errors import InputError, SimulationError
 from stplan.vehicle import _kernels as K
-from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, gain_table, pack_driver
+from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, driver_vector, pack_driver
 from stplan.vehicle.dynamics import pack
 from stplan.vehicle.params import AXLE_NAMES, VehicleParams, make_params
 
@@ -218,17 +218,22 @@ class BatchResult:
         })
 
 
-def _params_arrays(payloads: np.ndarray):
+def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfig):
     ps = np.empty((payloads.size, K.NP))
     pa = np.empty((payloads.size, K.NAX, K.NA))
     gt = None
     cache = {}
-    for i, m in enumerate(payloads):
+    gcache = {}
+    for i, (m, u) in enumerate(zip(payloads, speeds)):
         key = float(m)
         if key not in cache:
             p = make_params(key)
-            cache[key] = (p, *pack(p), gain_table(key))
-        p, a, b, g = cache[key]
+            cache[key] = (p, *pack(p))
+        p, a, b = cache[key]
+        gkey = (key, float(u))
+        if gkey not in gcache:
+            gcache[gkey] = driver_vector(key, float(u), driver)
+        g = gcache[gkey]
         ps[i], pa[i] = a, b
         if gt is None:
             gt = np.empty((payloads.size, g.size))
@@ -238,7 +243,7 @@ def _params_arrays(payloads: np.ndarray):
 
 def _run(mode, y0, payload, speed, mu, driver, frames, paths_packed, olt0, oldt, olv, dt, nsteps, record_every, keep_series):
     n = y0.shape[0]
-    ps, pa, gt, p0 = _params_arrays(payload)
+    ps, pa, gt, p0 = _params_arrays(payload, speed, driver)
     drv = np.tile(pack_driver(driver), (n, 1))
     npts = np.array([pp[2].size for pp in paths_packed], dtype=np.int64)
     kmax = int(npts.max())
@@ -471,7 +476,8 @@ class TruckModel:
         self.substep = float(substep)
         self._ps, self._pa = pack(self.params)
         self._drv = pack_driver(driver)
-        self._gt = np.array(gain_table(self.params.payload_kg))
+        self._gt = driver_vector(self.params.payload_kg, 20.0, driver)
+        self._gt_speed = 20.0
         self._y = np.zeros(K.NS)
         self._aux = np.zeros(K.NX)
         self._summ = np.zeros(K.NM)
@@ -488,6 +494,7 @@ class TruckModel:
             raise InputError(f"TruckModel needs a forward speed > 0.5 m/s, got {speed}")
         self._y = _initial_state(self.params, float(x), float(y), float(heading))
         self._u = float(speed)
+        self._update_gains()
         self._t = 0.0
         self._status = K.ST_OK
         self._summ[:] = 0.0
@@ -508,8 +515,16 @@ class TruckModel:
         self._frame = np.array([float(origin[0]), float(origin[1]), math.cos(heading), math.sin(heading)])
         self._refresh()
 
+    def _update_gains(self):
+        # the LQ gains depend on speed: follow it (interpolated in the cached gain grid)
+        if self.driver.law == "lq_preview" and self._u != self._gt_speed:
+            self._gt = driver_vector(self.params.payload_kg, self._u, self.driver)
+            self._gt_speed = self._u
+
     def _refresh(self):
         x0, dx, yy, sl, n = self._path
+        if self.driver.law == "lq_preview":
+            self._drv[K.D_HOLD] = K.lq_command(self._y, self._ps, self._u, self._drv, self._gt, self._frame, x0, dx, yy, sl, n)
         K.closed_loop_rhs(self._y, self._ps, self._pa, self.mu, self._u, self._drv, self._gt, self._frame,
                           x0, dx, yy, sl, n, np.zeros(K.NS), self._aux, np.zeros((K.WK_ROWS, 7)),
                           np.zeros(7, dtype=np.int64))
@@ -520,6 +535,7 @@ class TruckModel:
             if not speed > 0.5:
                 raise InputError(f"TruckModel needs a forward speed > 0.5 m/s, got {speed}")
             self._u = float(speed)
+            self._update_gains()
         if self._status != K.ST_OK:
             return self.state()
         nsub = max(int(round(dt / self.substep)), 1)

@@ -64,5 +64,5 @@ def lateral_force(alpha, fz_tyre, mu: float, params: VehicleParams, axle: int = 
     out = np.empty_like(z)
     util = np.empty_like(z)
     _force_array(z, fz, float(params.cornering_coeff[axle]), float(mu), float(params.mu_degression[axle]),
-                 float(params.cornering_degression), float(params.degression_floor), float(params.fz_nominal), out, util)
+                 float(params.cornering_degression), float(params.degression_floor), 1.0 / float(params.fz_nominal), out, util)
     return out.reshape(a.shape), util.reshape(a.shape)

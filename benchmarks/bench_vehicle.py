@@ -1,0 +1,143 @@
+"""Throughput of the yaw-roll model: batched closed-loop runs, single-vehicle substeps, numba compile.
+
+Goals (issue 3): >= 100 closed-loop 10-second runs per second batched; <= 50 us per 5-ms
+substep for one vehicle in the SUMO loop.
+
+How it is measured:
+
+* compile: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` imports the model and runs one
+  batch and one TruckModel step (cold: everything compiled), then a second fresh interpreter
+  with the same cache dir does the same (warm: loaded from the cache). Wall time of each.
+* batched: ``simulate_lane_changes`` over ``--runs`` (200) closed-loop 10-s runs of cluster-like
+  B-spline lane changes at 100 km/h, 20 t, mu 0.6 (summaries only, then with 10-ms series);
+  best of ``--repeat``. The batch is a numba ``prange`` loop over runs (all cores).
+* single: ``TruckModel.advance(0.05)`` (10 substeps of 5 ms, state object included) in a loop,
+  and the bare kernel ``advance_one``; microseconds per substep.
+
+The machine is shared by other jobs while the project is built, so the figures are lower bounds.
+
+Usage::
+
+    python benchmarks/bench_vehicle.py [--runs 200] [--repeat 3] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+COLD = """
+import time
+t0 = time.perf_counter()
+from stplan.path import bspline_path
+from stplan.vehicle import TruckModel, simulate_lane_changes
+t1 = time.perf_counter()
+simulate_lane_changes([bspline_path(12.0, 40.0)], 25.0, 0.9, 0.0, t_end=0.1)
+m = TruckModel(0.0); m.reset(0.0, 0.0, 0.0, 25.0); m.advance(0.05)
+from stplan.vehicle.srt import static_rollover_threshold
+from stplan.vehicle import simulate_open_loop
+simulate_open_loop([0.0, 0.0], 1.0, 25.0, 0.9, 0.0, t_end=0.1)
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+"""
+
+
+def _compile_times() -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
+        out = {}
+        for label in ("cold", "warm"):
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True, text=True, check=True)
+            wall = time.perf_counter() - t0
+            imp, first = (float(v) for v in res.stdout.split())
+            out[label] = {"wall_s": wall, "import_s": imp, "first_calls_s": first}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measurement")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from stplan.path import bspline_path
+    from stplan.vehicle import DT, TruckModel, simulate_lane_changes
+    from stplan.vehicle import _kernels as K
+
+    rng = np.random.default_rng(1)
+    paths = [bspline_path(float(k1), float(k2)) for k1, k2 in zip(rng.uniform(8, 20, args.runs), rng.uniform(20, 50, args.runs))]
+    u = 100 / 3.6
+    simulate_lane_changes(paths[:2], u, 0.6, 20_000.0, t_end=0.5)  # compile / load
+    report: dict = {"runs": args.runs, "t_end_s": 10.0, "dt_s": DT}
+    import numba
+
+    report["threads"] = numba.get_num_threads()
+    for keep in (False, True):
+        best = float("inf")
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            simulate_lane_changes(paths, u, 0.6, 20_000.0, t_end=10.0, keep_series=keep)
+            best = min(best, time.perf_counter() - t0)
+        report["batched_runs_per_s" + ("_with_series" if keep else "")] = args.runs / best
+
+    m = TruckModel(payload_kg=20_000.0, mu=0.6)
+    m.reset(-40.0, 0.0, 0.0, u)
+    m.set_path(paths[0])
+    m.advance(0.05)
+    n_calls = 400
+    best = float("inf")
+    for _ in range(args.repeat):
+        m.reset(-40.0, 0.0, 0.0, u)
+        m.set_path(paths[0])
+        t0 = time.perf_counter()
+        for _ in range(n_calls):
+            m.advance(0.05, u)
+        best = min(best, time.perf_counter() - t0)
+    report["single_us_per_substep"] = best / (n_calls * 10) * 1e6
+    # bare kernel: 1000 substeps in one call
+    y = m._y.copy()
+    x0, dx, yy, sl, n = m._path
+    aux = np.zeros(K.NX)
+    summ = np.zeros(K.NM)
+    K.advance_one(y.copy(), m._ps, m._pa, m.mu, u, m._drv, m._gt, m._frame, x0, dx, yy, sl, n, DT, 10, aux, summ)
+    best = float("inf")
+    for _ in range(args.repeat):
+        yc = y.copy()
+        t0 = time.perf_counter()
+        K.advance_one(yc, m._ps, m._pa, m.mu, u, m._drv, m._gt, m._frame, x0, dx, yy, sl, n, DT, 1000, aux, summ)
+        best = min(best, time.perf_counter() - t0)
+    report["kernel_us_per_substep"] = best / 1000 * 1e6
+    if not args.no_compile:
+        report["compile"] = _compile_times()
+    report["goals"] = {"batched_runs_per_s": ">= 100", "single_us_per_substep": "<= 50"}
+    report["load_average"] = os.getloadavg()[0]
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"batched closed-loop 10-s runs: {report['batched_runs_per_s']:.0f} runs/s (summaries), "
+          f"{report['batched_runs_per_s_with_series']:.0f} runs/s (10-ms series); {report['threads']} threads; goal >= 100")
+    print(f"single vehicle: {report['single_us_per_substep']:.1f} us per 5-ms substep via TruckModel.advance, "
+          f"{report['kernel_us_per_substep']:.1f} us bare kernel; goal <= 50")
+    if "compile" in report:
+        c = report["compile"]
+        print(f"numba: cold start {c['cold']['wall_s']:.1f} s (compile {c['cold']['first_calls_s']:.1f} s), "
+              f"warm start from cache {c['warm']['wall_s']:.1f} s (first calls {c['warm']['first_calls_s']:.2f} s)")
+    print(f"(1-min load average {report['load_average']:.1f} on {os.cpu_count()} cores: figures are lower bounds)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
