@@ -415,7 +415,7 @@ class _Run:
             api.vehicle.setLaneChangeMode(v.id, 0)
             api.vehicle.setSpeed(v.id, v.speed_mps)
         self.t_depart = api.simulation.getTime()
-        self.observer = Observer(api, net, EGO_ID, sc.simulation.sensing_range_m)
+        self.observer = Observer(api, net, EGO_ID, sc.simulation.sensing_range_m, lanes=(sc.ego.lane, sc.target_lane))
         self.observer.subscribe()
         self.control = EgoControl(api, EGO_ID, sc.simulation.lateral_mode, sc.simulation.step_s,
                                   sumo_driven=sc.planner.name == "sumo")
@@ -461,7 +461,15 @@ class _Run:
         d_fr = self.geom.front_to_rear_axle
         bridge = sc.planner.name != "sumo"
 
-        from stplan.decision import decide, safety_distance
+        from stplan.decision import DecisionConfig, decide
+
+        cfg = DecisionConfig()
+
+        def safety_distance(v_subj: float, v_sur: float) -> float:
+            # eq 6 with the decision layer's constants (stplan.decision.safety_distance, scalar and
+            # without numpy: it runs several times per step)
+            d = v_subj * v_subj / (2.0 * cfg.a_subj_max) - v_sur * v_sur / (2.0 * cfg.a_sur_max) + v_sur * cfg.t_x + cfg.d_0
+            return max(d, cfg.d_0) if cfg.floor_safety_distance else d
 
         self._safety_distance = safety_distance
         truck = None

@@ -71,6 +71,7 @@ def sort_into_lanes(
     ego_front_x: float,
     ego_length: float,
     others: list[tuple[str, float, float, float, float, float, float]],
+    lanes: tuple[int, ...] | None = None,
 ) -> tuple[tuple[Neighbour, ...], tuple[Neighbour, ...]]:
     """Per-lane nearest leader and follower.
 
@@ -82,6 +83,8 @@ def sort_into_lanes(
         Ego front-bumper x and SUMO length [m].
     others
         ``(id, front_x, centre_y, length, width, speed, accel)`` of the other vehicles.
+    lanes
+        Lanes to sort into (default all); the others get no neighbours.
 
     Returns
     -------
@@ -89,6 +92,7 @@ def sort_into_lanes(
         One :class:`Neighbour` per lane index.
     """
     n = net.lanes
+    wanted = set(range(n)) if lanes is None else set(lanes)
     bounds = [net.lane_bounds(i) for i in range(n)]
     right = bounds[0][0]
     width = net.lane_widths[0]
@@ -103,17 +107,19 @@ def sort_into_lanes(
         if uniform:  # lanes overlapped by [lo, hi] (by more than the overlap tolerance)
             first = max(int((lo + _LANE_OVERLAP - right) // width), 0)
             last = min(int((hi - _LANE_OVERLAP - right) // width), n - 1)
-            lanes = range(first, last + 1)
+            occ = [i for i in range(first, last + 1) if i in wanted]
         else:
-            lanes = [i for i in range(n) if min(hi, bounds[i][1]) - max(lo, bounds[i][0]) > _LANE_OVERLAP]
+            occ = [i for i in wanted if min(hi, bounds[i][1]) - max(lo, bounds[i][0]) > _LANE_OVERLAP]
+        if not occ:
+            continue
         if fx > ego_front_x:
             gap = fx - length - ego_front_x
-            for lane in lanes:
+            for lane in occ:
                 if gap < lead_gap[lane]:
                     lead_gap[lane], lead_i[lane] = gap, k
         else:
             gap = ego_rear - fx
-            for lane in lanes:
+            for lane in occ:
                 if gap < foll_gap[lane]:
                     foll_gap[lane], foll_i[lane] = gap, k
 
@@ -145,10 +151,14 @@ class Observer:
         Id of the ego.
     radius
         Sensing radius of the subscription [m].
+    lanes
+        Lanes whose leader and follower are wanted (the manoeuvre's origin and target);
+        default all.
     """
 
-    def __init__(self, api, net: Network, ego_id: str, radius: float):
+    def __init__(self, api, net: Network, ego_id: str, radius: float, lanes: tuple[int, ...] | None = None):
         self.api = api
+        self.lanes = lanes
         self.net = net
         self.ego_id = ego_id
         self.radius = float(radius)
@@ -188,7 +198,7 @@ class Observer:
             length, width = self._dim(vid)
             px, py = res[tc.VAR_POSITION]
             others.append((vid, px, py, length, width, res[tc.VAR_SPEED], res[tc.VAR_ACCELERATION]))
-        leaders, followers = sort_into_lanes(self.net, ex, self.ego_length, others)
+        leaders, followers = sort_into_lanes(self.net, ex, self.ego_length, others, self.lanes)
         min_gap = math.inf
         half = self.ego_width / 2.0
         for _, px, py, length, width, _, _ in others:
