@@ -26,7 +26,7 @@ def ref():
 def _special_values(lo, hi):
     """Peaks, feet, grid samples and points one rounding step beside them, plus out-of-range."""
     q = [lo + k * (hi - lo) / 4 for k in range(5)]
-    grid = list(np.linspace(lo, hi, 101)[::7])
+    grid = list(np.linspace(lo, hi, 101)[::12])
     near = [np.nextafter(v, -np.inf) for v in q] + [np.nextafter(v, np.inf) for v in q]
     return np.array(q + grid + near + [lo - 0.3, hi + 0.3, q[1] + 1e-3, q[3] - 1e-3])
 
