@@ -27,15 +27,14 @@ Bounds and ratio range (deviations from the paper, measured; both configurable)
 -------------------------------------------------------------------------------
 With the paper's w2 = 100 to 10,000 the optima span x-lengths 13.6-64.7 m; the gentlest one
 needs a path lateral acceleration v^2 max|kappa| of 0.56 g at 100 km/h, beyond the rollover
-threshold of a loaded semitrailer (0.29 g at 40 t in our roll model). Even the longest path
-eq 10 allows (k1 = 20, k2 = 50 m: 90 m, 3.2 s at 100 km/h) is outside the boundary at 40 t
-and 100 km/h in our model: closed-loop LTR_max 1.00 at 90 m, 0.90 at 105 m, 0.77 at 120 m,
-0.59 at 130 m (mu 0.6, preview driver; measured with ``stplan.vehicle``). The paper's
-TruckSim vehicle evidently had more roll margin (its LTR_max 0.73 at 100 km/h and 40 t
-with paths of average curvature 0.00175 1/m, i.e. about 85-90 m long). We do not tune the
-physics to the paper; instead the default cluster widens eq 10 to k1 <= 30 m, k2 <= 60 m
-(paths up to 120 m, 4.3 s at 100 km/h) and runs the ratios from 100 to 100,000, just past
-the ratio (about 8e4) at which the optimum reaches the corner (30, 60) m. The paper's literal
+threshold of a loaded semitrailer (0.29 g at 40 t in our roll model), so the ratios must go
+higher for the cluster to reach the longest path eq 10 allows (k1 = 20, k2 = 50 m: 90 m). That
+path is feasible at 100 km/h and 40 t (closed-loop LTR_max 0.79, default driver), but not at
+110 km/h, the top of the paper's own speed range: LTR_max 1.00 at 92 m, 0.87 at 100 m, 0.82
+at 107 m, 0.74 at 120 m (mu 0.9, 40 t; measured with ``stplan.vehicle``). So the default
+cluster widens eq 10 to k1 <= 30 m, k2 <= 60 m (paths up to 120 m, 4.3 s at 100 km/h) and
+runs the ratios from 100 to 100,000, just past the ratio (about 8e4) at which the optimum
+reaches the corner (30, 60) m. We do not tune the physics to the paper. The paper's literal
 cluster is ``stplan cluster build --k1-max 20 --k2-max 50 --ratio-max 10000``.
 
 Artefact
