@@ -320,6 +320,11 @@ class _Layer:
             p = int(np.argmax(row))
             self._py_rise.append(row[: p + 1].tolist())
             self._py_fall.append((p, (-row[p:]).tolist()))
+        # per quarter, the first sample where the rising term reaches the falling one
+        self._cross = []
+        for q in range(4):
+            i0, i1 = q * self.Q, (q + 1) * self.Q + (1 if q == 3 else 0)
+            self._cross.append(i0 + int(np.argmax(out.mf[q + 1, i0:i1] >= out.mf[q, i0:i1])))
         # prefix sums of the grid-centroid weights, bare and times each term
         zero = np.zeros(1)
         self._pa = np.concatenate([zero, np.cumsum(a_w)]).tolist()
@@ -462,16 +467,18 @@ class _Layer:
             elif cr == 0.0:
                 sw = i1
             else:
-                lo_, hi_ = i0, i1
-                while lo_ < hi_:
-                    mid = (lo_ + hi_) // 2
-                    L = cl if cl < ml[mid] else ml[mid]
-                    R = cr if cr < mr[mid] else mr[mid]
-                    if R >= L:
-                        hi_ = mid
-                    else:
-                        lo_ = mid + 1
-                sw = lo_
+                # first i with min(cr, mr_i) >= min(cl, ml_i); with m = first i where mr >= ml:
+                #   cl <= cr: first of {mr_i >= cl} or of {mr_i >= ml_i and ml_i < cl}
+                #   cl >  cr: first of {ml_i <= cr and ml_i <= mr_i}
+                p, fl = fall[q]
+                m = self._cross[q]
+                if cl <= cr:
+                    e = p + bisect.bisect_right(fl, -cl)  # first i with ml_i < cl
+                    g = bisect.bisect_left(rise[q + 1], cl)  # first i with mr_i >= cl
+                    sw = min(g, max(m, e))
+                else:
+                    sw = max(p + bisect.bisect_left(fl, -cr), m)  # first i with ml_i <= cr
+                sw = i0 if sw < i0 else i1 if sw > i1 else sw
             if sw > i0:
                 p, fl = fall[q]
                 e = p + bisect.bisect_right(fl, -cl)  # first sample with mf_q < cut_q
@@ -499,22 +506,12 @@ class _Layer:
                 pts.append(x[k] + (c - row[k]) * (x[k + 1] - x[k]) / (row[k + 1] - row[k]))
         if not pts:
             return moment / area
-        # replace each grid segment that holds inserted points by its pieces
+        # replace each grid segment that holds inserted points by its pieces; on segment s
+        # (quarter q = s // Q) only terms q and q + 1 are nonzero
         pts.sort()
         x0, dx = x[0], self.dx
-
-        def y_at(i):
-            best = 0.0
-            for t in active:
-                m = mf[t][i]
-                c = cuts[t]
-                v = c if c < m else m
-                if v > best:
-                    best = v
-            return best
-
         s_open = -1
-        xl = yl = 0.0
+        xl = yl = xr = yr = 0.0
         for p in pts:
             s = int((p - x0) / dx)
             s = 0 if s < 0 else U - 2 if s > U - 2 else s
@@ -522,35 +519,39 @@ class _Layer:
                 s -= 1
             elif p > x[s + 1]:
                 s += 1
+            q = s // Q
+            if q > 3:
+                q = 3
+            ml, mr, cl, cr = mf[q], mf[q + 1], cuts[q], cuts[q + 1]
             if s != s_open:
-                if s_open >= 0:
-                    xr, yr = x[s_open + 1], y_at(s_open + 1)
+                if s_open >= 0:  # close the previous split segment
                     d = xr - xl
                     a_ = 0.5 * d * (yl + yr)
                     area += a_
                     moment += xl * a_ + d * d * (yr + 0.5 * yl) / 3.0
-                xl, yl = x[s], y_at(s)
-                xr, yr = x[s + 1], y_at(s + 1)
+                xl, xr = x[s], x[s + 1]
+                v1 = cl if cl < ml[s] else ml[s]
+                v2 = cr if cr < mr[s] else mr[s]
+                yl = v1 if v1 > v2 else v2
+                v1 = cl if cl < ml[s + 1] else ml[s + 1]
+                v2 = cr if cr < mr[s + 1] else mr[s + 1]
+                yr = v1 if v1 > v2 else v2
                 d = xr - xl
                 a_ = 0.5 * d * (yl + yr)
                 area -= a_
                 moment -= xl * a_ + d * d * (yr + 0.5 * yl) / 3.0
                 s_open = s
             f = (p - x[s]) / (x[s + 1] - x[s])
-            yp = 0.0
-            for t in active:
-                row = mf[t]
-                m = row[s] + (row[s + 1] - row[s]) * f
-                c = cuts[t]
-                v = c if c < m else m
-                if v > yp:
-                    yp = v
+            m = ml[s] + (ml[s + 1] - ml[s]) * f
+            v1 = cl if cl < m else m
+            m = mr[s] + (mr[s + 1] - mr[s]) * f
+            v2 = cr if cr < m else m
+            yp = v1 if v1 > v2 else v2
             d = p - xl
             a_ = 0.5 * d * (yl + yp)
             area += a_
             moment += xl * a_ + d * d * (yp + 0.5 * yl) / 3.0
             xl, yl = p, yp
-        xr, yr = x[s_open + 1], y_at(s_open + 1)
         d = xr - xl
         a_ = 0.5 * d * (yl + yr)
         area += a_
