@@ -32,13 +32,23 @@ from sumo_bridge.session import SumoSession  # noqa: E402
 
 
 def plain_sumo(sc, steps: int, tmp: Path) -> float:
-    """Seconds per step of plain SUMO after the same warm-up and insertion."""
+    """Seconds per step of plain SUMO after the same warm-up and insertion.
+
+    The truck is an ordinary SUMO vehicle there (SUMO's own car following and lane-change
+    model, like the ``sumo`` planner), so the traffic around it evolves the same way: a truck
+    stuck behind the slow leader would make the plain run's traffic, and its cost, different.
+    """
+    sc = sc.replace(**{"planner.name": "sumo"})
     folder = RunFolder(tmp / "plain")
     run = _Run(sc, folder, False, False)
     run.net = build_network(sc.road)
     run.geom = ego_geometry(sc.ego.payload_kg)
     routes = write_routes(folder.dir / "routes.rou.xml", sc, run.net, run.geom)
-    with SumoSession(run._sumo_args(run.net, routes), log=folder.dir / "sumo.log") as api:
+    args = run._sumo_args(run.net, routes)
+    if "--lanechange.duration" in args:  # same lateral model as the co-simulation run
+        i = args.index("--lanechange.duration")
+        del args[i:i + 2]
+    with SumoSession(args, log=folder.dir / "sumo.log") as api:
         run.api = api
         run._warmup()
         run._insert()

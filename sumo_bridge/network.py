@@ -12,6 +12,7 @@ net at the same time never see a half-written file.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -94,13 +95,17 @@ class Network:
         return 0 if y < self.lane_bounds(0)[0] else self.lanes - 1
 
 
-def _net_key(road: RoadConfig, netconvert: str) -> str:
-    version = ""
+@functools.lru_cache(maxsize=8)
+def _netconvert_version(netconvert: str) -> str:
     try:
         out = subprocess.run([netconvert, "--version"], capture_output=True, text=True, timeout=30)
-        version = out.stdout.splitlines()[0] if out.stdout else ""
+        return out.stdout.splitlines()[0] if out.stdout else ""
     except (OSError, subprocess.SubprocessError):
-        pass
+        return ""
+
+
+def _net_key(road: RoadConfig, netconvert: str) -> str:
+    version = _netconvert_version(netconvert)
     payload = json.dumps(
         {
             "v": _NET_VERSION,
