@@ -87,11 +87,17 @@ def main(argv=None) -> int:
     report["threads"] = numba.get_num_threads()
     for keep in (False, True):
         best = float("inf")
+        best_cpu = float("inf")
         for _ in range(args.repeat):
             t0 = time.perf_counter()
+            c0 = time.process_time()
             simulate_lane_changes(paths, u, 0.6, 20_000.0, t_end=10.0, keep_series=keep)
             best = min(best, time.perf_counter() - t0)
-        report["batched_runs_per_s" + ("_with_series" if keep else "")] = args.runs / best
+            best_cpu = min(best_cpu, time.process_time() - c0)
+        suffix = "_with_series" if keep else ""
+        report["batched_runs_per_s" + suffix] = args.runs / best
+        # CPU time summed over the threads: what one free core does, whatever the load
+        report["batched_runs_per_cpu_s" + suffix] = args.runs / best_cpu
 
     m = TruckModel(payload_kg=20_000.0, mu=0.6)
     m.reset(-40.0, 0.0, 0.0, u)
@@ -107,6 +113,10 @@ def main(argv=None) -> int:
             m.advance(0.05, u)
         best = min(best, time.perf_counter() - t0)
     report["single_us_per_substep"] = best / (n_calls * 10) * 1e6
+    c0 = time.process_time()
+    for _ in range(n_calls):
+        m.advance(0.05, u)
+    report["single_cpu_us_per_substep"] = (time.process_time() - c0) / (n_calls * 10) * 1e6
     # bare kernel: 1000 substeps in one call
     y = m._y.copy()
     x0, dx, yy, sl, n = m._path
@@ -129,8 +139,10 @@ def main(argv=None) -> int:
         return 0
     print(f"batched closed-loop 10-s runs: {report['batched_runs_per_s']:.0f} runs/s (summaries), "
           f"{report['batched_runs_per_s_with_series']:.0f} runs/s (10-ms series); {report['threads']} threads; goal >= 100")
+    print(f"  per CPU-second (load-independent, one core): {report['batched_runs_per_cpu_s']:.0f} runs "
+          f"(summaries), {report['batched_runs_per_cpu_s_with_series']:.0f} runs (series)")
     print(f"single vehicle: {report['single_us_per_substep']:.1f} us per 5-ms substep via TruckModel.advance, "
-          f"{report['kernel_us_per_substep']:.1f} us bare kernel; goal <= 50")
+          f"{report['kernel_us_per_substep']:.1f} us bare kernel ({report['single_cpu_us_per_substep']:.1f} us CPU); goal <= 50")
     if "compile" in report:
         c = report["compile"]
         print(f"numba: cold start {c['cold']['wall_s']:.1f} s (compile {c['cold']['first_calls_s']:.1f} s), "

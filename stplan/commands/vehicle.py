@@ -7,8 +7,8 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import json
-import math
 import sys
 
 import click
@@ -109,10 +109,10 @@ def _baseline_path(kind, speed):
 
 
 def lane_change_window(result, run: int, path, speed: float, preview_time: float) -> np.ndarray:
-    """Samples of the lane-change window: rear axle within [x_start - u Tp, x_end + u Tp] of the path.
+    """Samples of the lane-change window: rear axle within [x_start - u T, x_end + u T] of the path.
 
-    The driver starts steering when its preview point reaches the path (u Tp before it) and
-    the trailer completes its lateral motion about as far after the path's end.
+    ``T`` = ``preview_time`` (1 s): the driver starts steering about that long before the path
+    starts, and the trailer completes its lateral motion about as far after the path's end.
     """
     station = result["station"][run]
     lead = speed * preview_time
@@ -235,8 +235,8 @@ def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, cluster_path, out_
         "path_x_length_m": float(path.x_length),
         "conditions": {"mu": mu, "load_t": load_t, "speed_kmh": speed_kmh},
         "metrics": metrics,
-        "window": "tractor rear axle within [x_start - u*Tp, x_end + u*Tp] of the path",
-        "driver": {k: getattr(DEFAULT_DRIVER, k) for k in ("preview_time_s", "steer_lag_s", "max_steer_rad", "max_steer_rate_rad_s")},
+        "window": "tractor rear axle within [x_start - u*1 s, x_end + u*1 s] of the path",
+        "driver": dataclasses.asdict(DEFAULT_DRIVER),
         "model_hash": MODEL_HASH,
         "params_hash": params_hash(make_params(payload)),
         "dt_s": res.dt,

@@ -6,11 +6,15 @@ the fifth-wheel coupling, is ~4 Hz; halving the step changes LTR_max by < 1e-6, 
 The driver is part of the right-hand side (continuous-time preview law, first-order steering
 lag), so the closed loop is integrated as one ODE.
 
-Start of a lane-change run: the tractor rear-axle centre starts on the straight line before the
-path, ``u * Tp + START_GAP_M`` (10 m) before the path's first point, so the preview point is
-still on the straight when the run starts; the vehicle is settled (straight running is an exact
-equilibrium: zero slip, roll, articulation). The run lasts until the rear axle has passed the
-path's end and :data:`SETTLE_S` (4 s) more, unless ``t_end`` is given.
+Start of a lane-change run: the tractor rear-axle centre starts settled on the straight line
+before the path (straight running is an exact equilibrium: zero slip, roll, articulation),
+:func:`lead_in` = ``u * preview_time_s + START_GAP_M`` (1 s of travel + 10 m) before the path's
+first point. The LQ driver previews 3 s, so it already sees the start of the path and begins
+to steer at once, as it would have from further back: starting 30 or 60 m earlier changes
+LTR_max by < 3e-4 (measured on the cluster paths at 70 and 100 km/h). Anyone who wants a run
+to reproduce these numbers (the SUMO bridge) should place the path start ``lead_in(speed)``
+ahead of the rear axle. The run lasts until the rear axle has passed the path's end and
+:data:`SETTLE_S` (4 s) more, unless ``t_end`` is given.
 
 Terminal events end a run and are reported in ``status`` (never propagated as NaN):
 ``"rollover"`` (|LTR_total| >= 0.99 or trailer roll > 0.25 rad), ``"jackknife"`` (|gamma| > 30
@@ -26,7 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
-from stplan.errors import InputError, SimulationError
+from stplan.errors import InputError
 from stplan.vehicle import _kernels as K
 from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, driver_vector, pack_driver
 from stplan.vehicle.dynamics import pack
@@ -43,6 +47,7 @@ __all__ = [
     "TruckModel",
     "TruckState",
     "pack_path",
+    "lead_in",
 ]
 
 DT = 0.005  # integration step [s]
@@ -84,6 +89,11 @@ def pack_path(path, spacing: float = PATH_SPACING) -> tuple[float, float, np.nda
     n = max(int(math.ceil((x[-1] - x[0]) / spacing)) + 1, 2)
     xs = np.linspace(x[0], x[-1], n)
     return float(xs[0]), float(xs[1] - xs[0]), np.asarray(path.y_at(xs), float), np.tan(np.asarray(path.heading_at(xs), float))
+
+
+def lead_in(speed: float, driver: DriverConfig = DEFAULT_DRIVER) -> float:
+    """Straight run-in of :func:`simulate_lane_changes`: rear axle to path start at t = 0 [m]."""
+    return float(speed) * driver.preview_time_s + START_GAP_M
 
 
 def _broadcast(name, value, n):
@@ -340,7 +350,7 @@ def simulate_lane_changes(
     durations = np.empty(n)
     for i, path in enumerate(paths):
         p = make_params(float(payload[i]))
-        lead = speed[i] * driver.preview_time_s + START_GAP_M
+        lead = lead_in(speed[i], driver)
         x_start, y_start = float(path.x[0]), float(path.y[0])
         h0 = float(path.heading[0])
         y0[i] = _initial_state(p, x_start - lead * math.cos(h0), y_start - lead * math.sin(h0), h0)

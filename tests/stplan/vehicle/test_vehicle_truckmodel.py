@@ -7,9 +7,9 @@ import pytest
 from stplan.errors import InputError
 from stplan.path import bspline_path
 from stplan.planner import StabilityBoundary, make_boundary
-from stplan.vehicle import DEFAULT_DRIVER, TruckModel, make_params, simulate_lane_changes
+from stplan.vehicle import TruckModel, make_params, simulate_lane_changes
 from stplan.vehicle.boundary import PhysicsBoundary
-from stplan.vehicle.simulate import START_GAP_M
+from stplan.vehicle.simulate import lead_in
 
 
 def test_truck_model_reproduces_the_batch_run():
@@ -17,7 +17,7 @@ def test_truck_model_reproduces_the_batch_run():
     path = bspline_path(12.0, 40.0)
     u = 25.0
     res = simulate_lane_changes([path], u, 0.7, 20_000.0, t_end=6.0, record_every=10)  # 50 ms samples
-    lead = u * DEFAULT_DRIVER.preview_time_s + START_GAP_M
+    lead = lead_in(u)
     m = TruckModel(payload_kg=20_000.0, mu=0.7)
     m.reset(-lead, 0.0, 0.0, u)
     m.set_path(path)

@@ -1,6 +1,5 @@
 """Validation against the anchors of notes section 3: SRT, friction, rearward amplification,
 step size, closed-loop tracking."""
-import math
 
 import numpy as np
 import pytest
