@@ -13,8 +13,16 @@ Every SUMO step (default 0.05 s):
    brakes behind the leader), and the change starts as soon as the gaps are accepted;
 4. **plan** at that moment (:class:`stplan.planner.Planner` for ``stplan`` and
    ``stplan-unconstrained``, the baseline paths for ``sigmoid`` and ``quintic``), translate
-   the canonical path to the truck's rear-axle position on the origin-lane centre (mirrored
-   for a change to the right);
+   the canonical path to the origin-lane centre, starting at the driver's current preview
+   point (rear axle + u * Tp + preview origin), so that steering starts now and the
+   manoeuvre starts from exactly the state the physics boundary simulated (the truck in
+   traffic reproduces the boundary's LTR_max to a few 1e-3). A **traffic check** the paper
+   leaves implicit is added: the truck's body must leave the slower leader's lateral extent
+   before its front reaches the leader's rear at the current closing speed (margin
+   ``max(D_0 + dv * t_x, 2.5 m)``); among the candidates inside the roll boundary the
+   cheapest one that passes is taken. If none passes (or none is roll-feasible), the change
+   stays decided, SUMO's car following slows the truck behind the leader, and the planner
+   is asked again every :data:`REPLAN_S` seconds at the new speed;
 5. **track + roll**: :meth:`stplan.vehicle.TruckModel.advance` (driver + yaw-roll model in
    fixed 5 ms substeps) at the constant speed the manoeuvre started with;
 6. **inject** the tractor's front-bumper pose into SUMO (:mod:`sumo_bridge.control`:
