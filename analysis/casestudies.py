@@ -112,8 +112,12 @@ def steering_reduction(tables: dict[int, pd.DataFrame]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_case_outputs(out: Path, wide: pd.DataFrame | None = None) -> tuple[list[Path], pd.DataFrame | None]:
-    """Tables and figures of a finished case-study batch folder ``out``."""
+def write_case_outputs(out: Path, wide: pd.DataFrame | None = None, figures: str = "all") -> tuple[list[Path], pd.DataFrame | None]:
+    """Tables and figures of a finished case-study batch folder ``out``.
+
+    ``figures``: "all" (draw every case figure), "missing" (only those not on disk yet) or
+    "none".
+    """
     from analysis.figures import case_figure, save
     from analysis.tables import read_wide, write_table
 
@@ -128,6 +132,9 @@ def write_case_outputs(out: Path, wide: pd.DataFrame | None = None) -> tuple[lis
         write_table(t, out / "tables" / f"case{case}", title=title)
         written.append(out / "tables" / f"case{case}.md")
         runs = {}
+        draw = figures == "all" or (figures == "missing" and not (out / "figures" / f"case{case}.png").is_file())
+        if not draw:
+            continue
         sel = wide[wide["scenario"].map(lambda s: _case_of(str(s)) == case)] if "scenario" in wide.columns else wide
         for _, row in sel.iterrows():
             ts = out / "runs" / row["run_id"] / "timeseries.parquet"

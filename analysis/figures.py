@@ -175,6 +175,9 @@ DENSITY_PANELS: dict[str, tuple[str, float]] = {
 }
 
 
+_BOUNDED_01 = ("lane_change_success", "ltr_max")
+
+
 def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planner_col: str = "planner", level: float = 0.95):
     """Density curves: each measure's mean against traffic flow per planner, with a
     ``level`` confidence band of the mean (Student t over the replicates; Wilson for the
@@ -200,7 +203,11 @@ def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planne
     ncol = 2
     nrow = math.ceil(len(panels) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(10, 2.9 * nrow), squeeze=False)
+    n_per_point = int(df.groupby([planner_col, flow_col]).size().median())
+    flows_all = sorted(float(f) for f in df[flow_col].unique())
     for ax, (metric, (label, scale)) in zip(axes.flat, panels):
+        # every measure here is >= 0; shares and LTR are <= 1: the band is cut there
+        upper = 1.0 if metric in _BOUNDED_01 else math.inf
         for planner, g in df.groupby(planner_col, sort=True):
             st = _style(str(planner))
             flows, mean, lo, hi = [], [], [], []
@@ -215,12 +222,22 @@ def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planne
                     continue
                 flows.append(float(flow))
                 mean.append(m * scale)
-                lo.append(a * scale)
-                hi.append(b * scale)
+                lo.append(max(a, 0.0) * scale if math.isfinite(a) else m * scale)
+                hi.append(min(b, upper) * scale if math.isfinite(b) else m * scale)
             if not flows:
                 continue
             ax.plot(flows, mean, color=st["color"], ls=st["ls"], marker="o", ms=3.5, lw=1.4, label=st["label"])
             ax.fill_between(flows, lo, hi, color=st["color"], alpha=0.15, lw=0)
+        # y range from the runs themselves, so that the wide bands of few seeds do not hide the means
+        obs = df[metric].to_numpy(float) * scale
+        obs = obs[np.isfinite(obs)]
+        if obs.size:
+            y0, y1 = float(obs.min()), float(obs.max())
+            if metric == "ltr_max":
+                y1 = max(y1, 0.95)
+            pad = 0.15 * (y1 - y0) if y1 > y0 else max(0.1 * abs(y1), 0.05)
+            ax.set_ylim(y0 - pad, y1 + pad)
+        ax.set_xticks(flows_all)
         ax.set_title(label, fontsize=9)
         ax.grid(alpha=0.3)
         ax.set_xlabel("flow [veh/h/lane]", fontsize=8)
@@ -229,7 +246,8 @@ def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planne
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=7.5)
-    fig.suptitle(f"traffic-density sweep: mean and {int(level * 100)} % confidence band over seeds", fontsize=10)
+    fig.suptitle(f"traffic-density sweep: mean and {int(level * 100)} % confidence band of the mean "
+                 f"(about {n_per_point} seeds per point; Wilson interval for the success rate)", fontsize=10)
     fig.tight_layout()
     return fig
 

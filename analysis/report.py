@@ -93,7 +93,7 @@ def _case_section(blocks, d: Path, manifest: dict, files: Path) -> None:
         "of the planned path, maximum LTR, average |steering-wheel angle|, average |yaw rate|, average |lateral "
         "acceleration|. Measured here with the embedded roll model and one fixed driver for every planner; the paper's "
         "own values (MATLAB + TruckSim) are in the last two columns for reference, not as targets.")))
-    _, red = write_case_outputs(d, wide)
+    _, red = write_case_outputs(d, wide, figures="missing")
     from analysis import paper
     from analysis.casestudies import case_tables
     from analysis.figures import case_figure

@@ -171,3 +171,42 @@ def test_case_studies_and_report(tmp_path, capsys):
     assert "http://" not in html and "https://" not in html and "<link" not in html and "<script" not in html
     md = (tmp_path / "report.md").read_text()
     assert "Case study 1" in md and "paper: ours" in md
+
+
+@pytest.mark.slow
+def test_demo_command_end_to_end(tmp_path, monkeypatch, capsys):
+    # the demo's own wiring on shortened copies of the shipped files (the full demo is
+    # `make demo`, about 3-4 minutes here): fast lateral mode, no background traffic
+    import re as _re
+
+    sdir = tmp_path / "scenarios"
+    sdir.mkdir()
+    for src in scenario_dir().iterdir():
+        if src.is_dir():
+            (sdir / src.name).symlink_to(src, target_is_directory=True)
+    for i in (1, 2, 3, 4):
+        text = (scenario_dir() / f"case{i}.toml").read_text()
+        text = _re.sub(r'(?m)^lateral_mode = .*$', 'lateral_mode = "fast"', text)
+        text = _re.sub(r'(?m)^flow_veh_h_lane = .*$', "flow_veh_h_lane = 0.0", text)
+        (sdir / f"case{i}.toml").write_text(text)
+    (sdir / "density_sweep_small.toml").write_text(
+        'name = "density-small"\nbase = "case1.toml"\nreplicates = 1\n[axes]\n'
+        '"traffic.flow_veh_h_lane" = [300]\n"planner.name" = ["stplan", "sumo"]\n'
+        '[fixed]\n"traffic.warmup_s" = 20.0\n"simulation.duration_s" = 40.0\n"simulation.lateral_mode" = "fast"\n')
+    monkeypatch.setenv("STPLAN_SCENARIOS", str(sdir))
+    out = tmp_path / "demo"
+    rc = main(["demo", "--out", str(out), "--workers", "2", "--no-progress"])
+    captured = capsys.readouterr()
+    print(captured.err)
+    assert rc == 0, captured.err
+    assert f"report: {out / 'report.html'}" in captured.out
+    for case in (1, 2, 3, 4):
+        assert (out / "case_studies" / "tables" / f"case{case}.md").is_file()
+    md = (out / "report.md").read_text()
+    assert "Case study 4" in md and "Batch `density-small`" in md
+    # rerunning resumes: nothing is run again
+    before = _snapshot(out / "density_small")
+    rc = main(["demo", "--out", str(out), "--workers", "2", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "20 runs (20 already finished)" in err and "2 runs (2 already finished)" in err
+    assert _snapshot(out / "density_small") == before
