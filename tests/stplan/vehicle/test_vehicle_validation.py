@@ -80,16 +80,25 @@ def test_rearward_amplification_in_a_sine_steer():
     assert 0.7 <= res.max_ay_trailer[0] / res.max_ay_tractor[0] <= 1.0
 
 
-def test_halving_the_step_changes_nothing_that_matters():
-    """RK4 at 5 ms vs 2.5 ms on a lane change that lifts a wheel (the least smooth case)."""
+@pytest.mark.parametrize("payload, kmh, lifts, tol", [(20_000.0, 100.0, False, 1e-7), (35_000.0, 90.0, True, 1e-5)])
+def test_halving_the_step_changes_nothing_that_matters(payload, kmh, lifts, tol):
+    """RK4 at 5 ms vs 2.5 ms, smooth and with the trailer wheels lifting (the least smooth case).
+
+    Measured on the common 10-ms samples: LTR_max 2e-10 apart and states within 6e-9 (relative)
+    without lift; 2e-7 and 2e-6 with lift.
+    """
     path = bspline_path(12.0, 40.0)
-    a = simulate_lane_changes([path], 100 / 3.6, 0.6, 20_000.0, dt=0.005, record_every=2, t_end=8.0)
-    b = simulate_lane_changes([path], 100 / 3.6, 0.6, 20_000.0, dt=0.0025, record_every=4, t_end=8.0)
+    a = simulate_lane_changes([path], kmh / 3.6, 0.6, payload, dt=0.005, record_every=2, t_end=8.0)
+    b = simulate_lane_changes([path], kmh / 3.6, 0.6, payload, dt=0.0025, record_every=4, t_end=8.0)
     assert a.status[0] == b.status[0] == "ok"
-    assert abs(a.ltr_max[0] - b.ltr_max[0]) < 1e-5
-    for name in ("y", "articulation", "roll_trailer", "ltr_total", "steer"):
+    assert a.wheel_lift[0] == b.wheel_lift[0] == lifts
+    # on the common 10-ms grid (the per-step maxima also differ by where the steps sample the
+    # peak: up to ~5e-6 between 200 and 400 Hz, which is not integration error)
+    assert abs(np.nanmax(np.abs(a["ltr_total"][0])) - np.nanmax(np.abs(b["ltr_total"][0]))) < tol
+    assert abs(a.ltr_total_max[0] - b.ltr_total_max[0]) < 1e-5
+    for name in ("y", "articulation", "roll_trailer", "ltr_total", "steer", "yaw_rate"):
         scale = np.abs(a[name][0]).max()
-        assert np.abs(a[name][0] - b[name][0]).max() < 1e-5 * scale, name
+        assert np.abs(a[name][0] - b[name][0]).max() < 10 * tol * scale, name
 
 
 def _cosine_path(length, width=3.5):
