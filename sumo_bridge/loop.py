@@ -495,6 +495,7 @@ class _Run:
         active = False  # the roll model is being integrated (not settled straight)
         done = False
         closed_logged = False
+        braking_logged = False
         t_done = math.nan
         st = None
         n_steps = int(math.ceil(sim.duration_s / dt))
@@ -609,6 +610,14 @@ class _Run:
                         closed_logged = True
 
                 if state in ("lane_change", "abort") or (done and active):
+                    a_req = self._manoeuvre_braking(obs, man, target if man.kind == "lane_change" else origin)
+                    if a_req > 0.0:
+                        if not braking_logged:
+                            self.folder.event("manoeuvre_braking", t, decel=a_req, speed=man.speed)
+                            self.summary_extra["manoeuvre_braking"] = True
+                            braking_logged = True
+                        man.speed = max(man.speed - a_req * dt, 1.0)
+                if state in ("lane_change", "abort") or (done and active):
                     speed = man.speed
                     st = truck.advance(dt, speed)
                     if st.status != "ok":
@@ -707,6 +716,22 @@ class _Run:
     def _target_unsafe(self, obs, target: int, v: float) -> tuple[bool, dict[str, Any]]:
         ok, info = self._gap_acceptance(obs, target)
         return (not ok), info
+
+    def _manoeuvre_braking(self, obs, man: _Manoeuvre, goal: int) -> float:
+        """Deceleration the truck needs during a manoeuvre [m/s^2] (0 = keep the speed).
+
+        The manoeuvre runs at constant speed unless the leader in the goal lane comes inside
+        the eq 6 safety distance (a braking vehicle, a cut-in): then the truck brakes with
+        the constant deceleration that matches the leader's speed before the gap is used up,
+        capped at the 8 m/s^2 of eq 6. (The slower origin-lane leader is not a reason: the
+        traffic check at the start guarantees the truck clears it.)
+        """
+        v = man.speed
+        ld = obs.leader(goal)
+        if not ld.present or ld.speed >= v or ld.gap >= self._safety_distance(v, ld.speed):
+            return 0.0
+        room = max(ld.gap - 1.0, 0.5)
+        return min((v * v - ld.speed * ld.speed) / (2.0 * room), 8.0)
 
     def _origin_safe(self, obs, origin: int, v: float) -> tuple[bool, dict[str, Any]]:
         ol, of = obs.leader(origin), obs.follower(origin)

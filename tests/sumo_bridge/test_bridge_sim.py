@@ -125,3 +125,21 @@ def test_gui_without_display_fails_with_one_line(tmp_path, capsys, monkeypatch):
     code = main(["simulate", str(CASE1), "--out", str(tmp_path / "g"), "--gui", "--quiet", "--set", "traffic.flow_veh_h_lane=0"])
     err = capsys.readouterr().err
     assert code == 1 and "display" in err.lower() and err.count("\n") <= 2
+
+
+def test_target_lane_closing_mid_change_is_logged_and_the_truck_brakes(tmp_path):
+    # the target-lane car ahead brakes hard to 20 km/h while the truck is already mostly across:
+    # the origin lane (slow leader close ahead) is not safe either, so the truck completes and brakes
+    veh = [{"id": "lead", "type": "truck", "lane": 0, "offset_m": 120.0, "speed_kmh": 70.0},
+           {"id": "tl", "type": "car", "lane": 1, "offset_m": 70.0, "speed_kmh": 100.0,
+            "change_at_s": 9.5, "change_to_kmh": 20.0}]
+    s = run_scenario(_quiet_case1(vehicles=veh), tmp_path / "close")
+    assert s["status"] == "ok", s.get("error")
+    assert s["target_lane_closed"] == 1 and s["aborted"] == 0 and s["collisions"] == 0
+    ev = _events(tmp_path / "close")
+    closed = next(e for e in ev if e["event"] == "target_lane_closed")
+    assert closed["action"] == "complete" and not closed["origin_safe"] and closed["target_leader"] == "tl"
+    ts = pd.read_parquet(tmp_path / "close" / "timeseries.parquet")
+    during = ts[ts["state"].isin(["lane_change", "done"]) & (ts["time"] > closed["time"])]
+    assert during["speed"].min() < during["speed"].iloc[0] - 3.0  # it slowed down for the braking car
+    assert (ts["min_gap"].dropna() > 0).all()
