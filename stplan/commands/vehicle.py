@@ -49,8 +49,9 @@ def srt(load_t, speed_kmh, ramp_deg_s, mu, as_json):
     srt_g = largest a_y reached before rollover (the SRT; if rolled_over is false the
     threshold lies above it and limited_by says what stopped the test); first_lift_g = a_y at
     the first wheel lift (|LTR| of an axle >= 0.99) and first_lift_axle which one;
-    trailer_g / tractor_g = a_y at which all wheels of that unit on one side have lifted
-    (null if the combination rolled over before); ltr_per_g = LTR_total / a_y at 0.1 g.
+    tractor_g / trailer_g = a_y at the first wheel lift on that unit; tractor_unit_g /
+    trailer_unit_g = a_y at which all wheels of that unit on one side have lifted (null if
+    that did not happen before the end); ltr_per_g = LTR_total / a_y at 0.1 g.
     """
     from stplan.vehicle.srt import static_rollover_threshold
 
@@ -65,8 +66,8 @@ def srt(load_t, speed_kmh, ramp_deg_s, mu, as_json):
     click.echo(f"payload {load_t:g} t, {speed_kmh:g} km/h, ramp {ramp_deg_s:g} deg/s, mu {mu:g}")
     click.echo(f"  SRT (max a_y before rollover)  {g(res['srt_g'])}{'' if res['rolled_over'] else '  (no rollover: limited by ' + res['limited_by'] + ')'}")
     click.echo(f"  first wheel lift               {g(res['first_lift_g'])} ({res['first_lift_axle'] or '-'})")
-    click.echo(f"  trailer unit lift              {g(res['trailer_g'])}")
-    click.echo(f"  tractor unit lift              {g(res['tractor_g'])}")
+    click.echo(f"  first lift on the trailer      {g(res['trailer_g'])}   (whole unit {g(res['trailer_unit_g'])})")
+    click.echo(f"  first lift on the tractor      {g(res['tractor_g'])}   (whole unit {g(res['tractor_unit_g'])})")
     if res["ltr_per_g"] is not None:
         click.echo(f"  LTR_total per g at 0.1 g       {res['ltr_per_g']:.2f}")
 

@@ -44,9 +44,11 @@ def static_rollover_threshold(payload_kg: float, speed: float = kmh_to_mps(80.0)
         ``srt_g``: largest lateral acceleration of the combination reached before rollover [g]
         (if ``rolled_over`` is False the threshold is above it); ``first_lift_g`` and
         ``first_lift_axle``: a_y when the first wheel lifts (|LTR_i| >= 0.99) and which axle;
-        ``trailer_g`` / ``tractor_g``: a_y when the whole trailer / tractor unit has lifted on one
-        side (|LTR_unit| >= 0.99; None if it did not happen); ``ltr_per_g``: LTR_total / a_y
-        at 0.1 g; ``rolled_over``; ``limited_by``: "rollover", "friction" or "ramp".
+        ``tractor_g`` / ``trailer_g``: a_y at the first wheel lift on an axle of that unit;
+        ``tractor_unit_g`` / ``trailer_unit_g``: a_y when all wheels of that unit on one side
+        have lifted (|LTR_unit| >= 0.99); None where it did not happen before the end;
+        ``ltr_per_g``: LTR_total / a_y at 0.1 g; ``rolled_over``; ``limited_by``: "rollover",
+        "friction" or "ramp".
     """
     p = make_params(payload_kg)
     dt_tab = 1.0
@@ -79,8 +81,10 @@ def static_rollover_threshold(payload_kg: float, speed: float = kmh_to_mps(80.0)
         "srt_g": float(np.max(ay) / G),
         "first_lift_g": first_g,
         "first_lift_axle": first_axle,
-        "trailer_g": at_first(lt2 >= K.LIFT_LTR)[0],
-        "tractor_g": at_first(lt1 >= K.LIFT_LTR)[0],
+        "tractor_g": at_first(ltr_axle[:, :3].max(axis=1) >= K.LIFT_LTR)[0],
+        "trailer_g": at_first(ltr_axle[:, 3:].max(axis=1) >= K.LIFT_LTR)[0],
+        "tractor_unit_g": at_first(lt1 >= K.LIFT_LTR)[0],
+        "trailer_unit_g": at_first(lt2 >= K.LIFT_LTR)[0],
         "ltr_per_g": slope,
         "rolled_over": bool(rolled),
         "limited_by": limited,
