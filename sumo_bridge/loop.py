@@ -925,7 +925,13 @@ class _Run:
         executed = self.lc_start is not None and self.lc_end is not None
         t_s = self.lc_start["time"] if self.lc_start else math.nan
         t_e = self.lc_end["time"] if self.lc_end else math.nan
-        win = df[(df["time"] >= t_s) & (df["time"] <= t_e)] if executed and len(df) else df.iloc[0:0]
+        # metrics window of the paper's tables: the lane change itself; a change that ended in a
+        # rollover / loss of control (no end) is measured up to the end of the run
+        if self.lc_start is not None and len(df):
+            t_w = t_e if self.lc_end is not None else float(df["time"].iloc[-1])
+            win = df[(df["time"] >= t_s) & (df["time"] <= t_w)]
+        else:
+            win = df.iloc[0:0]
         path_curv = math.nan
         if sc.planner.name == "sumo":
             rp = getattr(self, "replay_path", None)
