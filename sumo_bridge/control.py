@@ -98,6 +98,11 @@ class EgoControl:
         ``x_now, y_now`` are SUMO's current front-bumper position, ``heading`` the tractor's
         heading [rad] (used by ``fast`` mode only; sublane SUMO derives its own angle).
         """
+        if not (math.isfinite(x_front) and math.isfinite(y_front) and math.isfinite(heading)):
+            # never send invalid coordinates: moveToXY with them can crash SUMO (notes/sumo.md §8)
+            from stplan.errors import SimulationError
+
+            raise SimulationError(f"non-finite truck pose ({x_front}, {y_front}, {heading}); not sent to SUMO")
         v = self.api.vehicle
         self._set_speed_mode(SPEED_MODE_OFF)
         if self.mode == "sublane":
