@@ -42,8 +42,8 @@ NS = 12
 
 # ----------------------------------------------------------------------------- scalar params
 (P_M1, P_MS1, P_HS1, P_IZ1, P_IXS1, P_J1, P_C, P_HC1, P_WK, P_M2, P_MS2, P_HS2, P_IZ2, P_IXS2,
- P_J2, P_E, P_K5, P_C5, P_G, P_XR, P_L2, P_FZN, P_CDEG, P_FLOOR) = range(24)
-NP = 24
+ P_J2, P_E, P_K5, P_C5, P_G, P_XR, P_L2, P_FZN, P_CDEG, P_FLOOR, P_DXS1, P_DXS2) = range(26)
+NP = 26
 # ----------------------------------------------------------------------------- axle params
 (A_X, A_UNIT, A_T, A_N, A_K, A_C, A_HR, A_MU, A_HU, A_KT, A_CC, A_KMU, A_WS, A_FZ0) = range(14)
 NA = 14
@@ -60,8 +60,8 @@ ND = 13
 LQ_STATES = (S_PSI, S_GAM, S_V1, S_R1, S_R2, S_PHI1, S_DPHI1, S_PHI2, S_DPHI2, S_DEL)
 NKX = 10
 # ----------------------------------------------------------------------------- aux outputs
-X_AY1 = 0  # tractor lateral acceleration at O_1 [m/s^2]
-X_AY2 = 1  # trailer lateral acceleration at O_2 [m/s^2]
+X_AY1 = 0  # tractor lateral acceleration at its sprung-mass CG (vehicle axes, gravity not included) [m/s^2]
+X_AY2 = 1  # trailer lateral acceleration at its sprung-mass CG [m/s^2]
 X_LTR1 = 2  # tractor LTR
 X_LTR2 = 3  # trailer LTR
 X_LTRT = 4  # whole-vehicle LTR
@@ -79,7 +79,9 @@ X_XT = 31  # cross-track error of the tractor rear-axle centre (+ = path to the 
 X_XL = 32  # rear-axle centre station along the path frame x [m]
 X_U2 = 33  # trailer forward speed [m/s]
 X_DEL = 34  # road-wheel angle applied [rad]
-NX = 35
+X_AYO1 = 35  # tractor lateral acceleration at O_1 (whole-unit CG station, roll-axis height) [m/s^2]
+X_AYO2 = 36  # trailer lateral acceleration at O_2 [m/s^2]
+NX = 37
 
 NPASS = 2
 WK_ROWS = 13  # scratch rows: 0-6 the 7x7 matrix, then slip, Fy, a_y, dFz, b, z
@@ -371,8 +373,13 @@ def mech_rhs(y, delta, ps, pa, mu, u, dy, aux, wk, piv):
     dy[S_DPHI2] = zz[4]
 
     # ---- outputs
-    aux[X_AY1] = ay1
-    aux[X_AY2] = ay2
+    aux[X_AYO1] = ay1
+    aux[X_AYO2] = ay2
+    # the sprung-mass CG (where the load and the accelerometers are, and what RA standards use)
+    # lies dx_s ahead of O_j and h_s above the roll axis: it also feels the yaw and roll
+    # accelerations (dx_s = (J_j - I_xzj) / (m_s h_s))
+    aux[X_AY1] = ay1 + ps[P_DXS1] * zz[1] - ps[P_HS1] * zz[3]
+    aux[X_AY2] = ay2 + ps[P_DXS2] * zz[2] - ps[P_HS2] * zz[4]
     s1 = 0.0
     n1 = 0.0
     s2 = 0.0

@@ -62,6 +62,8 @@ def pack(params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     ps[K.P_FZN] = p.fz_nominal
     ps[K.P_CDEG] = p.cornering_degression
     ps[K.P_FLOOR] = p.degression_floor
+    ps[K.P_DXS1] = p.dx_s1
+    ps[K.P_DXS2] = p.dx_s2
     pa = np.zeros((K.NAX, K.NA))
     for i in range(K.NAX):
         pa[i, K.A_X] = p.x_axle[i]
@@ -86,6 +88,8 @@ def aux_dict(aux: np.ndarray) -> dict:
     return {
         "ay_tractor": aux[K.X_AY1],
         "ay_trailer": aux[K.X_AY2],
+        "ay_ref_tractor": aux[K.X_AYO1],
+        "ay_ref_trailer": aux[K.X_AYO2],
         "ltr_tractor": aux[K.X_LTR1],
         "ltr_trailer": aux[K.X_LTR2],
         "ltr_total": aux[K.X_LTRT],

@@ -55,7 +55,7 @@ __all__ = [
 
 # Bump on any change of the equations (dynamics, tyre, load model, driver law) so that
 # MODEL_HASH, and with it every artefact trained on the model, changes.
-MODEL_VERSION = "3s2-yawroll-1"
+MODEL_VERSION = "3s2-yawroll-2"
 PAYLOAD_MAX_KG = 40_000.0  # largest payload the parameter family covers [kg]
 AXLE_NAMES = ("steer", "drive1", "drive2", "trailer1", "trailer2")
 

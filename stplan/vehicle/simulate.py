@@ -66,6 +66,7 @@ _CH = {
     "roll_trailer": K.S_PHI2, "roll_rate_trailer": K.S_DPHI2,
     "steer": K.NS + K.X_DEL, "steer_cmd": K.NS + K.X_DCMD,
     "ay_tractor": K.NS + K.X_AY1, "ay_trailer": K.NS + K.X_AY2,
+    "ay_ref_tractor": K.NS + K.X_AYO1, "ay_ref_trailer": K.NS + K.X_AYO2,
     "ltr_tractor": K.NS + K.X_LTR1, "ltr_trailer": K.NS + K.X_LTR2, "ltr_total": K.NS + K.X_LTRT,
     "ltr_no_steer": K.NS + K.X_LTRNS, "utilisation": K.NS + K.X_UTIL,
     "hitch_fx": K.NS + K.X_FHX, "hitch_fy": K.NS + K.X_FHY, "preview_error": K.NS + K.X_EP,
@@ -118,7 +119,11 @@ class BatchResult:
     :attr:`channels` (SI units, signs of :mod:`stplan.vehicle.dynamics`), plus the derived
     poses ``x_rear, y_rear, x_front, y_front, x_trailer, y_trailer, heading_trailer`` (trailer
     = trailer-tandem centre), ``steer_wheel`` (steering-wheel angle = ratio x road-wheel) and
-    ``ltr_axle`` (runs, samples, 5).
+    ``ltr_axle`` (runs, samples, 5). ``ay_tractor`` / ``ay_trailer`` are the lateral
+    accelerations of the units' sprung-mass CGs (vehicle axes, gravity not included; what
+    rearward-amplification standards and TruckSim's Ay report); ``ay_ref_*`` are those of the
+    reference points O_j (whole-unit CG station at roll-axis height), which miss the roll
+    acceleration of a high load.
     """
 
     t: np.ndarray  # sample times [s]
@@ -140,8 +145,8 @@ class BatchResult:
     saturated: np.ndarray  # per run: some tyre side used >= 95 % of its friction
     max_utilisation: np.ndarray  # per run max tyre friction utilisation [-]
     max_cross_track: np.ndarray  # per run max |cross-track error| of the rear-axle centre [m]
-    max_ay_tractor: np.ndarray  # [m/s^2]
-    max_ay_trailer: np.ndarray  # [m/s^2]
+    max_ay_tractor: np.ndarray  # max |a_y| of the tractor sprung-mass CG [m/s^2]
+    max_ay_trailer: np.ndarray  # max |a_y| of the trailer sprung-mass CG [m/s^2]
     max_articulation: np.ndarray  # [rad]
     max_steer: np.ndarray  # max |road-wheel angle| [rad]
     steering_ratio: float = 25.0  # steering wheel / road wheel [-]
@@ -435,8 +440,8 @@ class TruckState:
     steer_wheel: float  # steering-wheel angle [rad]
     yaw_rate: float  # tractor [rad/s]
     yaw_rate_trailer: float  # [rad/s]
-    ay_tractor: float  # [m/s^2]
-    ay_trailer: float  # [m/s^2]
+    ay_tractor: float  # lateral acceleration of the tractor sprung-mass CG [m/s^2]
+    ay_trailer: float  # lateral acceleration of the trailer sprung-mass CG [m/s^2]
     roll_tractor: float  # [rad]
     roll_trailer: float  # [rad]
     ltr_tractor: float  # signed, + = right side loaded [-]

@@ -53,18 +53,20 @@ def _j2179_path(offset=1.46, length=61.0):
 def test_rearward_amplification_in_a_j2179_lane_change():
     """Notes 3.2: path-following lane change at 88 km/h, 0.4 Hz, ~0.15 g at the tractor: RA 0.7-1.2.
 
-    Checked at 0 and 20 t (the validated range; 20 t is about the US 80 000 lb gross). The
-    cube-out 40 t trailer (1.1e6 kg m^2 yaw inertia) is attenuated more at 0.4 Hz: RA ~0.63
-    (the notes' prototype: 0.71 in a sine steer); it is only required to stay below 1.
+    RA = peak a_y of the trailer's sprung-mass CG / that of the tractor. Measured 0.83 / 0.88 /
+    1.15 at 0 / 20 / 40 t. At the reference points (roll-axis height) it would be 0.81 / 0.81 /
+    0.63: the high 40-t load's roll acceleration is what makes the trailer's CG swing more.
     """
     u = 88 / 3.6
-    path = _j2179_path(offset=1.6)  # 1.46 m would give 0.15 g if tracked exactly; the LQ driver smooths ~5 %
+    path = _j2179_path(offset=1.55)  # 1.46 m would give 0.15 g if tracked exactly; the LQ driver smooths ~5 %
     res = simulate_lane_changes([path] * 3, u, 0.9, np.array([0.0, 20_000.0, 40_000.0]))
     assert np.all(res.status == "ok")
     assert np.all(np.abs(res.max_ay_tractor / G - 0.15) < 0.015)
     ra = res.max_ay_trailer / res.max_ay_tractor
-    assert np.all((0.7 <= ra[:2]) & (ra[:2] <= 1.2)), ra
-    assert 0.5 < ra[2] < 1.0
+    assert np.all((0.7 <= ra) & (ra <= 1.2)), ra
+    assert np.all(np.diff(ra) > 0)  # a higher, heavier load swings more
+    ref = np.nanmax(np.abs(res["ay_ref_trailer"]), axis=1) / np.nanmax(np.abs(res["ay_ref_tractor"]), axis=1)
+    assert np.all(ref < ra)
     # heavier payload -> more load transfer for the same manoeuvre
     assert np.all(np.diff(res.ltr_total_max) > 0)
     assert np.all(res.max_cross_track < 0.05)  # an automated driver tracks this closely
