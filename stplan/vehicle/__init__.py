@@ -5,7 +5,8 @@ The specification is ``notes/roll_model.md`` (equations section 1, parameters se
 validation anchors section 3, driver section 4). Public API (``docs/architecture.md``):
 
 * :func:`make_params`, :func:`params_hash`, :data:`MODEL_HASH`, :class:`VehicleParams`;
-* :class:`DriverConfig` (:data:`DEFAULT_DRIVER`);
+* :class:`DriverConfig` (:data:`DEFAULT_DRIVER`: LQ optimal preview on the model's own
+  linearisation, steering lag 0.15 s; single-point preview available);
 * :func:`simulate_lane_changes` -> :class:`BatchResult`; :func:`simulate_open_loop`;
 * :class:`TruckModel` / :class:`TruckState` for the SUMO loop;
 * :class:`PhysicsBoundary` (``stplan.vehicle.boundary``, imported lazily: it needs the planner);
@@ -25,6 +26,7 @@ from stplan.vehicle.params import (
 )
 from stplan.vehicle.simulate import (
     DT,
+    lead_in,
     BatchResult,
     TruckModel,
     TruckState,
@@ -49,6 +51,7 @@ __all__ = [
     "BatchResult",
     "simulate_lane_changes",
     "simulate_open_loop",
+    "lead_in",
     "TruckModel",
     "TruckState",
     "PhysicsBoundary",

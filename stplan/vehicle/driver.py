@@ -269,7 +269,7 @@ def pack_driver(driver: DriverConfig) -> np.ndarray:
 
 def driver_vector(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER) -> np.ndarray:
     """The kernel's per-run gain vector: steady-gain table, then (lq_preview) the LQ gains at ``speed``."""
-    g = np.asarray(gain_table(payload_kg))
     if driver.law != "lq_preview":
-        return np.concatenate([g, np.zeros(K.NKX + driver.n_preview)])
-    return np.concatenate([g, lq_gains(payload_kg, speed, driver)])
+        # the single-point law needs the steady gain (44 steady turns per new payload, cached)
+        return np.concatenate([np.asarray(gain_table(payload_kg)), np.zeros(K.NKX + driver.n_preview)])
+    return np.concatenate([np.zeros(GAIN_SPEEDS.size), lq_gains(payload_kg, speed, driver)])

@@ -2,9 +2,11 @@
 vehicle at a time for the SUMO loop (:class:`TruckModel`).
 
 Numerics: classical fixed-step RK4, :data:`DT` = 5 ms (the fastest mode, tractor roll against
-the fifth-wheel coupling, is ~4 Hz; halving the step changes LTR_max by < 1e-6, see the tests).
-The driver is part of the right-hand side (continuous-time preview law, first-order steering
-lag), so the closed loop is integrated as one ODE.
+the fifth-wheel coupling, is ~4 Hz). Halving the step changes LTR_max by 2e-10 and the states by
+< 6e-9 (relative) in a lane change, by 2e-7 / 2e-6 when wheels lift (tests). The steering
+actuator (first-order lag, angle and rate limits) is a state of the ODE; the default LQ driver
+is a 200 Hz digital controller whose command is held over each 5-ms step (the single-point
+law is evaluated continuously inside the RHS).
 
 Start of a lane-change run: the tractor rear-axle centre starts settled on the straight line
 before the path (straight running is an exact equilibrium: zero slip, roll, articulation),
