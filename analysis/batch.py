@@ -379,6 +379,10 @@ def _run_dask(
 # ---------------------------------------------------------------- the batch
 
 
+def _summary_status(run_dir: Path) -> str:
+    return str(json.loads((run_dir / "summary.json").read_text(encoding="utf-8")).get("status", "ok"))
+
+
 def _check_resume(old: dict, sweep: Sweep, specs: list[RunSpec], base_hashes: dict, out: Path) -> None:
     if old.get("base_sha256") != base_hashes:
         raise InputError(f"the base scenario changed since the batch in {out} started; use a new --out")
@@ -401,6 +405,7 @@ def run_batch(
     retries: int | None = None,
     validate: bool = True,
     kind: str = "batch",
+    retry_failed: bool = False,
 ) -> BatchOutcome:
     """Run every run of ``sweep`` into the batch folder ``out`` and write the tables.
 
@@ -423,6 +428,9 @@ def run_batch(
         Check every run's overrides with the task before starting (InputError naming the key).
     kind : str
         Recorded in the manifest ("batch", "case-studies"); the report uses it.
+    retry_failed : bool
+        With ``resume``: run again the runs whose simulation failed (their folders are
+        moved to ``runs/.stale/``, not deleted), e.g. after fixing what made them fail.
 
     Returns
     -------
@@ -447,6 +455,8 @@ def run_batch(
         raise InputError(f"{out} already holds a batch; pass --resume to continue it, or choose another --out")
     if old is not None:
         _check_resume(old, sweep, specs, base_hashes, out)
+    if retry_failed and not resume:
+        raise InputError("--retry-failed goes with --resume")
     if validate:
         seen: set[str] = set()
         for spec in specs:
@@ -479,12 +489,16 @@ def run_batch(
     n_skipped = 0
     for spec in specs:
         d = run_dir(spec)
+        if retry_failed and is_finished(d) and _summary_status(d) != "ok":
+            # kept, not deleted: a failed run is a result too (it says why it failed)
+            stale = runs_dir / ".stale"
+            stale.mkdir(exist_ok=True)
+            os.replace(d, stale / f"{d.name}-failed-{int(time.time())}")
         if is_finished(d):
             n_skipped += 1
             rec = records[spec.run_id]
             if rec.get("status") not in ("ok", "failed"):
-                summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
-                rec["status"] = "ok" if str(summary.get("status", "ok")) == "ok" else "failed"
+                rec["status"] = "ok" if _summary_status(d) == "ok" else "failed"
         else:
             todo.append(spec)
             records[spec.run_id]["status"] = "pending"

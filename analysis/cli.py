@@ -37,14 +37,16 @@ def _outcome_line(o) -> str:
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Local worker processes [default: sweep's batch.workers, else CPU count].")
 @click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786): run on that cluster.")
 @click.option("--resume", is_flag=True, help="Continue the batch in --out; finished runs are kept.")
+@click.option("--retry-failed", is_flag=True, help="With --resume: rerun the runs whose simulation failed (their folders move to runs/.stale/).")
 @click.option("--retries", type=click.IntRange(0, 10), default=None, help="Restarts of a run whose worker died [default: sweep's batch.retries].")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @click.option("--json", "as_json", is_flag=True, help="Print the outcome as JSON on stdout.")
-def batch(sweep_file, out, workers, scheduler, resume, retries, no_progress, as_json):
+def batch(sweep_file, out, workers, scheduler, resume, retry_failed, retries, no_progress, as_json):
     """Run a scenario sweep (local process pool, or Dask with --scheduler) into one tidy table.
 
     Writes OUT/runs/<run_id>/ per run, OUT/manifest.json, and OUT/results_long.parquet /
     results_wide.parquet (+ CSV). Exit code 1 when some runs did not finish (rerun with --resume).
+    With --scheduler the Dask workers must see OUT (a shared filesystem).
     """
     from analysis.batch import run_batch
     from analysis.sweep import load_sweep
@@ -52,7 +54,8 @@ def batch(sweep_file, out, workers, scheduler, resume, retries, no_progress, as_
     if workers is not None and scheduler is not None:
         raise click.UsageError("--workers and --scheduler exclude each other")
     sweep = load_sweep(sweep_file)
-    o = run_batch(sweep, out, workers=workers, scheduler=scheduler, resume=resume, retries=retries, progress=not no_progress)
+    o = run_batch(sweep, out, workers=workers, scheduler=scheduler, resume=resume, retries=retries,
+                  progress=not no_progress, retry_failed=retry_failed)
     if as_json:
         click.echo(json.dumps({k: (str(v) if isinstance(v, Path) else v) for k, v in o.__dict__.items()}))
     else:

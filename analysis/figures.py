@@ -280,3 +280,49 @@ def ltr_distribution_figure(wide: pd.DataFrame, planner_col: str = "planner", th
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     return fig
+
+
+def condition_figure(wide: pd.DataFrame, x_col: str, facet_cols: Sequence[str] = (), metric: str = "ltr_max",
+                     planner_col: str = "planner", max_panels: int = 12):
+    """A measure against one condition axis (e.g. LTR_max against mu), one line per planner,
+    one panel per combination of the ``facet_cols`` (e.g. payload x scenario); means over
+    replicates.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or None
+        None when there is nothing to draw or more than ``max_panels`` panels.
+    """
+    df = wide[wide["status"] == "ok"] if "status" in wide else wide
+    if df.empty or metric not in df or x_col not in df or planner_col not in df:
+        return None
+    facet_cols = [c for c in facet_cols if c in df.columns and df[c].nunique() > 1]
+    groups = list(df.groupby(facet_cols, sort=True)) if facet_cols else [((), df)]
+    if not groups or len(groups) > max_panels:
+        return None
+    ncol = min(3, len(groups))
+    nrow = math.ceil(len(groups) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False, sharey=True)
+    for ax, (key, g) in zip(axes.flat, groups):
+        key = key if isinstance(key, tuple) else (key,)
+        for planner, h in g.groupby(planner_col, sort=True):
+            st = _style(str(planner))
+            m = h.groupby(x_col, sort=True)[metric].mean()
+            xs, ys = m.index.to_numpy(float), m.to_numpy(float)
+            ax.plot(xs, ys, color=st["color"], ls=st["ls"], marker="o", ms=3.5, label=st["label"])
+            if "lane_change_executed" in h:
+                done = h.groupby(x_col, sort=True)["lane_change_executed"].mean().reindex(m.index).to_numpy(float)
+                miss = ~(done >= 1.0)
+                # open marker: (some) runs of this condition did not complete the lane change
+                ax.scatter(xs[miss], ys[miss], s=42, facecolors="white", edgecolors=st["color"], zorder=4)
+        if metric == "ltr_max":
+            ax.axhline(0.9, color="k", lw=0.8, ls="--")
+        ax.set_title(", ".join(f"{c} = {v}" for c, v in zip(facet_cols, key)) or metric, fontsize=9)
+        ax.set_xlabel(x_col, fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(groups):]:
+        ax.set_visible(False)
+    axes.flat[0].set_ylabel(metric)
+    axes.flat[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -124,10 +124,13 @@ def _batch_section(blocks, d: Path, manifest: dict, files: Path) -> None:
         blocks.append(_Block("p", text=sweep["description"]))
     blocks.append(_Block("p", text=_status_block(manifest)))
     axes = {k: v for k, v in sweep.get("axes", {}).items()}
+    if len(sweep.get("base", [])) > 1:
+        axes = {"scenario": [Path(b).stem for b in sweep["base"]], **axes}
     if axes:
         blocks.append(_Block("table", table=pd.DataFrame({"axis": list(axes), "values": [", ".join(map(str, v)) for v in axes.values()]})))
     stem = files / d.name
-    if "flow_veh_h_lane" in wide.columns and "planner" in wide.columns:
+    is_density = "traffic.flow_veh_h_lane" in axes and len(axes["traffic.flow_veh_h_lane"]) > 1
+    if is_density and "flow_veh_h_lane" in wide.columns and "planner" in wide.columns:
         from analysis.tables import traffic_speed_column, write_table
 
         summ = density_summary(wide)
@@ -160,6 +163,13 @@ def _batch_section(blocks, d: Path, manifest: dict, files: Path) -> None:
             g = wide[wide["status"] == "ok"].groupby(keys, sort=True)[metrics].mean().reset_index()
             blocks.append(_Block("h3", text="Mean per condition"))
             blocks.append(_Block("table", table=g))
+        from analysis.figures import condition_figure
+
+        x = next((c for c in ("mu", "payload_t", "speed_kmh") if c in keys and wide[c].nunique() > 1), None)
+        if x is not None:
+            facets = [c for c in keys if c not in (x, "planner")]
+            _fig(blocks, condition_figure(wide, x, facets), stem.with_name(stem.name + "_conditions"),
+                 f"LTR_max against {x} per planner (mean over seeds); open markers: the lane change was not completed; dashed: the 0.9 boundary.")
     _fig(blocks, ltr_distribution_figure(wide), stem.with_name(stem.name + "_ltr"), "LTR_max of every run per planner; dashed: the 0.9 boundary.")
     _failures(blocks, wide)
 
@@ -266,6 +276,8 @@ def write_report(results: str | Path, title: str | None = None) -> tuple[Path, P
         raise InputError(f"{results} holds no stplan results (no manifest.json of a batch or case studies)")
     files = results / "report_files"
     files.mkdir(parents=True, exist_ok=True)
+    for old in files.glob("*.png"):  # figures of an earlier report (derived files only)
+        old.unlink()
     title = title or f"stplan report: {results.resolve().name}"
     blocks = [_Block("h1", text=title),
               _Block("p", text=f"Generated {datetime.now(timezone.utc).isoformat(timespec='seconds')} from `{results}` by `stplan report`.")]

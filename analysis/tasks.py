@@ -10,9 +10,10 @@ Two tasks:
 ``synthetic``
     A closed-form stand-in that writes a run folder (``summary.json``) without any
     simulator. It exists to check a pipeline or a cluster set-up (``stplan batch`` against
-    a new Dask scheduler) in seconds, and it knows three explicit override keys for that:
+    a new Dask scheduler) in seconds, and it knows four explicit override keys for that:
     ``synthetic.work_s`` (CPU-bound busy work of that many seconds), ``synthetic.raise``
-    (the run raises) and ``synthetic.exit_code`` (the worker process exits hard, as a crashing
+    (the run raises), ``synthetic.fail`` (the run folder says the simulation failed, as the
+    bridge's does) and ``synthetic.exit_code`` (the worker process exits hard, as a crashing
     native library would). Its metrics are made up from the seed and mean nothing.
 
 Both import their heavy modules inside the function, so that only worker processes load
@@ -35,7 +36,7 @@ __all__ = ["validate", "execute"]
 # libsumo allows one simulation per process; a Dask worker with several threads must not
 # run two at once
 _SIM_LOCK = threading.Lock()
-_SYNTHETIC_KEYS = {"synthetic.work_s", "synthetic.raise", "synthetic.exit_code"}
+_SYNTHETIC_KEYS = {"synthetic.work_s", "synthetic.raise", "synthetic.fail", "synthetic.exit_code"}
 
 
 def validate(task: str, scenario: Path, overrides: dict) -> None:
@@ -108,13 +109,14 @@ def _run_synthetic(scenario: Path, overrides: dict, out_dir: Path) -> dict:
     flow = float(overrides.get("traffic.flow_veh_h_lane", 1000.0))
     summary = {
         "planner": str(overrides.get("planner.name", "stplan")),
-        "status": "ok",
+        "status": "failed" if overrides.get("synthetic.fail") else "ok",
         "task": "synthetic",
         "lane_change_executed": bool(rng.random() > flow / 4000.0),
         "collisions": 0,
         "ltr_max": float(0.3 + 0.1 * rng.random()),
         "min_gap_m": float(5.0 + 50.0 * rng.random() * 1000.0 / flow),
         "wall_time_s": time.perf_counter() - t0,
+        "error": "synthetic run asked to fail (synthetic.fail)" if overrides.get("synthetic.fail") else None,
         "scenario": {"file": str(scenario), "overrides": overrides},
     }
     with atomic_dir(out_dir) as tmp:

@@ -217,3 +217,30 @@ def test_unreachable_scheduler_is_one_line_error(tmp_path, capsys, monkeypatch):
     rc = main(["batch", str(p), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.startswith("error: cannot reach the Dask scheduler") and "\n" not in err
+
+
+def test_retry_failed_keeps_the_old_folder(tmp_path):
+    _write(tmp_path, "")
+    sweep = sweep_from_dict(
+        {"name": "f", "base": "base.toml", "task": "synthetic", "axes": {"synthetic.fail": [False, True]}},
+        path=tmp_path / "f.toml",
+    )
+    out = tmp_path / "out"
+    o = run_batch(sweep, out, workers=1, progress=False)
+    assert (o.n_ok, o.n_failed, o.n_error) == (1, 1, 0)
+    wide = pd.read_parquet(out / "results_wide.parquet")
+    failed_id = wide.loc[wide["status"] == "failed", "run_id"].item()
+    assert "synthetic.fail" in wide.loc[wide["status"] == "failed", "error"].item()
+    ok_before = _snapshot(out)
+    # a plain resume keeps the failed run as it is (a finished run is not rerun)
+    assert run_batch(sweep, out, workers=1, resume=True, progress=False).n_skipped == 2
+    with pytest.raises(InputError, match="--resume"):
+        run_batch(sweep, tmp_path / "other", retry_failed=True, progress=False)
+    o = run_batch(sweep, out, workers=1, resume=True, retry_failed=True, progress=False)
+    assert o.n_skipped == 1 and o.n_failed == 1  # deterministic: it fails again
+    stale = list((out / "runs" / ".stale").iterdir())
+    assert len(stale) == 1 and stale[0].name.startswith(failed_id) and (stale[0] / "summary.json").is_file()
+    after = _snapshot(out)
+    ok_id = next(k for k in ok_before if k != failed_id)
+    assert after[ok_id] == ok_before[ok_id]
+    assert len(pd.read_parquet(out / "results_wide.parquet")) == 2
