@@ -80,17 +80,21 @@ def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, quiet):
 @click.option("--seed", default=None, type=int, help="Seed of splits, initialisation and data order (default 0).")
 @click.option("--lr", default=None, type=click.FloatRange(min=0, min_open=True), help="Initial learning rate (halved every 80 epochs).")
 @click.option("--patience", default=None, type=click.IntRange(1, 100_000), help="Early-stopping patience [epochs].")
+@click.option("--d-model", default=None, type=click.IntRange(2, 1024), help="Token width (default 32).")
+@click.option("--ff", "dim_ff", default=None, type=click.IntRange(1, 8192), help="Hidden width of the feed-forward layers (default 64).")
+@click.option("--heads", default=None, type=click.IntRange(1, 64), help="Attention heads (default 4).")
 @click.option("--max-seconds", default=None, type=click.FloatRange(min=1), help="Wall-clock limit of the training loop.")
 @click.option("--no-copy-data", is_flag=True, help="Do not copy the dataset into the model directory.")
 @click.option("--overwrite/--no-overwrite", default=True, show_default=True, help="Replace an existing model directory.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train_cmd(data, out, epochs, seed, lr, patience, max_seconds, no_copy_data, overwrite, quiet):
+def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, max_seconds, no_copy_data, overwrite, quiet):
     """Train the Transformer surrogate and calibrate its conformal upper bound."""
     from dataclasses import replace
 
     from stplan.stability.artefact import default_model_dir, save_model
     from stplan.stability.dataset import read_dataset
     from stplan.stability.evaluate import format_table3
+    from stplan.stability.model import LTRTransformer, ModelConfig
     from stplan.stability.pipeline import train_surrogate
     from stplan.stability.train import TrainConfig
 
@@ -98,11 +102,17 @@ def train_cmd(data, out, epochs, seed, lr, patience, max_seconds, no_copy_data, 
     df, meta = read_dataset(data_path)
     kw = {k: v for k, v in {"epochs": epochs, "seed": seed, "lr": lr, "patience": patience, "max_seconds": max_seconds}.items() if v is not None}
     config = replace(TrainConfig(), **kw)
+    arch = {k: v for k, v in {"d_model": d_model, "dim_feedforward": dim_ff, "n_heads": heads}.items() if v is not None}
+    try:
+        model_config = replace(ModelConfig(), **arch)
+        LTRTransformer(model_config)  # validates d_model / heads
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
     out = Path(out)
     if out.exists() and not overwrite:
         raise InputError(f"{out} exists (pass --overwrite to replace it)")
     with _warnings_to_stderr():
-        model = train_surrogate(df, meta, config=config, progress=not quiet)
+        model = train_surrogate(df, meta, model_config=model_config, config=config, progress=not quiet)
     extra = {}
     if not no_copy_data and data_path.resolve().parent != out.resolve():
         extra = {"ltr_dataset.parquet": data_path}

@@ -32,6 +32,14 @@ _SPLITS = {"fit": "train", "val": "val", "test": "test"}
 
 def gbm_baseline(df: pd.DataFrame, splits: dict[str, np.ndarray], alpha: float = 0.01, threshold: float = 0.9) -> dict:
     """Gradient boosting on the same splits: metrics, conformal q, held-out coverage, fit time."""
+    from threadpoolctl import threadpool_limits
+
+    # one OpenMP thread: on a shared machine the default spin-waiting team is 10-50x slower
+    with threadpool_limits(limits=1):
+        return _gbm_baseline(df, splits, alpha, threshold)
+
+
+def _gbm_baseline(df, splits, alpha, threshold) -> dict:
     from sklearn.ensemble import HistGradientBoostingRegressor
 
     grid, held = split_frames(df)
@@ -113,12 +121,21 @@ def evaluate_model(model: SurrogateModel, df: pd.DataFrame, baselines: bool = Tr
         raise InputError(f"the model's splits cover {n_split} grid rows but the dataset has {len(grid)}: "
                          "evaluate it on the dataset it was trained on")
     rep = score_model(model, df, model.splits)
+    import torch
+
     X = features_of(grid)[:23]
-    model.predict(X)
-    t0 = time.perf_counter()
-    for _ in range(50):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as SurrogateBoundary runs it
+    try:
         model.predict(X)
-    rep["surrogate"] = {"seconds_per_query": (time.perf_counter() - t0) / 50, "candidates_per_query": int(len(X))}
+        times = []
+        for _ in range(50):
+            t0 = time.perf_counter()
+            model.predict(X)
+            times.append(time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(threads)
+    rep["surrogate"] = {"seconds_per_query": float(np.median(times)), "candidates_per_query": int(len(X)), "threads": 1}
     rep["paper"] = PAPER_TABLE3
     rep["recorded"] = model.meta.get("metrics", {})
     rep["baselines"] = {}

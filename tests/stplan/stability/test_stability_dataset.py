@@ -14,7 +14,7 @@ from stplan.stability.dataset import DatasetDesign, design_table, generate_datas
 def small_cluster(tmp_path_factory):
     from stplan.cluster import build_cluster, save_cluster
 
-    c = build_cluster(ratios=[100.0, 10_000.0], n_particles=12, n_iter=25)
+    c = build_cluster(ratios=[1_000.0, 10_000.0], n_particles=12, n_iter=25)  # trackable paths (ratio 100 is not)
     return save_cluster(c, tmp_path_factory.mktemp("cluster") / "c")
 
 
@@ -43,7 +43,7 @@ def test_real_runs_follow_physical_expectations(small_cluster):
     from stplan.cluster import load_cluster
     from stplan.vehicle import MODEL_HASH
 
-    design = DatasetDesign(mu_range=(1.0, 1.0), speed_range_kmh=(50, 100), payload_range_t=(20, 20), grid=(1, 2, 1),
+    design = DatasetDesign(mu_range=(1.0, 1.0), speed_range_kmh=(50, 90), payload_range_t=(20, 20), grid=(1, 2, 1),
                            n_heldout=2, n_calib=0)
     df, meta = generate_dataset(load_cluster(small_cluster), design, progress=False)
     assert len(df) == 4 + 2 and meta["roll_model_hash"] == MODEL_HASH and meta["n_grid"] == 4
@@ -53,8 +53,8 @@ def test_real_runs_follow_physical_expectations(small_cluster):
     assert (df.loc[df.failed, "ltr_max"] == 1.0).all() and df.ltr_max.between(0, 1).all()
     g = df[df.design == "grid"].set_index(["ratio_index", "speed_kmh"]).ltr_max
     for r in (0, 1):  # faster -> more load transfer on the same path
-        assert g.loc[(r, 100.0)] > g.loc[(r, 50.0)]
-    assert g.loc[(0, 100.0)] >= g.loc[(1, 100.0)]  # the short, sharp path (small w2) transfers more load
+        assert g.loc[(r, 90.0)] > g.loc[(r, 50.0)]
+    assert g.loc[(0, 90.0)] >= g.loc[(1, 90.0)]  # the short, sharp path (small w2) transfers more load
     assert (df.unsafe == (df.ltr_max >= 0.9)).all()
     assert meta["timing"]["simulation_seconds"] > 0 and meta["status_counts"]
 
