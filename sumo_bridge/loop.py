@@ -13,10 +13,10 @@ Every SUMO step (default 0.05 s):
    brakes behind the leader), and the change starts as soon as the gaps are accepted;
 4. **plan** at that moment (:class:`stplan.planner.Planner` for ``stplan`` and
    ``stplan-unconstrained``, the baseline paths for ``sigmoid`` and ``quintic``), translate
-   the canonical path to the origin-lane centre, starting at the driver's current preview
-   point (rear axle + u * Tp + preview origin), so that steering starts now and the
-   manoeuvre starts from exactly the state the physics boundary simulated (the truck in
-   traffic reproduces the boundary's LTR_max to a few 1e-3). A **traffic check** the paper
+   the canonical path to the origin-lane centre, starting the run-in ahead of the rear axle
+   that the physics boundary simulated (preview distance u * Tp + preview origin + 10 m),
+   so the manoeuvre in traffic is the one the boundary judged (the truck in traffic
+   reproduces the boundary's LTR_max to ~1e-3). A **traffic check** the paper
    leaves implicit is added: the truck's body must leave the slower leader's lateral extent
    before its front reaches the leader's rear at the current closing speed (margin
    ``max(D_0 + dv * t_x, 2.5 m)``); among the candidates inside the roll boundary the
@@ -188,12 +188,15 @@ class _PathSource:
         self.planner = None
         self.boundary_name = ""
         self.artefacts: dict[str, Any] = {}
+        self.notes: list[str] = []
         if self.name in ("stplan", "stplan-unconstrained"):
             from stplan.cluster import load_cluster
             from stplan.planner import Planner
 
             cluster = load_cluster(sc.planner.cluster or None)
-            self.artefacts["cluster"] = {k: cluster.metadata.get(k) for k in ("hash", "created", "settings", "version") if k in cluster.metadata}
+            self.artefacts["cluster"] = {"path": sc.planner.cluster or "shipped",
+                                         **{k: cluster.metadata.get(k) for k in ("npz_sha256", "created_utc", "stplan_version", "settings")
+                                            if k in cluster.metadata}}
             if self.name == "stplan-unconstrained":
                 boundary = "unconstrained"
             else:
@@ -203,18 +206,44 @@ class _PathSource:
                     # valid for that cluster (or for a surrogate the scenario names explicitly)
                     usable = sc.planner.surrogate or not sc.planner.cluster
                     boundary = "surrogate" if usable and _surrogate_available(sc.planner.surrogate) else "physics"
-            kwargs = {}
-            if boundary == "surrogate" and sc.planner.surrogate:
-                kwargs["model"] = _load_surrogate(sc.planner.surrogate)
-            from stplan.planner import make_boundary
-
-            self.boundary_name = boundary
-            try:
-                made = make_boundary(boundary, **kwargs)
-            except ImportError as exc:
-                raise SimulationError(f"planner {self.name!r}: the {boundary} boundary is not available ({exc})") from None
+            made = self._make_boundary(boundary, auto=sc.planner.boundary == "auto")
             self.planner = Planner(cluster=cluster, boundary=made)
             self.cluster_offset = float(cluster.lateral_offset)
+
+    def _make_boundary(self, boundary: str, auto: bool):
+        """The roll-stability boundary object.
+
+        The surrogate gets the physics boundary as its fallback for conditions outside its
+        training ranges (in traffic the truck may have slowed below them). With ``auto``, a
+        surrogate trained on another version of the roll model (RollModelMismatchWarning) is
+        not trusted: the physics boundary is used and the run's versions.json says why.
+        """
+        import warnings
+
+        from stplan.planner import make_boundary
+
+        try:
+            if boundary != "surrogate":
+                self.boundary_name = boundary
+                return make_boundary(boundary)
+            kwargs = {"fallback": make_boundary("physics")}
+            if self.sc.planner.surrogate:
+                kwargs["model"] = self.sc.planner.surrogate
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                made = make_boundary("surrogate", **kwargs)
+            stale = [w for w in caught if type(w.message).__name__ == "RollModelMismatchWarning"]
+            for w in caught:
+                if w not in stale or not auto:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+            if stale and auto:
+                self.notes.append(f"surrogate not used: {' '.join(str(stale[0].message).split())}")
+                self.boundary_name = "physics"
+                return make_boundary("physics")
+            self.boundary_name = "surrogate"
+            return made
+        except ImportError as exc:
+            raise SimulationError(f"planner {self.name!r}: the {boundary} boundary is not available ({exc})") from None
 
     def plan(self, mu: float, speed: float, payload_kg: float, offset: float, clearance=None):
         """Return ``(path in the canonical frame, plan dict for the events)``; path None if none is usable.
@@ -271,12 +300,6 @@ def _surrogate_available(path: str) -> bool:
         return bool(shipped_model_available())
     except Exception:  # noqa: BLE001 - a broken artefact means "not available" here
         return False
-
-
-def _load_surrogate(path: str):
-    from stplan.stability import load_surrogate
-
-    return load_surrogate(path)
 
 
 # --------------------------------------------------------------------------- the run
@@ -779,9 +802,20 @@ class _Run:
         return _Manoeuvre("lane_change", world, speed, y_origin, y_target, t, x_rear, x_end)
 
     def _lead_in(self, speed: float) -> float:
-        """Distance from the rear axle to the driver's preview point on a straight run [m]."""
+        """Straight run-in before the path starts [m]: the one the stability boundary simulated.
+
+        ``stplan.vehicle.simulate_lane_changes`` starts every candidate settled on the
+        straight, its preview point ``u * Tp + preview origin`` plus ``START_GAP_M`` before
+        the path. The loop starts the path the same distance ahead of the rear axle, so the
+        manoeuvre in traffic is the one the boundary judged (without the extra gap the driver
+        reacts earlier and LTR_max comes out a few per cent higher).
+        """
         d = self.truck.driver
-        return speed * float(d.preview_time_s) + float(getattr(d, "preview_origin_m", 0.0))
+        try:
+            gap = float(_vehicle("START_GAP_M"))
+        except ImportError:
+            gap = 10.0
+        return speed * float(d.preview_time_s) + float(getattr(d, "preview_origin_m", 0.0)) + gap
 
     def _clearance_check(self, lead: Neighbour, speed: float, y_ego: float, origin: int):
         """Traffic check of a candidate path (the paper leaves it implicit).
@@ -1088,7 +1122,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False
             folder.write_table("timeseries.parquet", df if df is not None else pd.DataFrame(run.rows))
         folder.write_json("columns.json", TIMESERIES_COLUMNS)
         paths = getattr(run, "paths", None)
-        folder.write_json("versions.json", _versions({"artefacts": paths.artefacts} if paths is not None else {}))
+        extra = {}
+        if paths is not None:
+            extra = {"artefacts": paths.artefacts, "boundary": paths.boundary_name, "notes": getattr(paths, "notes", [])}
+        folder.write_json("versions.json", _versions(extra))
     except Exception as exc:  # noqa: BLE001 - writing outputs failed: say so in the summary
         if summary.get("status") == "ok":
             summary = {**summary, "status": "failed", "error": f"writing outputs failed: {exc}"}
