@@ -204,3 +204,19 @@ def test_rhs_state_derivative_consistency():
     assert dy[1] == pytest.approx(20.0 * math.sin(0.3) + 0.2 * math.cos(0.3))
     assert dy[2] == 0.05 and dy[3] == pytest.approx(0.01) and dy[7] == 0.02 and dy[9] == -0.03
     assert -1 <= aux["ltr_total"] <= 1
+
+
+def test_articulation_beyond_30_deg_ends_the_run_as_jackknife():
+    """A tight low-speed turn folds the combination past the 30 deg limit: flagged, not integrated on."""
+    res = simulate_open_loop([0.0, 0.4, 0.4], 1.0, 5.0, 0.9, 20_000.0, t_end=30.0)
+    assert res.status[0] == "jackknife" and res.reason[0] == "articulation > 30 deg"
+    assert res.t_stop[0] < 30.0 and res.ltr_max[0] == 1.0
+    assert math.radians(30.0) < res.max_articulation[0] < math.radians(31.0)
+
+
+def test_losing_the_path_on_a_slippery_road_is_reported():
+    """Demand beyond the friction limit: the truck slides off the path; the run ends as diverged."""
+    res = simulate_lane_changes([bspline_path(6.0, 15.0)], 100 / 3.6, 0.2, 0.0)
+    assert res.status[0] == "diverged" and "off the path" in res.reason[0]
+    assert res.saturated[0] and res.ltr_max[0] == 1.0
+    assert res.ltr_trailer_max[0] < 0.6  # it slid, it did not roll
