@@ -240,6 +240,8 @@ def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, cluster_path, out_
         "driver": dataclasses.asdict(DEFAULT_DRIVER),
         "model_hash": MODEL_HASH,
         "params_hash": params_hash(make_params(payload)),
+        # tandems above ~9.5 t per axle: real axles would have stiffer springs and tyres (notes 2.3)
+        "outside_validated_range": bool(make_params(payload).outside_validated_range),
         "dt_s": res.dt,
     }
     doc.update(metrics)
