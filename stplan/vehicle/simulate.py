@@ -534,7 +534,7 @@ class TruckModel:
 
     def _update_gains(self):
         # the LQ gains depend on speed: follow it (interpolated in the cached gain grid)
-        if self.driver.law == "lq_preview" and self._u != self._gt_speed:
+        if self.driver.law == "lq_preview" and abs(self._u - self._gt_speed) > 1e-3:
             self._gt = driver_vector(self.params.payload_kg, self._u, self.driver)
             self._gt_speed = self._u
 
