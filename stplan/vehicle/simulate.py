@@ -235,7 +235,7 @@ class BatchResult:
         })
 
 
-def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfig):
+def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfig, closed_loop: bool = True):
     ps = np.empty((payloads.size, K.NP))
     pa = np.empty((payloads.size, K.NAX, K.NA))
     gt = None
@@ -249,7 +249,10 @@ def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfi
         p, a, b = cache[key]
         gkey = (key, float(u))
         if gkey not in gcache:
-            gcache[gkey] = driver_vector(key, float(u), driver)
+            if closed_loop:
+                gcache[gkey] = driver_vector(key, float(u), driver)
+            else:  # open loop: no driver gains needed
+                gcache[gkey] = np.zeros(int(pack_driver(driver)[K.D_NG]) + K.NKX + driver.n_preview)
         g = gcache[gkey]
         ps[i], pa[i] = a, b
         if gt is None:
@@ -260,7 +263,7 @@ def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfi
 
 def _run(mode, y0, payload, speed, mu, driver, frames, paths_packed, olt0, oldt, olv, dt, nsteps, record_every, keep_series):
     n = y0.shape[0]
-    ps, pa, gt, p0 = _params_arrays(payload, speed, driver)
+    ps, pa, gt, p0 = _params_arrays(payload, speed, driver, closed_loop=(mode == 0))
     drv = np.tile(pack_driver(driver), (n, 1))
     npts = np.array([pp[2].size for pp in paths_packed], dtype=np.int64)
     kmax = int(npts.max())
