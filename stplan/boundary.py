@@ -10,9 +10,13 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-__all__ = ["LTR_THRESHOLD", "BoundaryVerdict", "StabilityBoundary", "UnconstrainedBoundary"]
+__all__ = ["LTR_THRESHOLD", "TRACKING_LIMIT_M", "BoundaryVerdict", "StabilityBoundary", "UnconstrainedBoundary"]
 
 LTR_THRESHOLD = 0.9  # roll-stability boundary on LTR_max (paper section 4) [-]
+# A candidate the truck cannot follow is outside the boundary whatever its LTR: when friction
+# saturates, LTR stays low while the truck slides off the path. 0.5 m of rear-axle cross-track
+# error keeps a 2.55 m wide truck inside its 3.75 m lane (0.6 m each side).
+TRACKING_LIMIT_M = 0.5  # largest admissible path-following error of the rear-axle centre [m]
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,10 @@
 candidate it runs the default preview driver along the path at the given friction, speed and
 payload (one batched call, :func:`stplan.vehicle.simulate_lane_changes`) and takes the run's
 ``ltr_max`` = largest of the tractor, trailer and whole-vehicle max |LTR| (DESIGN 3.9), 1 for a
-run that rolled over, jackknifed or lost the path. A candidate is feasible iff the run ended
-"ok" and ``ltr_max < threshold`` (0.9). ``upper`` is the estimate itself (the simulation is the
+run that rolled over, jackknifed or did not follow the path (rear-axle cross-track error above
+:data:`stplan.boundary.TRACKING_LIMIT_M`, status ``off_path``: with saturated tyres LTR stays low
+while the truck slides off its lane). A candidate is feasible iff the run ended "ok" and
+``ltr_max < threshold`` (0.9). ``upper`` is the estimate itself (the simulation is the
 reference, there is no model error margin to add). Stability is symmetric, so the planner
 passes the canonical (left) paths.
 """

@@ -359,6 +359,7 @@ def model_hash(geometry: Geometry | None = None) -> str:
         "driver": dataclasses.asdict(D.DEFAULT_DRIVER),
         "gain_policy": [D.GAIN_DELTA, D.GAIN_MU, D.GAIN_SPEEDS.tolist()],
         "numerics": {"dt": S.DT, "npass": K.NPASS, "start_gap": S.START_GAP_M, "settle": S.SETTLE_S},
+        "tracking_limit_m": S.TRACKING_LIMIT_M,
     }
     return hashlib.sha256(_canonical(doc).encode()).hexdigest()
 

@@ -32,6 +32,7 @@ from typing import Sequence
 
 import numpy as np
 
+from stplan.boundary import TRACKING_LIMIT_M
 from stplan.errors import InputError
 from stplan.vehicle import _kernels as K
 from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, driver_vector, pack_driver
@@ -134,7 +135,7 @@ class BatchResult:
     speed: np.ndarray  # per run [m/s]
     mu: np.ndarray  # per run [-]
     payload_kg: np.ndarray  # per run [kg]
-    status: np.ndarray  # per run: "ok", "diverged", "rollover", "jackknife"
+    status: np.ndarray  # per run: "ok", "diverged", "rollover", "jackknife", "off_path" (tracking error > TRACKING_LIMIT_M)
     reason: np.ndarray  # per run: why a run ended early ("" if it did not)
     t_stop: np.ndarray  # per run: time of the last integrated step [s]
     ltr_tractor_max: np.ndarray  # per run max |LTR_tractor| [-]
@@ -285,6 +286,11 @@ def _run(mode, y0, payload, speed, mu, driver, frames, paths_packed, olt0, oldt,
                 olt0, oldt, olv, dt, nsteps, record_every if keep_series else 0, series, summ, status)
     st = np.array([STATUS_NAMES[int(s)] for s in status], dtype=object)
     rs = np.array([REASONS[int(s)] for s in status], dtype=object)
+    if mode == 0:
+        # a run that did not follow its path is outside the boundary (stplan.boundary.TRACKING_LIMIT_M)
+        off = (st == "ok") & (summ[:, K.M_XT] > TRACKING_LIMIT_M)
+        st[off] = "off_path"
+        rs[off] = [f"rear axle {x:.2f} m off the path (limit {TRACKING_LIMIT_M} m)" for x in summ[off, K.M_XT]]
     t = np.arange(nrec) * dt * record_every
     return BatchResult(
         t=t, dt=dt, series=series, speed=speed, mu=mu, payload_kg=payload, status=st, reason=rs,
