@@ -805,17 +805,13 @@ class _Run:
         """Straight run-in before the path starts [m]: the one the stability boundary simulated.
 
         ``stplan.vehicle.simulate_lane_changes`` starts every candidate settled on the
-        straight, its preview point ``u * Tp + preview origin`` plus ``START_GAP_M`` before
-        the path. The loop starts the path the same distance ahead of the rear axle, so the
+        straight, ``stplan.vehicle.lead_in(speed, driver)`` before the path. The loop starts the path the same distance ahead of the rear axle, so the
         manoeuvre in traffic is the one the boundary judged (without the extra gap the driver
         reacts earlier and LTR_max comes out a few per cent higher).
         """
-        d = self.truck.driver
-        try:
-            gap = float(_vehicle("START_GAP_M"))
-        except ImportError:
-            gap = 10.0
-        return speed * float(d.preview_time_s) + float(getattr(d, "preview_origin_m", 0.0)) + gap
+        from stplan.vehicle import lead_in
+
+        return lead_in(speed, self.truck.driver)
 
     def _clearance_check(self, lead: Neighbour, speed: float, y_ego: float, origin: int):
         """Traffic check of a candidate path (the paper leaves it implicit).
