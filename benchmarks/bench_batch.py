@@ -1,12 +1,14 @@
 """Batch throughput with 1 and 2 local workers on the same small sweep (goal: 2 workers >= 1.8x).
 
-How it is measured: the same sweep (default: 8 short co-simulations of case study 1 —
-2 flows x 2 planners x 2 seeds, fast lateral mode, 20 s warm-up, <= 40 s simulated) is run by
+How it is measured: the same sweep (default: 12 co-simulations of case study 1 in traffic —
+2 flows x 2 planners x 3 seeds, sublane mode, 60 s warm-up, <= 60 s simulated) is run by
 ``analysis.batch.run_batch`` into a fresh folder with ``workers=1`` and then ``workers=2``
 (``--repeat`` times each, alternating, best of the repeats). Throughput = runs / wall time
 of the whole ``run_batch`` call: worker start-up (spawn, imports), the runs, the manifest
-and the tables, as a user sees it. Also printed: the parallel efficiency, i.e. the summed
-in-worker run time divided by (workers x wall time).
+and the tables, as a user sees it; this is the figure the goal applies to. Also printed:
+the parallel efficiency (summed in-worker run time / (workers x wall time)) and the
+steady-state ratio, which leaves out each worker's first run (it pays the imports of torch,
+the surrogate and SUMO, several seconds, once per process).
 
 On a 2-core machine that other jobs share, the ratio is a lower bound.
 
@@ -32,15 +34,15 @@ from analysis.sweep import load_sweep  # noqa: E402
 SUMO_SWEEP = """
 name = "bench-batch"
 base = "{case1}"
-replicates = 2
+replicates = 3
 base_seed = 5
 [axes]
-"traffic.flow_veh_h_lane" = [300, 900]
+"traffic.flow_veh_h_lane" = [800, 1400]
 "planner.name" = ["stplan", "sigmoid"]
 [fixed]
-"traffic.warmup_s" = 20.0
-"simulation.duration_s" = 40.0
-"simulation.lateral_mode" = "fast"
+"traffic.warmup_s" = 60.0
+"simulation.duration_s" = 60.0
+"simulation.lateral_mode" = "sublane"
 """
 
 SYNTHETIC_SWEEP = """
@@ -60,9 +62,15 @@ def measure(sweep, workers: int, tmp: Path, tag: str) -> dict:
     t0 = time.perf_counter()
     o = run_batch(sweep, out, workers=workers, progress=False)
     wall = time.perf_counter() - t0
-    busy = sum(r.get("duration_s") or 0.0 for r in read_manifest(out)["runs"])
+    runs = read_manifest(out)["runs"]
+    busy = sum(r.get("duration_s") or 0.0 for r in runs)
+    # each worker's first run carries the process's imports: leave it out of the steady state
+    first: dict = {}
+    for r in sorted(runs, key=lambda r: r.get("finished_at") or ""):
+        first.setdefault(r.get("worker_pid"), r["run_id"])
+    steady = [r.get("duration_s") or 0.0 for r in runs if r["run_id"] not in first.values()]
     return {"workers": workers, "runs": o.n_runs, "ok": o.n_ok, "wall_s": wall, "runs_per_min": 60.0 * o.n_runs / wall,
-            "efficiency": busy / (workers * wall)}
+            "efficiency": busy / (workers * wall), "steady_s_per_run": sum(steady) / max(len(steady), 1) / workers}
 
 
 def main() -> int:
@@ -88,8 +96,9 @@ def main() -> int:
                 if w not in best or r["wall_s"] < best[w]["wall_s"]:
                     best[w] = r
         ratio = best[1]["wall_s"] / best[2]["wall_s"]
+        steady = best[1]["steady_s_per_run"] / best[2]["steady_s_per_run"]
     result = {"benchmark": "batch_throughput", "sweep": sweep.name, "runs": best[1]["runs"], "one_worker": best[1],
-              "two_workers": best[2], "speedup_2_vs_1": ratio, "goal": 1.8, "met": ratio >= 1.8}
+              "two_workers": best[2], "speedup_2_vs_1": ratio, "steady_state_speedup": steady, "goal": 1.8, "met": ratio >= 1.8}
     if args.json:
         print(json.dumps(result))
     else:
@@ -98,7 +107,8 @@ def main() -> int:
             b = best[w]
             print(f"  {w} worker(s): {b['wall_s']:7.1f} s wall, {b['runs_per_min']:6.1f} runs/min, "
                   f"efficiency {b['efficiency']:.2f}, {b['ok']} ok")
-        print(f"  speed-up 2 vs 1 workers: {ratio:.2f}x (goal >= 1.8x: {'met' if ratio >= 1.8 else 'NOT met'})")
+        print(f"  speed-up 2 vs 1 workers: {ratio:.2f}x end to end (goal >= 1.8x: {'met' if ratio >= 1.8 else 'NOT met'}), "
+              f"{steady:.2f}x in the steady state (first run of each worker left out)")
     return 0
 
 

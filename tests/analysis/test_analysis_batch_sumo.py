@@ -102,12 +102,16 @@ def test_dask_local_cluster_gives_the_same_table(local_batch, tmp_path):
     from dask.distributed import LocalCluster
 
     p, out, _ = local_batch
+    if any(r["status"] != "ok" for r in read_manifest(out)["runs"]):
+        pytest.skip("the local batch failed (see the test above)")
     with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:
         rc = main(["batch", str(p), "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address, "--no-progress"])
     assert rc == 0
     m = read_manifest(tmp_path / "dask")
     assert {r["status"] for r in m["runs"]} == {"ok"} and m["executor"]["scheduler"]
     # SUMO and the roll model are deterministic per seed: same numbers from either executor
+    # (if this fails while someone edits sumo_bridge/stplan in the same tree, the code
+    # changed between the two batches; rerun)
     pd.testing.assert_frame_equal(_long(out), _long(tmp_path / "dask"), check_exact=False, rtol=1e-9)
 
 
