@@ -467,7 +467,8 @@ def run_batch(
             try:
                 tasks.validate(sweep.task, spec.scenario, spec.overrides)
             except InputError as exc:
-                raise InputError(f"{sweep.path or sweep.name}: {exc}") from None
+                where = sweep.path if sweep.path is not None and sweep.path.is_file() else sweep.name
+                raise InputError(f"{where}: {exc}") from None
 
     runs_dir = out / RUNS_DIR
     runs_dir.mkdir(parents=True, exist_ok=True)

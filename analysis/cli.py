@@ -70,12 +70,19 @@ def batch(sweep_file, out, workers, scheduler, resume, retry_failed, retries, no
 @click.option("--planners", default=None, help="Comma-separated planners [default: stplan,sigmoid,quintic,sumo,stplan-unconstrained].")
 @click.option("--cases", default=None, help="Comma-separated case numbers [default: 1,2,3,4].")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Worker processes [default: CPU count].")
+@click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address: run on that cluster.")
 @click.option("--scenarios", "scenario_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Folder with case1..4.toml [default: the shipped scenarios/].")
 @click.option("--resume", is_flag=True, help="Continue the case studies in --out.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Extra scenario override for every run (repeatable), e.g. simulation.lateral_mode=fast.")
 @click.option("--no-progress", is_flag=True)
-def case_studies(out, planners, cases, workers, scenario_dir, resume, sets, no_progress):
-    """Run the paper's four case studies with every planner; tables 5-8 and figures 12-15."""
+def case_studies(out, planners, cases, workers, scheduler, scenario_dir, resume, sets, no_progress):
+    """Run the paper's four case studies with every planner; tables 5-8 and figures 12-15.
+
+    Writes OUT/tables/caseN.csv|md (our measured metrics per planner, the paper's values in
+    extra columns), OUT/tables/steering_reduction.csv|md and OUT/figures/caseN.png|svg.
+    """
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("--workers and --scheduler exclude each other")
     from analysis.casestudies import DEFAULT_PLANNERS, run_case_studies
 
     planners = _csv_list(planners) or list(DEFAULT_PLANNERS)
@@ -85,7 +92,7 @@ def case_studies(out, planners, cases, workers, scenario_dir, resume, sets, no_p
         raise click.BadParameter("--cases takes numbers, e.g. 1,3") from None
     res = run_case_studies(
         out, planners=planners, cases=case_list, workers=workers, scenario_dir=scenario_dir, resume=resume,
-        extra=_parse_sets(sets), progress=not no_progress,
+        extra=_parse_sets(sets), progress=not no_progress, scheduler=scheduler,
     )
     click.echo(_outcome_line(res.outcome), err=True)
     for p in res.tables:
