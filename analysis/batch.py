@@ -251,8 +251,11 @@ def _run_local(
     try:
         pool = [_Worker(ctx, task) for _ in range(min(workers, len(pending)))]
         while pending or any(w.job is not None for w in pool):
-            for w in pool:
+            for i, w in enumerate(pool):
                 if w.job is None and pending:
+                    if not w.proc.is_alive():  # died while idle (killed from outside): replace it
+                        w.kill()
+                        pool[i] = w = _Worker(ctx, task)
                     spec = pending.popleft()
                     attempts[spec.run_id] = attempts.get(spec.run_id, 0) + 1
                     _prepare_run_dir(run_dir(spec))
@@ -295,9 +298,14 @@ def _run_local(
                     w.job = None
                     pending.appendleft(spec)
                 else:
+                    if finished:  # the run itself completed before its worker died: its folder decides
+                        status = "ok" if _summary_status(run_dir(spec)) == "ok" else "failed"
+                        died += " after its run folder was complete"
+                    else:
+                        status = "error"
                     finish(w, {
                         "run_id": spec.run_id,
-                        "status": "failed" if finished else "error",
+                        "status": status,
                         "error": died,
                         "summary": None,
                         "metrics": {},
@@ -364,7 +372,7 @@ def _run_dask(
                 finished = is_finished(run_dir(spec))
                 rec = {
                     "run_id": spec.run_id,
-                    "status": "failed" if finished else "error",
+                    "status": ("ok" if _summary_status(run_dir(spec)) == "ok" else "failed") if finished else "error",
                     "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
                     "summary": None,
                     "metrics": {},
