@@ -143,6 +143,7 @@ def execute_one(task: str, run_id: str, scenario: str, overrides: dict, run_dir:
     from analysis import metrics, tasks
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     rec = {"run_id": run_id, "worker_pid": os.getpid(), "summary": None, "metrics": {}, "error": None}
     try:
         summary = tasks.execute(task, scenario, overrides, run_dir)
@@ -160,6 +161,9 @@ def execute_one(task: str, run_id: str, scenario: str, overrides: dict, run_dir:
         rec["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
         rec["traceback"] = "".join(tb[-6:])
     rec["duration_s"] = time.perf_counter() - t0
+    # CPU time of this process for the run: against duration_s it tells a starved worker
+    # (other load on the machine) from one that waits on something
+    rec["cpu_s"] = time.process_time() - c0
     return rec
 
 
@@ -450,7 +454,7 @@ def run_batch(
     from analysis.tables import write_batch_tables
 
     t0 = time.perf_counter()
-    out = Path(out)
+    out = Path(out).absolute()  # Dask workers may run in another working directory
     specs = expand(sweep)
     workers = workers or sweep.workers or os.cpu_count() or 1
     if workers < 1:
@@ -548,6 +552,7 @@ def run_batch(
             status=rec["status"],
             error=rec.get("error"),
             duration_s=rec.get("duration_s"),
+            cpu_s=rec.get("cpu_s"),
             worker_pid=rec.get("worker_pid"),
             attempts=prev_attempts.get(rid, 0) + rec.get("attempts", 1),
             finished_at=_now(),

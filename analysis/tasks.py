@@ -100,25 +100,27 @@ def _run_synthetic(scenario: Path, overrides: dict, out_dir: Path) -> dict:
         raise RuntimeError("synthetic run asked to fail (synthetic.raise)")
     work = float(overrides.get("synthetic.work_s", 0.0))
     t0 = time.perf_counter()
-    code = overrides.get("synthetic.exit_code")
-    if code is not None:
-        _busy(work / 2)
-        os._exit(int(code))  # noqa: SLF001 - the point: die without cleanup, like a segfault
-    _busy(work)
-    rng = np.random.default_rng(seed)
-    flow = float(overrides.get("traffic.flow_veh_h_lane", 1000.0))
-    summary = {
-        "planner": str(overrides.get("planner.name", "stplan")),
-        "status": "failed" if overrides.get("synthetic.fail") else "ok",
-        "task": "synthetic",
-        "lane_change_executed": bool(rng.random() > flow / 4000.0),
-        "collisions": 0,
-        "ltr_max": float(0.3 + 0.1 * rng.random()),
-        "min_gap_m": float(5.0 + 50.0 * rng.random() * 1000.0 / flow),
-        "wall_time_s": time.perf_counter() - t0,
-        "error": "synthetic run asked to fail (synthetic.fail)" if overrides.get("synthetic.fail") else None,
-        "scenario": {"file": str(scenario), "overrides": overrides},
-    }
+    # like a real run, the folder is built in <out_dir>.partial while the run works
     with atomic_dir(out_dir) as tmp:
+        code = overrides.get("synthetic.exit_code")
+        if code is not None:
+            _busy(work / 2)
+            os._exit(int(code))  # noqa: SLF001 - the point: die without cleanup, like a segfault
+        _busy(work)
+        rng = np.random.default_rng(seed)
+        flow = float(overrides.get("traffic.flow_veh_h_lane", 1000.0))
+        failed = bool(overrides.get("synthetic.fail"))
+        summary = {
+            "planner": str(overrides.get("planner.name", "stplan")),
+            "status": "failed" if failed else "ok",
+            "task": "synthetic",
+            "lane_change_executed": bool(rng.random() > flow / 4000.0),
+            "collisions": 0,
+            "ltr_max": float(0.3 + 0.1 * rng.random()),
+            "min_gap_m": float(5.0 + 50.0 * rng.random() * 1000.0 / flow),
+            "wall_time_s": time.perf_counter() - t0,
+            "error": "synthetic run asked to fail (synthetic.fail)" if failed else None,
+            "scenario": {"file": str(scenario), "overrides": overrides},
+        }
         atomic_write_json(tmp / "summary.json", summary)
     return summary

@@ -10,7 +10,9 @@ the parallel efficiency (summed in-worker run time / (workers x wall time)) and 
 steady-state ratio, which leaves out each worker's first run (it pays the imports of torch,
 the surrogate and SUMO, several seconds, once per process).
 
-On a 2-core machine that other jobs share, the ratio is a lower bound.
+On a 2-core machine that other jobs share, the ratio is a lower bound. The per-run wall and
+CPU times tell why: a run whose wall time grows with 2 workers while its CPU time does not
+was starved of CPU by other load, not held up by the batch runner.
 
 Usage::
 
@@ -69,8 +71,10 @@ def measure(sweep, workers: int, tmp: Path, tag: str) -> dict:
     for r in sorted(runs, key=lambda r: r.get("finished_at") or ""):
         first.setdefault(r.get("worker_pid"), r["run_id"])
     steady = [r.get("duration_s") or 0.0 for r in runs if r["run_id"] not in first.values()]
+    cpu = [r.get("cpu_s") or 0.0 for r in runs if r["run_id"] not in first.values()]
     return {"workers": workers, "runs": o.n_runs, "ok": o.n_ok, "wall_s": wall, "runs_per_min": 60.0 * o.n_runs / wall,
-            "efficiency": busy / (workers * wall), "steady_s_per_run": sum(steady) / max(len(steady), 1) / workers}
+            "efficiency": busy / (workers * wall), "steady_s_per_run": sum(steady) / max(len(steady), 1) / workers,
+            "run_wall_s": sum(steady) / max(len(steady), 1), "run_cpu_s": sum(cpu) / max(len(cpu), 1)}
 
 
 def main() -> int:
@@ -106,7 +110,8 @@ def main() -> int:
         for w in (1, 2):
             b = best[w]
             print(f"  {w} worker(s): {b['wall_s']:7.1f} s wall, {b['runs_per_min']:6.1f} runs/min, "
-                  f"efficiency {b['efficiency']:.2f}, {b['ok']} ok")
+                  f"efficiency {b['efficiency']:.2f}, {b['ok']} ok; a run (not first): {b['run_wall_s']:.2f} s wall, "
+                  f"{b['run_cpu_s']:.2f} s CPU")
         print(f"  speed-up 2 vs 1 workers: {ratio:.2f}x end to end (goal >= 1.8x: {'met' if ratio >= 1.8 else 'NOT met'}), "
               f"{steady:.2f}x in the steady state (first run of each worker left out)")
     return 0

@@ -136,7 +136,9 @@ def test_killed_worker_then_resume_loses_and_duplicates_nothing(tmp_path):
             if done < 2 or not (out / "running.json").is_file():
                 return None
             running = json.loads((out / "running.json").read_text())["runs"]
-            return next(iter(running.items()), None)
+            # a worker inside its run: the run's partial folder exists, its summary not yet
+            return next(((rid, pid) for rid, pid in running.items()
+                         if (out / "runs" / f"{rid}.partial").is_dir() and not (out / "runs" / rid).exists()), None)
         run_id, pid = _wait_for(victim, 60, "a worker mid-batch")
         os.kill(pid, signal.SIGKILL)
         _, err = proc.communicate(timeout=120)

@@ -129,7 +129,7 @@ def test_killed_worker_mid_run_then_resume(tmp_path):
                 runs = json.loads(running.read_text())["runs"]
                 # a worker that is inside a SUMO run: its partial run folder exists
                 for rid, pid in runs.items():
-                    if (out / "runs" / f"{rid}.partial").is_dir():
+                    if (out / "runs" / f"{rid}.partial").is_dir() and not (out / "runs" / rid).exists():
                         victim = (rid, pid)
                         break
             time.sleep(0.02)
