@@ -63,8 +63,9 @@ def case_tables(wide: pd.DataFrame) -> dict[int, pd.DataFrame]:
     The paper's five metrics come from the run summary: averages over the lane-change
     window, ``ltr_max`` over the whole run (the approach is straight, so this is the
     manoeuvre and its settling, and it still counts a run that rolled over before the
-    change completed). Blank cells: the planner did not complete the change (see the
-    "Lane change completed" row), so there is no window to average over.
+    change completed). For a change that ends in wheel lift or loss of control the bridge
+    averages up to the end of the run (the paper reports its Sigmoid runs that way); a
+    blank cell means the run gave no value (e.g. no lane change started).
     """
     out: dict[int, pd.DataFrame] = {}
     if wide.empty:

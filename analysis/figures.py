@@ -136,12 +136,16 @@ def case_figure(
         if name == "ltr":
             ax.axhline(ltr_threshold, color="k", lw=0.8, ls="--")
             ax.text(ax.get_xlim()[0], ltr_threshold, f" boundary {ltr_threshold:g}", va="bottom", fontsize=7)
-    axes[0].legend(fontsize=7.5, ncol=3, loc="best")
-    axes[0].set_title(title, fontsize=10)
+    # one legend above the panels, so that it hides no curve
+    handles, labels = axes[0].get_legend_handles_labels()
+    keep = [(h, l) for h, l in zip(handles, labels) if not l.startswith("_")]
+    fig.suptitle(title, fontsize=10)
+    if keep:
+        fig.legend(*zip(*keep), loc="upper center", ncol=min(5, len(keep)), fontsize=7.5, bbox_to_anchor=(0.5, 0.975), frameon=False)
     axes[-1].set_xlabel("distance along the road [m]")
     if axes[0].lines:
         axes[0].text(0.01, 0.02, "thin lines: planned path", transform=axes[0].transAxes, fontsize=7, alpha=0.7)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.955))
     return fig
 
 
