@@ -1,7 +1,8 @@
 """Batch throughput with 1 and 2 local workers on the same small sweep (goal: 2 workers >= 1.8x).
 
-How it is measured: the same sweep (default: 12 co-simulations of case study 1 in traffic —
-2 flows x 2 planners x 3 seeds, sublane mode, 60 s warm-up, <= 60 s simulated) is run by
+How it is measured: the same sweep (default: the shipped ``scenarios/density_sweep_small.toml``
+that ``stplan demo`` runs, 18 co-simulations in traffic; ``--quick``: 12 shorter runs of case
+study 1, 2 flows x 2 planners x 3 seeds, sublane mode, 60 s warm-up) is run by
 ``analysis.batch.run_batch`` into a fresh folder with ``workers=1`` and then ``workers=2``
 (``--repeat`` times each, alternating, best of the repeats). Throughput = runs / wall time
 of the whole ``run_batch`` call: worker start-up (spawn, imports), the runs, the manifest
@@ -16,7 +17,7 @@ was starved of CPU by other load, not held up by the batch runner.
 
 Usage::
 
-    python benchmarks/bench_batch.py [--repeat 1] [--synthetic] [--sweep FILE] [--json]
+    python benchmarks/bench_batch.py [--repeat 1] [--quick | --synthetic | --sweep FILE] [--json]
 """
 from __future__ import annotations
 
@@ -81,6 +82,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--synthetic", action="store_true", help="the CPU-bound stand-in task instead of SUMO")
+    ap.add_argument("--quick", action="store_true", help="12 short SUMO runs instead of the demo's density sweep")
     ap.add_argument("--sweep", type=Path, default=None, help="another sweep file")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -88,6 +90,8 @@ def main() -> int:
         tmp = Path(d)
         if args.sweep is not None:
             sweep_path = args.sweep
+        elif not (args.quick or args.synthetic):
+            sweep_path = ROOT / "scenarios" / "density_sweep_small.toml"
         else:
             sweep_path = tmp / "sweep.toml"
             text = SYNTHETIC_SWEEP if args.synthetic else SUMO_SWEEP
