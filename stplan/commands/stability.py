@@ -83,11 +83,14 @@ def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, quiet):
 @click.option("--d-model", default=None, type=click.IntRange(2, 1024), help="Token width (default 32).")
 @click.option("--ff", "dim_ff", default=None, type=click.IntRange(1, 8192), help="Hidden width of the feed-forward layers (default 64).")
 @click.option("--heads", default=None, type=click.IntRange(1, 64), help="Attention heads (default 4).")
+@click.option("--norm-first", is_flag=True, default=None, help="Pre-norm layers (default post-norm, the vanilla Transformer).")
+@click.option("--batch-size", default=None, type=click.IntRange(1, 100_000), help="Mini-batch size (default 64).")
 @click.option("--max-seconds", default=None, type=click.FloatRange(min=1), help="Wall-clock limit of the training loop.")
 @click.option("--no-copy-data", is_flag=True, help="Do not copy the dataset into the model directory.")
 @click.option("--overwrite/--no-overwrite", default=True, show_default=True, help="Replace an existing model directory.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, max_seconds, no_copy_data, overwrite, quiet):
+def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, norm_first, batch_size, max_seconds, no_copy_data,
+              overwrite, quiet):
     """Train the Transformer surrogate and calibrate its conformal upper bound."""
     from dataclasses import replace
 
@@ -100,9 +103,11 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, max
 
     data_path = Path(data) if data else default_model_dir() / "ltr_dataset.parquet"
     df, meta = read_dataset(data_path)
-    kw = {k: v for k, v in {"epochs": epochs, "seed": seed, "lr": lr, "patience": patience, "max_seconds": max_seconds}.items() if v is not None}
+    kw = {k: v for k, v in {"epochs": epochs, "seed": seed, "lr": lr, "patience": patience, "max_seconds": max_seconds,
+                            "batch_size": batch_size}.items() if v is not None}
     config = replace(TrainConfig(), **kw)
-    arch = {k: v for k, v in {"d_model": d_model, "dim_feedforward": dim_ff, "n_heads": heads}.items() if v is not None}
+    arch = {k: v for k, v in {"d_model": d_model, "dim_feedforward": dim_ff, "n_heads": heads,
+                              "norm_first": norm_first or None}.items() if v is not None}
     try:
         model_config = replace(ModelConfig(), **arch)
         LTRTransformer(model_config)  # validates d_model / heads
@@ -114,7 +119,7 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, max
     with _warnings_to_stderr():
         model = train_surrogate(df, meta, model_config=model_config, config=config, progress=not quiet)
     extra = {}
-    if not no_copy_data and data_path.resolve().parent != out.resolve():
+    if not no_copy_data:  # copied inside the atomic swap, so retraining in place keeps the data
         extra = {"ltr_dataset.parquet": data_path}
         if data_path.with_suffix(".json").is_file():
             extra["ltr_dataset.json"] = data_path.with_suffix(".json")

@@ -21,9 +21,9 @@ Design (paper section 4.1.1 used 1472 TruckSim runs; the grid reproduces that co
   must be off-grid too). ``calib`` and ``heldout`` use the two children of
   ``SeedSequence(seed)``.
 
-Failed runs. At low friction and high speed the truck can lose the path (the rear axle
-more than 3 m off it: ``diverged``), jackknife (articulation > 30 deg) or roll over. The
-roll model then reports ``ltr_max = 1``; the run stays in the data with its ``status``
+Failed runs. The truck can leave its path (rear axle more than
+``stplan.boundary.TRACKING_LIMIT_M`` = 0.5 m off it: ``off_path``; more than 3 m: ``diverged``),
+jackknife (articulation > 30 deg) or roll over. The roll model then reports ``ltr_max = 1``; the run stays in the data with its ``status``
 and the ``failed`` flag, and its target is 1: for the boundary a lost or jackknifed
 truck is as unsafe as one that lifts its wheels, and dropping those rows would teach
 the surrogate that the most dangerous corner of the domain is empty (it would

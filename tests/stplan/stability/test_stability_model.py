@@ -135,3 +135,26 @@ def test_short_real_training_reduces_the_loss(make_frame):
     var = np.var(make_frame(300, 0, seed=2)["ltr_max"].to_numpy()[:250])
     assert last < 0.5 * first and last < 0.5 * var
     assert r.best_epoch >= 1 and r.stopped_by == "epochs"
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.2, 1.0), st.floats(13.0, 31.0), st.floats(0.0, 40_000.0), st.floats(10.0, 1e5)),
+                min_size=2, max_size=30))
+def test_scaling_property_round_trip_and_unit_box(rows):
+    X = np.array([(mu, v, p, 1.0, w2) for mu, v, p, w2 in rows])
+    s = MinMaxScaling.fit(X)
+    Z = s.transform(X)
+    assert np.all((Z >= -1e-12) & (Z <= 1 + 1e-12))
+    np.testing.assert_allclose(s.inverse_transform(Z), X, rtol=1e-9, atol=1e-9)
+    assert s.in_domain(X).all()
+
+
+def test_conformal_quantile_is_monotone_in_alpha():
+    rng = np.random.default_rng(0)
+    y, f = rng.uniform(0, 1, 500), rng.uniform(0, 1, 500)
+    qs = [conformal_quantile(y, f, a) for a in (0.2, 0.1, 0.05, 0.01)]
+    assert qs == sorted(qs)
