@@ -1045,8 +1045,10 @@ class _Run:
                 out["plan_feasible"] = int(sum(1 for c in cands if c.get("feasible")))
                 out["plan_candidates"] = len(cands)
                 ch = info.get("chosen")
+                out["plan_boundary"] = info.get("boundary")
                 if ch is not None:
                     out["plan_ltr_predicted"] = cands[ch].get("ltr_max")
+                    out["plan_ltr_upper"] = cands[ch].get("ltr_upper")
                     out["plan_ratio"] = cands[ch].get("ratio")
             out["path_length_m"] = float(self.plan_info["path"].length)
             out["path_x_length_m"] = float(self.plan_info["path"].x_length)

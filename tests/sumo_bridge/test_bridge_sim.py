@@ -35,8 +35,15 @@ def test_case1_changes_lanes_below_the_roll_boundary_without_collision(tmp_path)
     assert s["status"] == "ok", s.get("error")
     assert s["lane_change_executed"] and s["collisions"] == 0
     assert s["ltr_max"] < 0.9 and s["vehicle_status"] == "ok"
-    # the boundary's prediction for the chosen path is what the truck then does in traffic
-    assert s["plan_ltr_predicted"] == pytest.approx(s["ltr_max"], abs=0.01)
+    # the boundary's prediction for the chosen path is what the truck then does in traffic:
+    # exactly for the physics boundary, within the surrogate's error and below its
+    # conformal upper bound for the surrogate
+    if s["plan_boundary"] == "physics":
+        assert s["plan_ltr_predicted"] == pytest.approx(s["ltr_max"], abs=0.01)
+    else:
+        assert s["plan_boundary"] == "surrogate"
+        assert s["plan_ltr_predicted"] == pytest.approx(s["ltr_max"], abs=0.05)
+        assert s["ltr_max"] <= s["plan_ltr_upper"]
     for name in ("timeseries.parquet", "events.jsonl", "summary.json", "scenario.toml", "versions.json"):
         assert (out / name).is_file()
     assert not (tmp_path / "c1.partial").exists()
