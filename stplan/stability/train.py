@@ -22,7 +22,9 @@ unstable for this post-norm Transformer with Adam: on the synthetic test functio
 (tests/stplan/stability/conftest.py, 1 030 rows) lr 0.01 collapsed to the constant
 predictor within 10 epochs (train MSE stuck at the target variance 0.0101 for 100
 epochs, test RMSE 0.108), while lr 1e-3 reached test RMSE 0.010 in 60 epochs; a
-pre-norm stack survives 0.01 but ends at twice the error of 1e-3 (0.018 vs 0.009).
+pre-norm stack survives 0.01 but ends at twice the error of 1e-3 (0.018 vs 0.009). On
+the shipped LTR dataset lr 0.01 gives train RMSE 0.349, the target's standard deviation,
+from epoch 6 to 120.
 ``--lr 0.01`` reproduces the paper's setting. The paper trains in MATLAB and names no optimiser;
 MATLAB's ``trainingOptions`` for regression layers is used with Adam in the great
 majority of such papers, so the optimiser is Adam (betas 0.9/0.999). The target is
