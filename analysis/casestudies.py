@@ -11,6 +11,11 @@ the batch runner's workers, resume and failure handling), then writes per case
 and ``tables/steering_reduction.csv`` / ``.md``: the reduction of the average steering-wheel
 angle of ``stplan`` against each baseline [%], beside the paper's (ours vs Sigmoid).
 
+In traffic the truck may have to slow down behind the leader before a roll-feasible path
+clears it, so each SUMO table also gives the speed at the start of the change. Beside them,
+``tables/caseN_empty_road.csv`` / ``.md`` hold the same metrics at exactly the table-4
+conditions on an empty road (:mod:`analysis.exact`), the comparison the paper made in TruckSim.
+
 Each scenario keeps its own seed (``seed_from_scenario``), so a case-study run is the same
 run as ``stplan simulate scenarios/caseN.toml --planner P``.
 """
@@ -34,6 +39,7 @@ DEFAULT_PLANNERS = ("stplan", "sigmoid", "quintic", "sumo", "stplan-unconstraine
 BASELINES = ("sigmoid", "quintic", "sumo", "stplan-unconstrained")
 # rows after the paper's five: what a reader needs to judge them (no paper values)
 EXTRA_ROWS = {
+    "lane_change_start_speed_kmh": "Speed at the start of the lane change [km/h]",
     "lane_change_executed": "Lane change completed (1 = yes)",
     "lane_change_distance_m": "Lane-change distance [m]",
     "wheel_lift": "Wheel lift (1 = yes)",
@@ -145,6 +151,14 @@ def write_case_outputs(out: Path, wide: pd.DataFrame | None = None, figures: str
             fig_title = (f"Case study {case} (cf. paper figure {c['figure']}): mu = {c['mu']}, "
                          f"{c['payload_t']:g} t, {c['speed_kmh']:g} km/h")
             save(case_figure(runs, fig_title), out / "figures" / f"case{case}")
+    if tables:
+        from analysis.exact import exact_case_tables
+
+        for case, t in exact_case_tables(sorted(tables)).items():
+            c = paper.CASES[case]
+            write_table(t, out / "tables" / f"case{case}_empty_road",
+                        title=f"Case study {case} on an empty road at exactly mu = {c['mu']}, {c['payload_t']:g} t, {c['speed_kmh']:g} km/h")
+            written.append(out / "tables" / f"case{case}_empty_road.md")
     red = steering_reduction(tables) if tables else None
     if red is not None and not red.empty:
         write_table(red, out / "tables" / "steering_reduction",

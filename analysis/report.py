@@ -103,6 +103,12 @@ def _case_section(blocks, d: Path, manifest: dict, files: Path) -> None:
         c = paper.CASES[case]
         blocks.append(_Block("h3", text=f"Case study {case}: mu = {c['mu']}, payload {c['payload_t']:g} t, {c['speed_kmh']:g} km/h (paper table {c['table']})"))
         blocks.append(_Block("table", table=t))
+        exact = d / "tables" / f"case{case}_empty_road.csv"
+        if exact.is_file():
+            blocks.append(_Block("p", text=(
+                "The same planners on an empty road at exactly the table-4 conditions (the paper's TruckSim comparison; "
+                "in traffic the truck may have slowed down behind the leader first, see the start speed above):")))
+            blocks.append(_Block("table", table=pd.read_csv(exact)))
         png = d / "figures" / f"case{case}.png"
         if png.is_file():
             blocks.append(_Block("figure", text=f"Case study {case}, cf. paper figure {c['figure']}: all planners overlaid.", figure=png))
