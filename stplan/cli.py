@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import warnings
 
 import click
 
@@ -66,9 +67,16 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    # a warning is one line for the user, like an error
+    click.echo(f"warning: {_one_line(message)}", err=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``stplan`` console script."""
     debug = os.environ.get("STPLAN_DEBUG") == "1"
+    if not debug:
+        warnings.showwarning = _show_warning
     try:
         app.main(args=argv, prog_name="stplan", standalone_mode=False)
     except click.exceptions.Exit as exc:

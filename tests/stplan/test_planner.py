@@ -106,3 +106,14 @@ def test_cli_plan_bad_arguments_one_line_exit_2(capsys, args):
     err = capsys.readouterr().err
     assert rc == 2
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_cli_warnings_are_one_line(capsys):
+    import warnings
+
+    from stplan.cli import _show_warning
+
+    _show_warning(UserWarning("surrogate trained on roll model abc,\n current def"), UserWarning, "x.py", 1)
+    err = capsys.readouterr().err
+    assert err == "warning: surrogate trained on roll model abc, current def\n"
+    assert warnings.showwarning is not None
