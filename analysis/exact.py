@@ -87,7 +87,8 @@ def exact_case_tables(cases=(1, 2, 3, 4), boundary: str | None = None) -> dict[i
             row = {"metric": label}
             for n in EXACT_PLANNERS:
                 val = metrics.get(n, {}).get(key, np.nan if n in paths else notes.get(n, ""))
-                row[n] = val
+                # 4 significant digits: the table mixes numbers and words, so it is not reformatted later
+                row[n] = float(f"{val:.4g}") if isinstance(val, (float, np.floating)) else val
             ours, sig = paper.PAPER_TABLES[case].get(key, (np.nan, np.nan))
             row["paper: ours"], row["paper: Sigmoid"] = ours, sig
             rows.append(row)
