@@ -5,27 +5,14 @@ import json
 
 import click
 
+from stplan.commands._options import in_range
 from stplan.units import kmh_to_mps, t_to_kg
-
-DEFAULT_BOUNDARY = "unconstrained"
-
-
-def _range(lo, hi, lo_open=False):
-    def check(ctx, param, value):
-        if value is None:
-            return value
-        ok = (value > lo if lo_open else value >= lo) and value <= hi
-        if not ok:
-            raise click.BadParameter(f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {value}", param=param)
-        return value
-
-    return check
 
 
 @click.command("plan")
-@click.option("--mu", type=float, required=True, callback=_range(0.0, 1.2, lo_open=True), help="Road friction coefficient, in (0, 1.2].")
-@click.option("--load", "load_t", type=float, required=True, callback=_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
-@click.option("--speed", "speed_kmh", type=float, required=True, callback=_range(0.0, 150.0, lo_open=True), help="Truck speed [km/h].")
+@click.option("--mu", type=float, required=True, callback=in_range(0.0, 1.2, lo_open=True), help="Road friction coefficient, in (0, 1.2].")
+@click.option("--load", "load_t", type=float, required=True, callback=in_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
+@click.option("--speed", "speed_kmh", type=float, required=True, callback=in_range(0.0, 150.0, lo_open=True), help="Truck speed [km/h].")
 @click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="Roll-stability boundary (default: surrogate when a trained surrogate is available, else unconstrained).")
 @click.option("--direction", type=click.Choice(["left", "right"]), default="left", show_default=True, help="Target lane side.")
 @click.option("--cluster", "cluster_path", type=click.Path(exists=True, file_okay=False), default=None, help="Path-cluster folder (default: the shipped one).")

@@ -12,22 +12,12 @@ import json
 import sys
 
 import click
+
+from stplan.commands._options import in_range
 import numpy as np
 
 from stplan.errors import InputError
 from stplan.units import G, kmh_to_mps, rad_to_deg, t_to_kg
-
-
-def _range(lo, hi, lo_open=False):
-    def check(ctx, param, value):
-        if value is None:
-            return value
-        ok = (value > lo if lo_open else value >= lo) and value <= hi
-        if not ok:
-            raise click.BadParameter(f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {value}", param=param)
-        return value
-
-    return check
 
 
 @click.group("vehicle")
@@ -36,10 +26,10 @@ def cli():
 
 
 @cli.command("srt")
-@click.option("--load", "load_t", type=float, required=True, callback=_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
-@click.option("--speed", "speed_kmh", type=float, default=80.0, show_default=True, callback=_range(10.0, 150.0), help="Ramp speed [km/h].")
-@click.option("--ramp", "ramp_deg_s", type=float, default=0.25, show_default=True, callback=_range(0.01, 5.0), help="Road-wheel ramp rate [deg/s].")
-@click.option("--mu", type=float, default=1.0, show_default=True, callback=_range(0.0, 1.5, lo_open=True), help="Road friction (1.0 so that friction does not limit the test).")
+@click.option("--load", "load_t", type=float, required=True, callback=in_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
+@click.option("--speed", "speed_kmh", type=float, default=80.0, show_default=True, callback=in_range(10.0, 150.0), help="Ramp speed [km/h].")
+@click.option("--ramp", "ramp_deg_s", type=float, default=0.25, show_default=True, callback=in_range(0.01, 5.0), help="Road-wheel ramp rate [deg/s].")
+@click.option("--mu", type=float, default=1.0, show_default=True, callback=in_range(0.0, 1.5, lo_open=True), help="Road friction (1.0 so that friction does not limit the test).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 def srt(load_t, speed_kmh, ramp_deg_s, mu, as_json):
     """Static rollover threshold by a slow steer ramp (notes 3.1).
@@ -192,9 +182,9 @@ def _plot(png_path, path, df, metrics, title):
 
 @cli.command("lane-change")
 @click.option("--path", "kind", type=click.Choice(["bspline", "sigmoid", "quintic"]), required=True, help="Lane-change path.")
-@click.option("--mu", type=float, required=True, callback=_range(0.0, 1.2, lo_open=True), help="Road friction coefficient, in (0, 1.2].")
-@click.option("--load", "load_t", type=float, required=True, callback=_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
-@click.option("--speed", "speed_kmh", type=float, required=True, callback=_range(20.0, 150.0), help="Speed [km/h].")
+@click.option("--mu", type=float, required=True, callback=in_range(0.0, 1.2, lo_open=True), help="Road friction coefficient, in (0, 1.2].")
+@click.option("--load", "load_t", type=float, required=True, callback=in_range(0.0, 40.0), help="Semitrailer payload [t], in [0, 40].")
+@click.option("--speed", "speed_kmh", type=float, required=True, callback=in_range(20.0, 150.0), help="Speed [km/h].")
 @click.option("--ratio", type=float, default=None, help="bspline: use the cluster path of the weight ratio w2/w1 nearest R (default: the planner's choice).")
 @click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="bspline without --ratio: the planner's boundary (default: the planner's default).")
 @click.option("--cluster", "cluster_path", type=click.Path(exists=True, file_okay=False), default=None, help="bspline: path-cluster folder (default: the shipped one).")
