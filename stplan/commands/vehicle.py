@@ -12,10 +12,9 @@ import json
 import sys
 
 import click
-
-from stplan.commands._options import in_range
 import numpy as np
 
+from stplan.commands._options import in_range
 from stplan.errors import InputError
 from stplan.units import G, kmh_to_mps, rad_to_deg, t_to_kg
 
