@@ -70,8 +70,8 @@ def exact_case_tables(cases=(1, 2, 3, 4), boundary: str | None = None) -> dict[i
         Rows = metrics (the paper's five, then diagnostics), columns = planners + the
         paper's values ("paper: ours", "paper: Sigmoid").
     """
-    from stplan.commands.vehicle import lane_change_metrics
-    from stplan.vehicle import DEFAULT_DRIVER, simulate_lane_changes
+    from stplan.vehicle import simulate_lane_changes
+    from stplan.vehicle.metrics import lane_change_metrics
 
     out = {}
     for case in cases:
@@ -80,7 +80,7 @@ def exact_case_tables(cases=(1, 2, 3, 4), boundary: str | None = None) -> dict[i
         res = simulate_lane_changes([paths[n] for n in names], v, mu, m, keep_series=True)
         metrics = {}
         for i, n in enumerate(names):
-            metrics[n] = lane_change_metrics(res, i, paths[n], v, 1.0)
+            metrics[n] = lane_change_metrics(res, i, paths[n], v)
             metrics[n]["x_length_m"] = float(paths[n].x_length)
         rows = []
         for key, label in {**paper.METRICS, **EXTRA}.items():

@@ -16,7 +16,7 @@ import numpy as np
 
 from stplan.commands._options import in_range
 from stplan.errors import InputError
-from stplan.units import G, kmh_to_mps, rad_to_deg, t_to_kg
+from stplan.units import G, kmh_to_mps, t_to_kg
 
 
 @click.group("vehicle")
@@ -98,46 +98,6 @@ def _baseline_path(kind, speed):
     return path, {"source": f"stplan.baselines.{kind}_path", **{k: v for k, v in dict(path.params).items() if isinstance(v, (int, float, str))}}
 
 
-def lane_change_window(result, run: int, path, speed: float, preview_time: float) -> np.ndarray:
-    """Samples of the lane-change window: rear axle within [x_start - u T, x_end + u T] of the path.
-
-    ``T`` = ``preview_time`` (1 s): the driver starts steering about that long before the path
-    starts, and the trailer completes its lateral motion about as far after the path's end.
-    """
-    station = result["station"][run]
-    lead = speed * preview_time
-    return np.isfinite(station) & (station >= path.x[0] - lead) & (station <= path.x[-1] + lead)
-
-
-def lane_change_metrics(result, run: int, path, speed: float, preview_time: float) -> dict:
-    """Paper tables 5-8 metrics of one run (DESIGN 3.10), over the lane-change window."""
-    w = lane_change_window(result, run, path, speed, preview_time)
-
-    def avg(a):
-        return float(np.mean(np.abs(a[run][w]))) if w.any() else float("nan")
-
-    return {
-        "avg_curvature": float(path.mean_abs_curvature),
-        "ltr_max": float(result.ltr_max[run]),
-        "ltr_bound_by": str(result.ltr_bound_by[run]),
-        "ltr_tractor_max": float(result.ltr_tractor_max[run]),
-        "ltr_trailer_max": float(result.ltr_trailer_max[run]),
-        "ltr_total_max": float(result.ltr_total_max[run]),
-        "ltr_rear_axle_max": float(result.ltr_rear_axle_max[run]),
-        "avg_steer_deg": rad_to_deg(avg(result["steer_wheel"])),
-        "avg_yaw_rate_deg_s": rad_to_deg(avg(result["yaw_rate"])),
-        "avg_lat_acc_g": avg(result["ay_tractor"]) / G,
-        "max_lat_acc_g": float(result.max_ay_tractor[run] / G),
-        "max_lat_acc_trailer_g": float(result.max_ay_trailer[run] / G),
-        "max_cross_track_m": float(result.max_cross_track[run]),
-        "max_steer_deg": rad_to_deg(float(result.max_steer[run]) * result.steering_ratio),
-        "max_articulation_deg": rad_to_deg(float(result.max_articulation[run])),
-        "wheel_lift": bool(result.wheel_lift[run]),
-        "tyre_saturated": bool(result.saturated[run]),
-        "status": str(result.status[run]),
-    }
-
-
 def _plot(png_path, path, df, metrics, title):
     import matplotlib
 
@@ -203,6 +163,7 @@ def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, cluster_path, out_
 
     from stplan.io import atomic_dir, atomic_write_json
     from stplan.vehicle import DEFAULT_DRIVER, MODEL_HASH, make_params, params_hash, simulate_lane_changes
+    from stplan.vehicle.metrics import lane_change_metrics
 
     speed = kmh_to_mps(speed_kmh)
     payload = t_to_kg(load_t)
@@ -216,7 +177,7 @@ def lane_change(kind, mu, load_t, speed_kmh, ratio, boundary, cluster_path, out_
     if out.exists() and not overwrite:
         raise InputError(f"{out} exists (use --overwrite)")
     res = simulate_lane_changes([path], speed, mu, payload)
-    metrics = lane_change_metrics(res, 0, path, speed, DEFAULT_DRIVER.preview_time_s)
+    metrics = lane_change_metrics(res, 0, path, speed)
     df = res.frame(0)
     doc = {
         "path": kind,
