@@ -35,11 +35,15 @@ class BoundaryVerdict:
         upper bound of it (surrogate + conformal margin) [-]; NaN if not estimated.
     feasible : ndarray of bool
         Candidate inside the roll-stability boundary.
+    failure_probability : ndarray or None
+        Estimated probability that the truck cannot follow the candidate or does not stay
+        upright (surrogate boundary only) [-].
     """
 
     ltr_max: np.ndarray
     upper: np.ndarray
     feasible: np.ndarray
+    failure_probability: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -17,6 +17,7 @@ import click
 from stplan.commands._options import no_progress_option, overwrite_option
 from stplan.errors import InputError
 from stplan.outdir import check_out_dir, check_out_file
+from stplan.stability.dataset import DEFAULT_DESIGN
 
 
 def _is_dataset_file(path: Path) -> bool:
@@ -62,14 +63,16 @@ def cli():
 @cli.command("dataset")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Parquet file to write (metadata JSON beside it).")
 @click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the cluster's ratios).")
-@click.option("--heldout", "n_heldout", default=368, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs.")
-@click.option("--calib", "n_calib", default=368, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for the conformal calibration.")
+@click.option("--heldout", "n_heldout", default=DEFAULT_DESIGN.n_heldout, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for evaluation.")
+@click.option("--calib", "n_calib", default=DEFAULT_DESIGN.n_calib, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for the conformal bound and the failure threshold.")
+@click.option("--train", "n_train", default=DEFAULT_DESIGN.n_train, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs added to the training pool.")
+@click.option("--verdict", "n_verdict", default=DEFAULT_DESIGN.n_verdict, show_default=True, type=click.IntRange(0, 10_000), help="Off-grid conditions run with every cluster ratio (verdict agreement).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the Latin hypercubes.")
 @click.option("--cluster", "cluster_dir", default=None, type=click.Path(exists=True), help="Path-cluster folder (default: shipped).")
 @click.option("--chunk", default=256, show_default=True, type=click.IntRange(1, 100_000), help="Runs per batched simulation call.")
 @overwrite_option
 @no_progress_option
-def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, overwrite, no_progress):
+def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, seed, cluster_dir, chunk, overwrite, no_progress):
     """Simulate the LTR_max dataset with the embedded roll model.
 
     Writes OUT (parquet) and its metadata OUT.json beside it; an existing dataset is
@@ -78,7 +81,7 @@ def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, overwri
     from stplan.cluster import load_cluster
     from stplan.stability.dataset import DatasetDesign, dataset_paths, generate_dataset, write_dataset
 
-    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, n_calib=n_calib, seed=seed)
+    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, n_calib=n_calib, n_train=n_train, n_verdict=n_verdict, seed=seed)
     pq, js = dataset_paths(out)
     for path in (pq, js):  # before 30 s of simulation, not after
         check_out_file(path, overwrite=overwrite, inputs=[cluster_dir], option="--out", is_own=_is_dataset_file)
@@ -86,7 +89,7 @@ def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, overwri
     df, meta = generate_dataset(cluster, design, chunk=chunk, progress=not no_progress)
     pq, js = write_dataset(df, meta, out)
     t = meta["timing"]
-    click.echo(f"{len(df)} runs ({meta['n_grid']} grid + {meta['n_heldout']} held-out + {meta['n_calib']} calibration, off-grid) in {t['seconds']:.1f} s "
+    click.echo(f"{len(df)} runs ({meta['n_grid']} grid; off-grid: {meta['n_train']} training, {meta['n_heldout']} held-out, {meta['n_calib']} calibration, {meta['n_verdict']} verdict) in {t['seconds']:.1f} s "
                f"({t['runs_per_second']:.0f} runs/s); unsafe (LTR_max >= 0.9) {100 * meta['unsafe_share']:.1f} %; "
                f"status {meta['status_counts']}", err=True)
     click.echo(str(pq))
@@ -107,17 +110,20 @@ def dataset_cmd(out, size, n_heldout, n_calib, seed, cluster_dir, chunk, overwri
 @click.option("--max-seconds", default=None, type=click.FloatRange(min=1), help="Wall-clock limit of the training loop.")
 @click.option("--dtype", default=None, type=click.Choice(["float32", "float64"]),
               help="Training precision (default float32; float64 is slower and no less kernel-dependent, docs/stability.md).")
+@click.option("--failure-weight", default=None, type=click.FloatRange(min=0), help="Weight of the failure head's cross-entropy beside the LTR_max MSE (default 1).")
+@click.option("--alpha-failure", default=0.005, show_default=True, type=click.FloatRange(0, 1, min_open=True, max_open=True),
+              help="Share of failed calibration runs the failure threshold may miss (0.005: recall 99.5 %).")
 @click.option("--no-copy-data", is_flag=True, help="Do not copy the dataset into the model directory.")
 @overwrite_option
 @no_progress_option
 def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, norm_first, batch_size, max_seconds, dtype,
-              no_copy_data, overwrite, no_progress):
-    """Train the Transformer surrogate and calibrate its conformal upper bound."""
+              failure_weight, alpha_failure, no_copy_data, overwrite, no_progress):
+    """Train the Transformer surrogate (LTR_max and failure heads) and calibrate its two margins."""
     from dataclasses import replace
 
     from stplan.stability.artefact import default_model_dir, save_model
     from stplan.stability.dataset import read_dataset
-    from stplan.stability.evaluate import format_table3
+    from stplan.stability.evaluate import format_report
     from stplan.stability.model import LTRTransformer, ModelConfig
     from stplan.stability.pipeline import train_surrogate
     from stplan.stability.train import TrainConfig
@@ -127,7 +133,7 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
     check_out_dir(out, "surrogate", overwrite=overwrite, inputs=[data_path, data_path.with_suffix(".json")])
     df, meta = read_dataset(data_path)
     kw = {k: v for k, v in {"epochs": epochs, "seed": seed, "lr": lr, "patience": patience, "max_seconds": max_seconds,
-                            "batch_size": batch_size, "dtype": dtype}.items() if v is not None}
+                            "batch_size": batch_size, "dtype": dtype, "failure_weight": failure_weight}.items() if v is not None}
     config = replace(TrainConfig(), **kw)
     arch = {k: v for k, v in {"d_model": d_model, "dim_feedforward": dim_ff, "n_heads": heads,
                               "norm_first": norm_first or None}.items() if v is not None}
@@ -137,7 +143,8 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
     except ValueError as exc:
         raise InputError(str(exc)) from None
     with _warnings_to_stderr():
-        model = train_surrogate(df, meta, model_config=model_config, config=config, progress=not no_progress)
+        model = train_surrogate(df, meta, model_config=model_config, config=config, progress=not no_progress,
+                                alpha_failure=alpha_failure)
     extra = {}
     if not no_copy_data:
         extra = {"ltr_dataset.parquet": data_path}
@@ -147,7 +154,7 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
     save_model(model, out, extra_files=extra, overwrite=True)
     t = model.meta["training"]
     click.echo(f"trained in {t['seconds']:.0f} s: best epoch {t['best_epoch']} of {t['epochs_run']} ({t['stopped_by']})", err=True)
-    click.echo(format_table3(model.meta["metrics"]), err=True)
+    click.echo(format_report(model.meta["metrics"]), err=True)
     click.echo(str(out))
 
 
@@ -160,10 +167,10 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
 @click.option("--no-physics", is_flag=True, help="Skip only the physics baseline (needs the roll model and the cluster).")
 @overwrite_option
 def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, overwrite):
-    """Metrics on train / test / off-grid sets (paper table 3), conformal coverage, baselines."""
+    """Regression, failure head, conformal coverage, verdicts vs physics, paper table 3, timings, goals."""
     from stplan.stability.artefact import load_model
     from stplan.stability.dataset import read_dataset
-    from stplan.stability.evaluate import evaluate_model, format_table3, plot_predictions
+    from stplan.stability.evaluate import evaluate_model, format_report, plot_predictions
 
     if figure:
         check_out_file(figure, overwrite=overwrite, inputs=[model_dir, data], option="--figure", what="figure file")
@@ -179,12 +186,11 @@ def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, ove
         plot_predictions(model, df, figure)
         click.echo(f"figure: {figure}", err=True)
     if as_json:
-        keep = ("train", "test", "heldout", "val", "calib", "conformal", "baselines", "surrogate", "paper")
         from stplan.io import to_jsonable
 
-        click.echo(json.dumps(to_jsonable({k: rep[k] for k in keep if k in rep}), indent=2))
+        click.echo(json.dumps(to_jsonable({k: v for k, v in rep.items() if k != "recorded"}), indent=2))
     else:
-        click.echo(format_table3(rep))
+        click.echo(format_report(rep))
 
 
 if __name__ == "__main__":  # pragma: no cover

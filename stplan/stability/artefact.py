@@ -2,19 +2,34 @@
 
 Layout of a model directory::
 
-    model.pt      state dict (torch.save), loaded with torch.load(weights_only=True)
+    model.onnx    the network for inference (ONNX, a protobuf: no pickle), exported by
+                  the training command from the trained torch module
+    model.pt      the same weights as a torch state dict, loaded with
+                  torch.load(weights_only=True): for re-export and fine-tuning only
     model.json    format tag, architecture, feature scaling ranges, target scaling,
-                  conformal q and alpha, threshold, metrics, training config and
-                  history summary, dataset metadata, roll-model hash, sha256 of model.pt
-    splits.json   row indices (into the grid part of the dataset) of fit/val/calib/test
+                  conformal q and alpha, failure threshold, LTR threshold, metrics,
+                  training config and history summary, dataset metadata, roll-model
+                  hash, sha256 of model.onnx and model.pt
+    splits.json   row indices (into the training pool: grid + train design) of fit/val/calib/test
     (optional)    ltr_dataset.parquet + ltr_dataset.json: the data it was trained on
+
+Inference runs in ONNX Runtime, not torch (docs/stability.md#speed): one plan call asks
+for the 23 candidates of the cluster at one condition, a tiny graph for which torch's
+per-operator dispatch costs more than the arithmetic. ONNX Runtime with the batch size
+fixed at the candidate count (``add_free_dimension_override_by_name``: its shape
+arithmetic folds away) evaluates the 23 candidates in about half the time of the frozen
+TorchScript trace, and the planner no longer imports torch (about 1 s of ``stplan plan``).
+The exported graph gives the torch module's outputs to float32 rounding
+(``meta["onnx"]["max_abs_diff_to_torch"]``); all recorded metrics are those of the
+ONNX model, the one the planner runs.
 
 Loading checks, in order: model.json parses and carries the format tag (a foreign JSON
 is an :class:`~stplan.errors.ArtefactError`), its numbers can make a valid boundary
 (:func:`check_values`: conformal q finite and >= 0, alpha in (0, 1), threshold in (0, 1],
 the five feature names in order, finite, ordered and physical scaling ranges, a positive
-target spread), model.pt matches the recorded sha256 (a corrupted file is an
-``ArtefactError``), the state dict loads strictly into the recorded architecture. A roll-model hash that differs from ``stplan.vehicle.MODEL_HASH`` does not
+target spread, a failure threshold in [0, 1]), model.onnx matches the recorded sha256 (a
+corrupted file is an ``ArtefactError``) and ONNX Runtime accepts it; model.pt is checked the
+same way when it is loaded (``SurrogateModel.net``). A roll-model hash that differs from ``stplan.vehicle.MODEL_HASH`` does not
 stop the load: the surrogate is then a model of another vehicle, which is a
 :class:`RollModelMismatchWarning`.
 """
@@ -28,18 +43,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from stplan.errors import ArtefactError
 from stplan.io import atomic_dir, atomic_write_json
 from stplan.stability.features import FEATURE_UNITS, MinMaxScaling
-from stplan.stability.model import LTRTransformer, ModelConfig
+from stplan.stability.config import ModelConfig
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "SurrogateModel", "save_model", "load_model", "RollModelMismatchWarning",
            "default_model_dir", "current_model_hash"]
 
 FORMAT = "stplan-ltr-surrogate"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: two outputs (LTR_max, failure logit), ONNX inference
 
 
 class RollModelMismatchWarning(UserWarning):
@@ -62,65 +76,117 @@ def current_model_hash() -> str | None:
 
 @dataclass
 class SurrogateModel:
-    """A trained LTR_max surrogate: network, scalings, conformal offset and provenance.
+    """A trained surrogate: the network (ONNX), scalings, conformal offset, failure threshold, provenance.
 
-    ``predict`` and ``upper`` take features in SI units, ``(n, 5)`` in the order of
-    :data:`stplan.stability.features.FEATURES`.
+    The boundary it defines (docs/stability.md#the-boundary): a candidate is unsafe when the
+    failure probability p(x) reaches ``failure_threshold`` or the conformal upper bound
+    U(x) = f(x) + q of LTR_max reaches ``threshold``. Methods take features in SI units,
+    ``(n, 5)`` in the order of :data:`stplan.stability.features.FEATURES`.
     """
 
-    net: LTRTransformer
+    config: ModelConfig
+    onnx: bytes  # the exported network (model.onnx)
     scaling: MinMaxScaling
-    y_mean: float
+    y_mean: float  # target scaling of LTR_max, or of log LTR_max (fit rows that did not fail)
     y_std: float
-    q: float = float("nan")  # conformal offset [-]
+    q: float = float("nan")  # conformal offset of LTR_max [-]
     alpha: float = 0.01  # miscoverage of the upper bound
     threshold: float = 0.9  # LTR_max boundary
+    log_target: bool = False  # the regression output is log LTR_max
+    failure_threshold: float = 0.5  # p(failure) at or above which a candidate is unsafe
+    alpha_failure: float = 0.005  # allowed miss rate of failures behind failure_threshold
     meta: dict = field(default_factory=dict)  # the rest of model.json
     splits: dict | None = None
     path: Path | None = None
-    jit: bool = True  # run inference through a traced, frozen copy of the network
-    _traced: object = field(default=None, repr=False, compare=False)
+    _net: object = field(default=None, repr=False, compare=False)  # the torch module, loaded on demand
+    _sessions: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def _forward(self):
-        """The inference callable: a TorchScript trace of the eval-mode network, frozen.
+    @property
+    def net(self):
+        """The torch module (for re-export and fine-tuning; inference uses the ONNX model)."""
+        if self._net is None:
+            if self.path is None:
+                raise ArtefactError("this surrogate has no torch weights (no model directory)")
+            self._net = _load_torch_net(self.path, self.config, self.meta)
+        return self._net
 
-        Eager PyTorch spends most of a 23-row forward pass in Python dispatch between the
-        five attention layers (7 ms here); the frozen trace runs the same graph in about
-        1.7 ms with identical outputs. Falls back to the eager module if tracing fails.
-        """
-        if not self.jit:
-            return self.net
-        if self._traced is None:
-            import warnings as _w
+    def session(self, batch: int | None = None):
+        """The ONNX Runtime session for a fixed ``batch`` size, or a free one (cached)."""
+        from stplan.stability.runtime import make_session
 
-            self.net.eval()
+        if batch not in self._sessions:
             try:
-                with torch.no_grad(), _w.catch_warnings():
-                    _w.simplefilter("ignore")
-                    example = torch.full((2, self.net.config.n_features), 0.5)
-                    self._traced = torch.jit.freeze(torch.jit.trace(self.net, example))
-            except Exception:  # pragma: no cover - a torch without TorchScript
-                self._traced = self.net
-        return self._traced
+                self._sessions[batch] = make_session(self.onnx, batch)
+            except Exception as exc:  # onnxruntime raises its own types for a bad graph
+                where = self.path or "the surrogate"
+                raise ArtefactError(f"{where}: model.onnx cannot be run ({type(exc).__name__}: "
+                                    f"{' '.join(str(exc).split())[:200]})") from None
+        return self._sessions[batch]
 
-    def predict(self, X: np.ndarray, batch_size: int = 65536) -> np.ndarray:
-        """Point estimate f(x) of LTR_max per row (one forward pass per batch, no autograd)."""
+    def raw(self, Xn: np.ndarray, batch: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(LTR_max estimate f, failure probability p) for *scaled* features ``Xn``."""
+        from stplan.stability.runtime import run
+
+        out = run(self.session(batch), Xn).astype(np.float64)
+        f = out[:, 0] * self.y_std + self.y_mean
+        if self.log_target:
+            f = np.exp(f)
+        p = 0.5 * (1.0 + np.tanh(0.5 * out[:, 1]))  # the logistic function without overflow
+        return f, p
+
+    def outputs(self, X: np.ndarray, batch_size: int = 65536) -> tuple[np.ndarray, np.ndarray]:
+        """(f, p) per row: the LTR_max estimate and the failure probability."""
         Xn = self.scaling.transform(np.asarray(X, dtype=np.float64))
-        out = np.empty(Xn.shape[0])
-        fwd = self._forward()
-        with torch.no_grad():
-            for i in range(0, Xn.shape[0], batch_size):
-                xb = torch.as_tensor(Xn[i:i + batch_size], dtype=torch.float32)
-                out[i:i + batch_size] = fwd(xb).double().numpy() * self.y_std + self.y_mean
-        return out
+        f, p = np.empty(Xn.shape[0]), np.empty(Xn.shape[0])
+        for i in range(0, Xn.shape[0], batch_size):
+            f[i:i + batch_size], p[i:i + batch_size] = self.raw(Xn[i:i + batch_size])
+        return f, p
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Point estimate f(x) of LTR_max per row (meaningful where the run does not fail)."""
+        return self.outputs(X)[0]
+
+    def failure_probability(self, X: np.ndarray) -> np.ndarray:
+        """p(x): the estimated probability that the run fails (off path, wheel lift, rollover)."""
+        return self.outputs(X)[1]
 
     def upper(self, X: np.ndarray) -> np.ndarray:
         """Conservative bound U(x) = f(x) + q."""
         return self.predict(X) + self.q
 
+    def safe(self, f: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The boundary's verdict from (f, p): p below the failure threshold and f + q below the LTR threshold."""
+        return (np.asarray(p) < self.failure_threshold) & (np.asarray(f) + self.q < self.threshold)
+
+    def combined(self, f: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """One LTR_max estimate per row in the dataset's convention: 1 for a predicted failure, else f."""
+        return np.where(np.asarray(p) >= 0.5, 1.0, np.minimum(f, 1.0))
+
     @property
     def roll_model_hash(self) -> str | None:
         return self.meta.get("roll_model_hash")
+
+
+def _load_torch_net(d: Path, config: ModelConfig, meta: dict):
+    """The torch module of model directory ``d`` (model.pt checked against its recorded sha256)."""
+    import torch
+
+    from stplan.stability.model import LTRTransformer
+
+    weights_path = d / "model.pt"
+    if not weights_path.is_file():
+        raise ArtefactError(f"no torch weights in {d}: expected model.pt")
+    expected = meta.get("weights_sha256")
+    if expected and _sha256(weights_path) != expected:
+        raise ArtefactError(f"{weights_path} is corrupted: its sha256 differs from the one in model.json")
+    try:
+        state = torch.load(weights_path, map_location="cpu", weights_only=True)
+        net = LTRTransformer(config)
+        net.load_state_dict(state, strict=True)
+    except Exception as exc:  # torch raises several types for bad pickles/zip archives/shapes
+        raise ArtefactError(f"{weights_path} cannot be loaded as the recorded architecture ({type(exc).__name__}: "
+                            f"{' '.join(str(exc).split())[:200]})") from None
+    return net.eval()
 
 
 def _sha256(path: Path) -> str:
@@ -146,19 +212,25 @@ def save_model(model: SurrogateModel, out_dir, extra_files: dict[str, Path] | No
     """
     import shutil
 
+    import torch
+
     out_dir = Path(out_dir)
+    net = model.net
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
-        torch.save(model.net.state_dict(), tmp / "model.pt")
+        torch.save(net.state_dict(), tmp / "model.pt")
+        (tmp / "model.onnx").write_bytes(model.onnx)
         doc = dict(model.meta)
         doc.update({
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
-            "architecture": model.net.config.to_json(),
+            "architecture": model.config.to_json(),
             "scaling": model.scaling.to_json(),
-            "target_scaling": {"mean": model.y_mean, "std": model.y_std},
+            "target_scaling": {"mean": model.y_mean, "std": model.y_std, "log": model.log_target},
             "conformal": {**doc.get("conformal", {}), "q": model.q, "alpha": model.alpha},
+            "failure": {**doc.get("failure", {}), "threshold": model.failure_threshold, "alpha": model.alpha_failure},
             "threshold": model.threshold,
             "weights_sha256": _sha256(tmp / "model.pt"),
+            "onnx_sha256": _sha256(tmp / "model.onnx"),
         })
         atomic_write_json(tmp / "model.json", doc)
         if model.splits is not None:
@@ -172,8 +244,8 @@ def _bad(meta_path: Path, what: str) -> ArtefactError:
     return ArtefactError(f"{meta_path}: {what}; the surrogate is not used (retrain it with `stplan stability train`)")
 
 
-def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y_mean: float, y_std: float, q: float,
-                 alpha: float, threshold: float, n_calib=None) -> None:
+def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y_mean: float, y_std: float, q: float,  # noqa: C901 - one guard per recorded number
+                 alpha: float, threshold: float, n_calib=None, failure_threshold: float = 0.5) -> None:
     """Raise :class:`ArtefactError` unless the numbers of ``model.json`` can make a valid boundary.
 
     A conformal offset ``q < 0`` or NaN would call candidates feasible whose predicted LTR
@@ -193,6 +265,8 @@ def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y
         raise _bad(meta_path, f"conformal.q = {q!r} is negative: the upper bound f + q would lie below the estimate")
     if not 0.0 < alpha < 1.0:
         raise _bad(meta_path, f"conformal.alpha = {alpha!r} is not in (0, 1)")
+    if not (isinstance(failure_threshold, float) and 0.0 <= failure_threshold <= 1.0):
+        raise _bad(meta_path, f"failure.threshold = {failure_threshold!r} is not a probability in [0, 1]")
     if not (math.isfinite(threshold) and 0.0 < threshold <= 1.0):
         raise _bad(meta_path, f"threshold = {threshold!r} is not an LTR boundary in (0, 1]")
     if not (math.isfinite(y_mean) and math.isfinite(y_std) and y_std > 0):
@@ -212,13 +286,13 @@ def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y
         raise _bad(meta_path, f"scaling range of w2 starts at {lo[4]:g}: the weight ratio is positive")
 
 
-def load_model(path=None, check_hash: bool = True, expected_hash: str | None = None) -> SurrogateModel:  # noqa: C901 - legacy, see tests/test_code_style.py
-    """Load a model directory (default: the shipped one).
+def load_model(path=None, check_hash: bool = True, expected_hash: str | None = None) -> SurrogateModel:
+    """Load a model directory (default: the shipped one) without importing torch.
 
     Parameters
     ----------
     path : path, optional
-        Model directory (or its model.json / model.pt); default the shipped model.
+        Model directory (or its model.json / model.onnx path); default the shipped model.
     check_hash : bool
         Compare the recorded roll-model hash with ``expected_hash``.
     expected_hash : str, optional
@@ -235,12 +309,31 @@ def load_model(path=None, check_hash: bool = True, expected_hash: str | None = N
         The recorded roll-model hash differs from the current ``stplan.vehicle.MODEL_HASH``.
     """
     d = Path(path) if path is not None else default_model_dir()
-    if d.is_file():  # accept the model.json or model.pt path too
+    if d.is_file():  # accept the model.json or model.onnx path too
         d = d.parent
-    meta_path, weights_path = d / "model.json", d / "model.pt"
-    if not meta_path.is_file() or not weights_path.is_file():
+    meta_path, onnx_path = d / "model.json", d / "model.onnx"
+    if not meta_path.is_file() or not onnx_path.is_file():
         hint = " (train one with `stplan stability train`)" if path is None else ""
-        raise ArtefactError(f"no surrogate model in {d}: expected model.json and model.pt{hint}")
+        raise ArtefactError(f"no surrogate model in {d}: expected model.json and model.onnx{hint}")
+    meta = _read_meta(meta_path)
+    numbers = _numbers(meta_path, meta)
+    onnx = onnx_path.read_bytes()
+    expected = meta.get("onnx_sha256")
+    if not expected or hashlib.sha256(onnx).hexdigest() != expected:
+        raise ArtefactError(f"{onnx_path} is corrupted: its sha256 differs from the one in model.json")
+    model = SurrogateModel(onnx=onnx, meta=meta, splits=_read_splits(d), path=d, **numbers)
+    model.session(None)  # ONNX Runtime parses the graph now: a bad file fails here, not in the first plan call
+    if check_hash:
+        current = expected_hash or current_model_hash()
+        recorded = meta.get("roll_model_hash")
+        if current is not None and recorded != current:
+            warnings.warn(f"surrogate {d} was trained on roll model {recorded}, the current roll model is {current}: "
+                          "its LTR estimates describe another vehicle model; retrain with `stplan stability dataset` "
+                          "and `stplan stability train`", RollModelMismatchWarning, stacklevel=2)
+    return model
+
+
+def _read_meta(meta_path: Path) -> dict:
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -248,7 +341,13 @@ def load_model(path=None, check_hash: bool = True, expected_hash: str | None = N
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ArtefactError(f"{meta_path} is not an stplan surrogate model (format tag {FORMAT!r} missing)")
     if meta.get("format_version") != FORMAT_VERSION:
-        raise ArtefactError(f"{meta_path} has format version {meta.get('format_version')}, this stplan reads {FORMAT_VERSION}")
+        raise ArtefactError(f"{meta_path} has format version {meta.get('format_version')}, this stplan reads "
+                            f"{FORMAT_VERSION}: retrain it with `stplan stability train`")
+    return meta
+
+
+def _numbers(meta_path: Path, meta: dict) -> dict:
+    """The typed numbers of model.json, checked by :func:`check_values`."""
     try:
         config = ModelConfig.from_json(meta["architecture"])
         scaling = MinMaxScaling.from_json(meta["scaling"])
@@ -258,32 +357,22 @@ def load_model(path=None, check_hash: bool = True, expected_hash: str | None = N
         q = float("inf") if q is None else float(q)
         alpha = float(meta["conformal"]["alpha"])
         threshold = float(meta.get("threshold", 0.9))
+        log_target = bool(meta["target_scaling"].get("log", False))
+        failure_threshold = float(meta["failure"]["threshold"])
+        alpha_failure = float(meta["failure"]["alpha"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ArtefactError(f"{meta_path} is incomplete or malformed ({type(exc).__name__}: {exc})") from None
-    check_values(meta_path, config, scaling, y_mean, y_std, q, alpha, threshold, meta.get("conformal", {}).get("n_calib"))
-    expected = meta.get("weights_sha256")
-    if expected and _sha256(weights_path) != expected:
-        raise ArtefactError(f"{weights_path} is corrupted: its sha256 differs from the one in model.json")
+    check_values(meta_path, config, scaling, y_mean, y_std, q, alpha, threshold, meta.get("conformal", {}).get("n_calib"),
+                 failure_threshold)
+    return {"config": config, "scaling": scaling, "y_mean": y_mean, "y_std": y_std, "q": q, "alpha": alpha,
+            "threshold": threshold, "failure_threshold": failure_threshold, "alpha_failure": alpha_failure,
+            "log_target": log_target}
+
+
+def _read_splits(d: Path) -> dict | None:
+    if not (d / "splits.json").is_file():
+        return None
     try:
-        state = torch.load(weights_path, map_location="cpu", weights_only=True)
-        net = LTRTransformer(config)
-        net.load_state_dict(state, strict=True)
-    except Exception as exc:  # torch raises several types for bad pickles/zip archives/shapes
-        raise ArtefactError(f"{weights_path} cannot be loaded as the recorded architecture ({type(exc).__name__}: "
-                            f"{' '.join(str(exc).split())[:200]})") from None
-    net.eval()
-    splits = None
-    if (d / "splits.json").is_file():
-        try:
-            splits = {k: np.asarray(v, dtype=np.int64) for k, v in json.loads((d / "splits.json").read_text()).items()}
-        except (json.JSONDecodeError, TypeError, ValueError) as exc:
-            raise ArtefactError(f"{d / 'splits.json'} is malformed ({exc})") from None
-    model = SurrogateModel(net, scaling, y_mean, y_std, q, alpha, threshold, meta, splits, d)
-    if check_hash:
-        current = expected_hash or current_model_hash()
-        recorded = meta.get("roll_model_hash")
-        if current is not None and recorded != current:
-            warnings.warn(f"surrogate {d} was trained on roll model {recorded}, the current roll model is {current}: "
-                          "its LTR estimates describe another vehicle model; retrain with `stplan stability dataset` "
-                          "and `stplan stability train`", RollModelMismatchWarning, stacklevel=2)
-    return model
+        return {k: np.asarray(v, dtype=np.int64) for k, v in json.loads((d / "splits.json").read_text()).items()}
+    except (json.JSONDecodeError, TypeError, ValueError) as exc:
+        raise ArtefactError(f"{d / 'splits.json'} is malformed ({exc})") from None

@@ -1,9 +1,17 @@
 """The surrogate roll-stability boundary of the planner.
 
 ``SurrogateBoundary`` evaluates every candidate of the path cluster in one forward
-pass: features (mu, v, payload, w1 = 1, w2 = the candidate's weight ratio) ->
-f(x) = LTR_max estimate -> U(x) = f(x) + q (split-conformal, 99 % by default) ->
-feasible iff U < 0.9. It follows :class:`stplan.boundary.StabilityBoundary`.
+pass: features (mu, v, payload, w1 = 1, w2 = the candidate's weight ratio) -> the
+failure probability p(x) and the LTR_max estimate f(x) -> feasible iff p(x) < t (the
+failure threshold calibrated for a 99.5 % recall of failures) and U(x) = f(x) + q < 0.9
+(split-conformal, 99 % by default). A candidate called a failure reports LTR_max 1, the
+value the physics boundary gives a failed run. It follows
+:class:`stplan.boundary.StabilityBoundary`.
+
+Speed: the candidate set of a planner is fixed, so its scaled w1/w2 columns are packed
+once, the three condition columns are filled per call, and the network runs in an
+ONNX Runtime session whose batch size is fixed at the candidate count
+(:mod:`stplan.stability.runtime`); no torch is imported.
 
 Domain: the network was trained on mu in [0.2, 1.0], v in [50, 110] km/h, payload in
 [0, 40] t and the cluster's ratios. A query outside those training ranges is not
@@ -55,23 +63,22 @@ class SurrogateBoundary:
     fallback : StabilityBoundary, optional
         Evaluates the candidates whose conditions lie outside the training domain.
     threads : int or None
-        torch intra-op threads to use (process-wide, set once here). One thread is the
-        fastest for a 23-token-batch forward pass and leaves the other cores to the
-        process pool of a batch study; None leaves torch's setting alone.
+        Accepted for compatibility; inference runs on one ONNX Runtime thread (the fastest
+        for a 23-row batch, and it leaves the other cores to a batch study's process pool).
     """
 
     name = "surrogate"
 
     def __init__(self, model=None, threshold: float = LTR_THRESHOLD, fallback=None, threads: int | None = 1):
-        import torch
-
         from stplan.stability.artefact import SurrogateModel
 
         if not isinstance(model, SurrogateModel):
             model = load_surrogate(model)
-        if threads is not None and torch.get_num_threads() != threads:
-            torch.set_num_threads(threads)
         self.model = model
+        self._packed: tuple | None = None  # (ratios, scaled feature template, ratios known, in domain)
+        lo, hi = np.asarray(model.scaling.lo[:3]), np.asarray(model.scaling.hi[:3])
+        tol = 1e-6 * np.maximum(np.abs(hi - lo), np.maximum(np.abs(lo), np.abs(hi))) + 1e-12
+        self._lo, self._hi = lo - tol, hi + tol
         self.threshold = float(threshold)
         self.fallback = fallback
         self.q = float(model.q)
@@ -92,44 +99,61 @@ class SurrogateBoundary:
         r = np.asarray(ratios, dtype=float)
         return feature_matrix(np.full(r.shape, mu), speed, payload_kg, 1.0, r)
 
-    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
-        """Verdict for each candidate (``ltr_max`` = f(x), ``upper`` = f(x) + q)."""
-        ratios = np.asarray(ratios, dtype=float)
-        n = ratios.size
-        if len(paths) != n:
-            raise ValueError(f"{len(paths)} paths but {n} ratios")
-        X = self.features(ratios, mu, speed, payload_kg)
-        inside = self.model.scaling.in_domain(X)
+    def _pack(self, ratios: np.ndarray) -> tuple:
+        """The scaled feature template of a candidate set (w1, w2 columns filled), cached per set."""
+        if self._packed is not None and self._packed[0].shape == ratios.shape and np.array_equal(self._packed[0], ratios):
+            return self._packed
+        X = self.features(ratios, self.model.scaling.lo[0], self.model.scaling.lo[1], self.model.scaling.lo[2])
+        ratio_ok = self.model.scaling.in_domain(X)
         if self._trained_ratios is not None:
             known = np.isclose(ratios[:, None], self._trained_ratios[None, :], rtol=1e-6).any(axis=1)
             if not known.all() and not self._warned:
                 warnings.warn("some candidate ratios are not among the ratios the surrogate was trained on: "
-                              "its estimate then assumes the PSO-optimal path of that ratio", OutOfDomainWarning, stacklevel=2)
+                              "its estimate then assumes the PSO-optimal path of that ratio", OutOfDomainWarning, stacklevel=3)
                 self._warned = True
-        ltr = np.full(n, np.nan)
-        upper = np.full(n, np.inf)
+        self._packed = (ratios.copy(), self.model.scaling.transform(X).astype(np.float32), ratio_ok)
+        return self._packed
+
+    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
+        """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q)."""
+        ratios = np.asarray(ratios, dtype=float)
+        n = ratios.size
+        if len(paths) != n:
+            raise ValueError(f"{len(paths)} paths but {n} ratios")
+        _, template, ratio_ok = self._pack(ratios)
+        cond = np.array([mu, speed, payload_kg], dtype=float)
+        inside = ratio_ok & bool(np.all((cond >= self._lo) & (cond <= self._hi)))
+        ltr, upper, p = np.full(n, np.nan), np.full(n, np.inf), np.full(n, np.nan)
         if inside.any():
-            f = self.model.predict(X[inside])
-            ltr[inside] = f
-            upper[inside] = f + self.q
-        feasible = upper < self.threshold
+            Xn = template.copy()
+            Xn[:, :3] = self.model.scaling.transform(np.array([[mu, speed, payload_kg, 1.0, ratios[0]]]))[0, :3]
+            f, p_all = self.model.raw(Xn, batch=n)
+            fail = p_all >= self.model.failure_threshold
+            ltr[inside] = np.where(fail, 1.0, f)[inside]
+            upper[inside] = np.where(fail, np.maximum(f + self.q, 1.0), f + self.q)[inside]
+            p[inside] = p_all[inside]
+        feasible = inside & (upper < self.threshold) & ~(p >= self.model.failure_threshold)
         self.judged["surrogate"] += int(inside.sum())
         self.last_fallback = 0
         self.last_used = "surrogate"
         if not inside.all():
-            idx = np.flatnonzero(~inside)
-            if self.fallback is not None:
-                v = self.fallback.evaluate([paths[i] for i in idx], ratios[idx], mu, speed, payload_kg)
-                ltr[idx], upper[idx] = v.ltr_max, v.upper
-                feasible[idx] = v.feasible
-                self.judged["fallback"] += idx.size
-                self.last_fallback = idx.size
-                fb = getattr(self.fallback, "name", "fallback")
-                self.last_used = fb if idx.size == n else f"surrogate+{fb}"
-            else:
-                self.judged["outside"] += idx.size
-            self._warn_domain(mu, speed, payload_kg)
-        return BoundaryVerdict(ltr_max=ltr, upper=upper, feasible=feasible)
+            self._judge_outside(np.flatnonzero(~inside), paths, ratios, mu, speed, payload_kg, ltr, upper, feasible)
+        return BoundaryVerdict(ltr_max=ltr, upper=upper, feasible=feasible, failure_probability=p)
+
+    def _judge_outside(self, idx, paths, ratios, mu, speed, payload_kg, ltr, upper, feasible) -> None:
+        """Candidates outside the training ranges: the fallback's verdict, or infeasible (arrays filled in place)."""
+        n = ratios.size
+        if self.fallback is not None:
+            v = self.fallback.evaluate([paths[i] for i in idx], ratios[idx], mu, speed, payload_kg)
+            ltr[idx], upper[idx] = v.ltr_max, v.upper
+            feasible[idx] = v.feasible
+            self.judged["fallback"] += idx.size
+            self.last_fallback = idx.size
+            fb = getattr(self.fallback, "name", "fallback")
+            self.last_used = fb if idx.size == n else f"surrogate+{fb}"
+        else:
+            self.judged["outside"] += idx.size
+        self._warn_domain(mu, speed, payload_kg)
 
     def training_ranges(self) -> str:
         """The training ranges of mu, speed and payload in command-line units."""

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-__all__ = ["conformal_quantile", "upper_bound"]
+__all__ = ["conformal_quantile", "upper_bound", "failure_threshold"]
 
 
 def conformal_quantile(y_true, y_pred, alpha: float = 0.01) -> float:
@@ -52,3 +52,19 @@ def conformal_quantile(y_true, y_pred, alpha: float = 0.01) -> float:
 def upper_bound(y_pred, q: float) -> np.ndarray:
     """U(x) = f(x) + q."""
     return np.asarray(y_pred, dtype=np.float64) + q
+
+
+def failure_threshold(p_failed, alpha: float = 0.005) -> float:
+    """The failure-probability threshold t that misses at most a share ``alpha`` of failures.
+
+    Class-conditional split conformal (Vovk 2012, "Mondrian" form) on the calibration rows
+    that failed: with their scores p_1 <= ... <= p_m (sorted) and k = floor(alpha (m + 1)),
+    t = p_k, and a new failed run (exchangeable with them) has P(p < t) <= k / (m + 1) <= alpha.
+    A candidate is unsafe when p >= t. Returns 0.0 (every candidate unsafe) when m is too
+    small for ``alpha`` (k = 0): no threshold above zero is then valid.
+    """
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    p = np.sort(np.asarray(p_failed, dtype=np.float64).ravel())
+    k = math.floor(alpha * (p.size + 1) + 1e-12)
+    return 0.0 if k < 1 else float(p[k - 1])

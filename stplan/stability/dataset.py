@@ -17,10 +17,19 @@ docs/paper_readings.md#r20-ltr-dataset):
   and a stratified draw of the cluster's ratios (only the cluster's paths exist, and
   only they are ever queried by the planner). It measures generalisation between grid
   nodes, which the random test split of a grid cannot.
+* ``train``: more training rows, a Latin hypercube of the same kind (``n_train``, twice
+  the grid by default). The grid alone has four levels of each condition, and the
+  planner queries the continuous conditions between them: with the grid only, the
+  regression error off the grid was twice that on the grid's test split (docs/stability.md).
+  Grid and ``train`` rows form the pool that the 7:3 train / test split cuts.
 * ``calib``: a second, independent Latin hypercube of the same kind, used only for the
-  conformal quantile (see :mod:`stplan.stability.train` for why the calibration rows
-  must be off-grid too). ``calib`` and ``heldout`` use the two children of
-  ``SeedSequence(seed)``.
+  conformal quantile and the failure threshold (see :mod:`stplan.stability.train` for
+  why the calibration rows must be off-grid too).
+* ``verdict``: ``n_verdict`` Latin-hypercube conditions (mu, speed, payload), each with
+  *every* cluster ratio, as the planner queries them: the verdict agreement with the
+  physics boundary is measured on these rows only.
+* The four Latin hypercubes use the children of ``SeedSequence(seed)`` in the order
+  heldout, calib, train, verdict.
 
 Failed runs. The truck can leave its path (rear axle more than
 ``stplan.boundary.TRACKING_LIMIT_M`` = 0.5 m off it: ``off_path``; more than 3 m: ``diverged``),
@@ -33,7 +42,9 @@ extrapolate a low LTR there). ``unsafe`` marks rows with ltr_max >= 0.9.
 Columns: ``sample_id, design, ratio_index, mu, speed [m/s], speed_kmh, payload_kg,
 w1, w2, ltr_max, ltr_tractor, ltr_trailer, ltr_total, ltr_rear_axle, ltr_bound_by,
 wheel_lift, max_cross_track [m], max_ay_tractor [m/s^2], saturated, status, reason,
-failed, unsafe``.
+failed, failure, unsafe, condition``. ``failure`` = ``failed`` or ``wheel_lift`` (a wheel left the
+road, LTR = 1, even where the run went on): the surrogate's classification target; the
+regression target is ``ltr_max`` on the other rows.
 """
 from __future__ import annotations
 
@@ -61,8 +72,10 @@ class DatasetDesign:
     speed_range_kmh: tuple[float, float] = (50.0, 110.0)  # [km/h]
     payload_range_t: tuple[float, float] = (0.0, 40.0)  # [t]
     grid: tuple[int, int, int] = (4, 4, 4)  # levels of (mu, speed, payload); x the cluster's ratios
-    n_heldout: int = 368  # off-grid Latin-hypercube runs for evaluation (a quarter of the grid)
-    n_calib: int = 368  # off-grid Latin-hypercube runs for the conformal quantile
+    n_heldout: int = 1000  # off-grid Latin-hypercube runs for evaluation
+    n_calib: int = 1000  # off-grid Latin-hypercube runs for the conformal quantile and the failure threshold
+    n_train: int = 2944  # off-grid Latin-hypercube runs added to the training pool (twice the grid)
+    n_verdict: int = 100  # off-grid conditions x every ratio, for the verdict agreement with physics
     seed: int = 0  # seed of the Latin hypercube
 
     def to_json(self) -> dict:
@@ -74,12 +87,11 @@ DEFAULT_DESIGN = DatasetDesign()
 
 def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> pd.DataFrame:
     """The conditions of every run (no simulation): grid rows then held-out rows, SI units."""
-    from scipy.stats import qmc
-
     ratios = np.asarray(ratios, dtype=float)
     nm, nv, npay = design.grid
-    if min(nm, nv, npay) < 1 or design.n_heldout < 0 or design.n_calib < 0:
-        raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}, calib {design.n_calib}")
+    if min(nm, nv, npay) < 1 or min(design.n_heldout, design.n_calib, design.n_train, design.n_verdict) < 0:
+        raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}, calib {design.n_calib}, "
+                         f"train {design.n_train}, verdict {design.n_verdict}")
     lo = np.array([design.mu_range[0], kmh_to_mps(design.speed_range_kmh[0]), t_to_kg(design.payload_range_t[0])])
     hi = np.array([design.mu_range[1], kmh_to_mps(design.speed_range_kmh[1]), t_to_kg(design.payload_range_t[1])])
     if np.any(hi < lo) or lo[0] <= 0 or lo[1] <= 0 or lo[2] < 0:
@@ -88,21 +100,33 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
     mu, v, p, r = np.meshgrid(*levels, np.arange(ratios.size), indexing="ij")
     grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(), "payload_kg": p.ravel()})
     rows = [grid]
-    seeds = np.random.SeedSequence(design.seed).spawn(2)
-    for name, count, ss in (("heldout", design.n_heldout, seeds[0]), ("calib", design.n_calib, seeds[1])):
-        if not count:
-            continue
-        u = qmc.LatinHypercube(d=4, rng=np.random.default_rng(ss)).random(count)
-        x = lo + u[:, :3] * (hi - lo)  # qmc.scale refuses a degenerate (fixed) range
-        rows.append(pd.DataFrame({"design": name,
-                                  "ratio_index": np.minimum((u[:, 3] * ratios.size).astype(int), ratios.size - 1),
-                                  "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2]}))
+    seeds = np.random.SeedSequence(design.seed).spawn(4)
+    for name, count, ss in (("heldout", design.n_heldout, seeds[0]), ("calib", design.n_calib, seeds[1]),
+                            ("train", design.n_train, seeds[2])):
+        if count:
+            rows.append(_lhs_rows(name, count, ss, lo, hi, ratios.size))
+    if design.n_verdict:
+        cond = _lhs_rows("verdict", design.n_verdict, seeds[3], lo, hi, ratios.size)
+        rows.append(cond.loc[cond.index.repeat(ratios.size)].assign(
+            ratio_index=np.tile(np.arange(ratios.size), design.n_verdict), condition=np.repeat(np.arange(design.n_verdict), ratios.size)))
     df = pd.concat(rows, ignore_index=True)
     df.insert(0, "sample_id", np.arange(len(df)))
+    # the condition a verdict row belongs to (its 23 rows share it); -1 elsewhere
+    df["condition"] = df["condition"].fillna(-1).astype(int) if "condition" in df.columns else -1
     df["speed_kmh"] = df["speed"] * 3.6
     df["w1"] = 1.0
     df["w2"] = ratios[df["ratio_index"].to_numpy()]
     return df
+
+
+def _lhs_rows(name: str, count: int, seed, lo: np.ndarray, hi: np.ndarray, n_ratios: int) -> pd.DataFrame:
+    """``count`` scrambled Latin-hypercube rows over (mu, speed, payload, ratio stratum)."""
+    from scipy.stats import qmc
+
+    u = qmc.LatinHypercube(d=4, rng=np.random.default_rng(seed)).random(count)
+    x = lo + u[:, :3] * (hi - lo)  # qmc.scale refuses a degenerate (fixed) range
+    return pd.DataFrame({"design": name, "ratio_index": np.minimum((u[:, 3] * n_ratios).astype(int), n_ratios - 1),
+                         "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2]})
 
 
 def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, driver=None, chunk: int = 256,
@@ -171,6 +195,8 @@ def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, drive
     for k, v in text.items():
         df[k] = pd.Series(v, dtype="string")
     df["failed"] = df["status"] != "ok"
+    # the truck could not follow the path or did not stay upright: the classification target
+    df["failure"] = df["failed"] | df["wheel_lift"]
     # a failed run is unsafe whatever the LTR trace said before it ended (module docstring)
     df.loc[df["failed"], "ltr_max"] = 1.0
     df["ltr_max"] = df["ltr_max"].clip(upper=1.0)
@@ -195,6 +221,8 @@ def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
         "n_grid": int((df["design"] == "grid").sum()),
         "n_heldout": int((df["design"] == "heldout").sum()),
         "n_calib": int((df["design"] == "calib").sum()),
+        "n_train": int((df["design"] == "train").sum()),
+        "n_verdict": int((df["design"] == "verdict").sum()),
         "status_counts": {f"{d}/{s}": int(c) for (d, s), c in counts.items()},
         "unsafe_share": float(df["unsafe"].mean()),
         "ltr_max_range": [float(df["ltr_max"].min()), float(df["ltr_max"].max())],
@@ -202,7 +230,8 @@ def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
         "ratios": [float(r) for r in cluster.ratios],
         "cluster": {k: cmeta[k] for k in cmeta if not isinstance(cmeta[k], (list, dict)) or k in ("settings",)},
         "target": "ltr_max = max(|LTR_tractor|, |LTR_trailer|, |LTR_total|) over the run, capped at 1; 1 for failed runs",
-        "failed_runs": "status != ok (diverged / jackknife / rollover): kept, target 1, flag failed",
+        "failed_runs": "status != ok (diverged / jackknife / rollover / off_path): kept, target 1, flag failed",
+        "failure": "failed or wheel_lift: the classification target; regression on the other rows",
         "timing": {"seconds": seconds, "simulation_seconds": sim_seconds, "runs_per_second": len(df) / max(sim_seconds, 1e-9),
                    "chunk": chunk},
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

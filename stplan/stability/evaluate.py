@@ -1,16 +1,25 @@
-"""Evaluation of a trained surrogate: paper table 3 layout, baselines, figure 10.
+"""Evaluation of a trained surrogate: the two-question table, paper table 3, baselines, timings, goals.
 
-Baselines, on exactly the same splits:
+What ``stplan stability evaluate`` prints (and ``--json`` returns), per set (train = the fit
+rows, test = 30 % of the training pool, off-grid held-out, off-grid verdict conditions):
 
-* ``gbm``: scikit-learn ``HistGradientBoostingRegressor`` fitted on the ``fit`` rows
-  (fixed hyper-parameters, ``random_state=0``), scored like the Transformer and given
-  its own conformal q from the same calibration rows, so the two boundaries compare
-  like for like. Tree ensembles are the standard to beat on small tabular data
-  (Grinsztajn et al. 2022); the report says plainly when the Transformer loses.
-* ``physics``: the roll model itself. It is the ground truth (errors 0 by definition);
-  what it costs is time: a fresh simulation of one plan call's candidates (all cluster
-  ratios at one condition) gives ``seconds_per_query``. The re-simulated rows are also
-  compared with the stored targets (``max_abs_diff_to_dataset``): a non-zero value says
+* regression of LTR_max on the runs that did not fail (MSE, RMSE, MAE, MAPE);
+* the failure head at its calibrated threshold (recall, precision, missed failures);
+* the conformal bound's coverage on the runs that did not fail;
+* the boundary's verdicts against the physics verdicts (agreement, false-safe, false-unsafe);
+* the paper's table 3 layout over all rows (combined estimate: 1 for a predicted failure);
+* timings: one forward pass of the candidate set, one ``Planner.plan`` call;
+* the goals of docs/stability.md#goals, each with its measured value.
+
+Baselines, on exactly the same rows:
+
+* ``gbm``: scikit-learn gradient boosting (a regressor on the rows that did not fail and a
+  classifier for failure, fixed hyper-parameters, ``random_state=0``), calibrated by the same
+  code on the same calibration rows, so the two boundaries compare like for like. Tree
+  ensembles are the standard to beat on small tabular data (Grinsztajn et al. 2022).
+* ``physics``: the roll model itself, the ground truth; what it costs is time: a fresh
+  simulation of one plan call's candidates gives ``seconds_per_query``. The re-simulated rows
+  are compared with the stored targets (``max_abs_diff_to_dataset``): a non-zero value says
   the dataset was made with another roll model or driver.
 """
 from __future__ import annotations
@@ -21,53 +30,74 @@ import numpy as np
 import pandas as pd
 
 from stplan.stability.artefact import SurrogateModel
-from stplan.stability.conformal import conformal_quantile
-from stplan.stability.metrics import PAPER_TABLE3, conformal_metrics, regression_metrics
-from stplan.stability.pipeline import TARGET, calibration_rows, features_of, score_model, split_frames
+from stplan.stability.metrics import PAPER_TABLE3
+from stplan.stability.pipeline import (TARGET, calibrate, calibration_rows, design_frame, failure_of, features_of,
+                                       pool_frame, score_model)
 
-__all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_table3", "plot_predictions"]
+__all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_report", "format_table3", "plot_predictions",
+           "GOALS", "check_goals"]
 
-_SPLITS = {"fit": "train", "val": "val", "test": "test"}
+# docs/stability.md#goals (issue "two questions, two answers"): name -> (measure, comparison, target)
+GOALS = {
+    "test RMSE (no failure)": (("sets", "test", "regression", "rmse"), "<=", 0.010),
+    "off-grid RMSE (no failure)": (("sets", "heldout", "regression", "rmse"), "<=", 0.010),
+    "test MAPE % (no failure)": (("sets", "test", "regression", "mape"), "<=", 1.0),
+    "off-grid MAPE % (no failure)": (("sets", "heldout", "regression", "mape"), "<=", 1.0),
+    "off-grid failure recall": (("sets", "heldout", "failure", "recall"), ">=", 0.995),
+    "off-grid false-safe rate": (("sets", "heldout", "boundary", "false_safe_rate"), "<=", 0.002),
+    "off-grid conformal coverage": (("sets", "heldout", "conformal", "coverage"), ">=", 0.99),
+    "verdict agreement with physics": (("sets", "verdict", "boundary", "agreement"), ">=", 0.995),
+    "plan call [ms]": (("timing", "plan_ms"), "<=", 1.0),
+}
 
 
-def gbm_baseline(df: pd.DataFrame, splits: dict[str, np.ndarray], alpha: float = 0.01, threshold: float = 0.9) -> dict:
-    """Gradient boosting on the same splits: metrics, conformal q, held-out coverage, fit time."""
+class _GbmModel:
+    """Gradient boosting with the surrogate's interface (outputs, margins, verdicts) for a like-for-like score."""
+
+    def __init__(self, reg, clf, alpha, alpha_failure, threshold):
+        self.reg, self.clf = reg, clf
+        self.alpha, self.alpha_failure, self.threshold = alpha, alpha_failure, threshold
+        self.q, self.failure_threshold = float("nan"), 0.5
+
+    def outputs(self, X):
+        return self.reg.predict(X), self.clf.predict_proba(X)[:, 1]
+
+    safe = SurrogateModel.safe
+    combined = SurrogateModel.combined
+
+
+def gbm_baseline(df: pd.DataFrame, splits: dict[str, np.ndarray], alpha: float = 0.01, alpha_failure: float = 0.005,
+                 threshold: float = 0.9) -> dict:
+    """Gradient boosting on the same splits, calibrated the same way: the same score blocks, fit and query time."""
     from threadpoolctl import threadpool_limits
 
     # one OpenMP thread: on a shared machine the default spin-waiting team is 10-50x slower
     with threadpool_limits(limits=1):
-        return _gbm_baseline(df, splits, alpha, threshold)
+        return _gbm_baseline(df, splits, alpha, alpha_failure, threshold)
 
 
-def _gbm_baseline(df, splits, alpha, threshold) -> dict:
-    from sklearn.ensemble import HistGradientBoostingRegressor
+def _gbm_baseline(df, splits, alpha, alpha_failure, threshold) -> dict:
+    from sklearn.ensemble import HistGradientBoostingClassifier, HistGradientBoostingRegressor
 
-    grid, held = split_frames(df)
-    X, y = features_of(grid), grid[TARGET].to_numpy(float)
+    pool = pool_frame(df)
+    fit = pool.iloc[splits["fit"]]
+    X, y, fail = features_of(fit), fit[TARGET].to_numpy(float), failure_of(fit)
     t0 = time.perf_counter()
-    gbm = HistGradientBoostingRegressor(max_iter=800, learning_rate=0.05, max_leaf_nodes=15, min_samples_leaf=5,
-                                        l2_regularization=1e-3, early_stopping=False, random_state=0)
-    gbm.fit(X[splits["fit"]], y[splits["fit"]])
+    kw = {"max_iter": 800, "learning_rate": 0.05, "max_leaf_nodes": 15, "min_samples_leaf": 5, "l2_regularization": 1e-3,
+          "early_stopping": False, "random_state": 0}
+    reg = HistGradientBoostingRegressor(**kw).fit(X[~fail], y[~fail])
+    clf = HistGradientBoostingClassifier(**kw).fit(X, fail)
     fit_s = time.perf_counter() - t0
-    f = gbm.predict(X)
-    out = {name: regression_metrics(y[splits[k]], f[splits[k]]) for k, name in _SPLITS.items()}
-    Xc, yc, _ = calibration_rows(df, splits)
-    fc = gbm.predict(Xc) if yc.size else np.empty(0)
-    out["calib"] = regression_metrics(yc, fc)
-    q = conformal_quantile(yc, fc, alpha) if yc.size else float("inf")
-    conf = {"q": q, "alpha": alpha, "test": conformal_metrics(y[splits["test"]], f[splits["test"]] + q, threshold)}
-    if len(held):
-        yh, fh = held[TARGET].to_numpy(float), gbm.predict(features_of(held))
-        out["heldout"] = regression_metrics(yh, fh)
-        conf["heldout"] = conformal_metrics(yh, fh + q, threshold)
-        conf.update({k: conf["heldout"][k] for k in ("coverage", "false_safe_rate", "missed_unsafe_rate", "false_unsafe_rate")})
-    out["conformal"] = conf
+    model = _GbmModel(reg, clf, alpha, alpha_failure, threshold)
+    calibrate(model, calibration_rows(df, splits)[0])
+    out = score_model(model, df, splits)
     out["fit_seconds"] = fit_s
+    Xq = X[:23]
     t0 = time.perf_counter()
     for _ in range(20):
-        gbm.predict(X[:23])
+        model.outputs(Xq)
     out["seconds_per_query"] = (time.perf_counter() - t0) / 20
-    out["model"] = "sklearn HistGradientBoostingRegressor(max_iter=800, learning_rate=0.05, max_leaf_nodes=15)"
+    out["model"] = "sklearn HistGradientBoosting{Regressor,Classifier}(max_iter=800, learning_rate=0.05, max_leaf_nodes=15)"
     return out
 
 
@@ -79,7 +109,7 @@ def physics_baseline(df: pd.DataFrame, cluster=None, driver=None, seed: int = 0)
     cluster = load_cluster() if cluster is None else cluster
     driver = DEFAULT_DRIVER if driver is None else driver
     paths = cluster.paths()
-    _, held = split_frames(df)
+    held = design_frame(df, "heldout")
     src = held if len(held) else df
     row = src.iloc[int(np.random.default_rng(seed).integers(len(src)))]
     simulate_lane_changes(paths[:1], float(row["speed"]), float(row["mu"]), float(row["payload_kg"]),
@@ -93,54 +123,92 @@ def physics_baseline(df: pd.DataFrame, cluster=None, driver=None, seed: int = 0)
     res = simulate_lane_changes([paths[int(i)] for i in chk["ratio_index"]], chk["speed"].to_numpy(), chk["mu"].to_numpy(),
                                 chk["payload_kg"].to_numpy(), driver=driver, keep_series=False)
     ltr = np.where(res.status == "ok", np.minimum(res.ltr_max, 1.0), 1.0)
-    zero = {"mse": 0.0, "rmse": 0.0, "mae": 0.0, "mape": 0.0}
-    return {"train": zero, "test": zero, "heldout": zero, "seconds_per_query": per_query,
-            "candidates_per_query": len(paths), "seconds_per_run": per_query / len(paths),
-            "max_abs_diff_to_dataset": float(np.max(np.abs(ltr - chk[TARGET].to_numpy(float)))),
-            "n_checked": int(len(chk))}
+    return {"seconds_per_query": per_query, "candidates_per_query": len(paths), "seconds_per_run": per_query / len(paths),
+            "max_abs_diff_to_dataset": float(np.max(np.abs(ltr - chk[TARGET].to_numpy(float)))), "n_checked": int(len(chk))}
 
 
-def evaluate_model(model: SurrogateModel, df: pd.DataFrame, baselines: bool = True, physics: bool = True) -> dict:
+def timing(model: SurrogateModel, repeats: int = 300) -> dict:
+    """Median times [ms] of one forward pass of the cluster's candidates and of one ``Planner.plan`` call."""
+    import warnings
+
+    from stplan.cluster import load_cluster
+    from stplan.planner import Planner
+    from stplan.stability.boundary import OutOfDomainWarning, SurrogateBoundary
+
+    with warnings.catch_warnings():
+        # a model trained on other ratios than the shipped cluster's is timed all the same
+        warnings.simplefilter("ignore", OutOfDomainWarning)
+        return _timing(Planner(load_cluster(), boundary=SurrogateBoundary(model)), model, repeats)
+
+
+def _timing(planner, model: SurrogateModel, repeats: int) -> dict:
+    rng = np.random.default_rng(0)
+    lo, hi = np.asarray(model.scaling.lo[:3]), np.asarray(model.scaling.hi[:3])
+    conds = lo + rng.uniform(size=(repeats, 3)) * (hi - lo)
+    n = len(planner.ratios)
+    Xn = planner.boundary._pack(np.asarray(planner.ratios, dtype=float))[1]
+    planner.plan(*conds[0])  # warm-up: the fixed-batch session is made here
+    fwd, calls = [], []
+    for mu, v, m in conds:
+        t0 = time.perf_counter()
+        model.raw(Xn, batch=n)
+        t1 = time.perf_counter()
+        planner.plan(mu, v, m)
+        calls.append(time.perf_counter() - t1)
+        fwd.append(t1 - t0)
+    return {"forward_ms": 1e3 * float(np.median(fwd)), "plan_ms": 1e3 * float(np.median(calls)),
+            "plan_p95_ms": 1e3 * float(np.percentile(calls, 95)), "candidates": n, "calls": repeats, "threads": 1,
+            "runtime": "onnxruntime, batch fixed at the candidate count"}
+
+
+def _get(rep: dict, keys: tuple):
+    for k in keys:
+        if not isinstance(rep, dict) or k not in rep:
+            return None
+        rep = rep[k]
+    return rep
+
+
+def check_goals(rep: dict) -> dict:
+    """Each goal of :data:`GOALS` with its measured value and whether it is met (None: not measured)."""
+    out = {}
+    for name, (keys, op, target) in GOALS.items():
+        value = _get(rep, keys)
+        met = None if value is None else (value <= target if op == "<=" else value >= target)
+        out[name] = {"value": value, "target": target, "op": op, "met": met}
+    return out
+
+
+def evaluate_model(model: SurrogateModel, df: pd.DataFrame, baselines: bool = True, physics: bool = True,
+                   timings: bool = True) -> dict:
     """Everything ``stplan stability evaluate`` reports, as one dict.
 
     Returns
     -------
     dict
-        ``train``, ``test``, ``heldout`` (and ``val``, ``calib``): MSE, RMSE, MAE, MAPE [%], n;
-        ``conformal``: q, coverage, false_safe_rate, ... on the held-out set;
-        ``surrogate``: seconds per query; ``baselines``: ``gbm`` and ``physics``;
-        ``paper``: the paper's table 3; ``recorded``: the metrics stored in model.json.
+        ``sets`` (see :func:`stplan.stability.pipeline.score_model`), the margins (``q``,
+        ``failure_threshold``, ...), ``timing`` (forward pass and plan call [ms]), ``goals``,
+        ``baselines`` (``gbm``, ``physics``), ``paper`` (table 3), ``recorded`` (metrics in model.json).
     """
     from stplan.errors import InputError
 
     if model.splits is None:
         raise InputError(f"model {model.path} has no splits.json: cannot tell its training rows from its test rows")
-    grid, _ = split_frames(df)
+    pool = pool_frame(df)
     n_split = sum(int(v.size) for v in model.splits.values())
-    if n_split != len(grid) or max(int(v.max()) for v in model.splits.values() if v.size) >= len(grid):
-        raise InputError(f"the model's splits cover {n_split} grid rows but the dataset has {len(grid)}: "
+    if n_split != len(pool) or max(int(v.max()) for v in model.splits.values() if v.size) >= len(pool):
+        raise InputError(f"the model's splits cover {n_split} training rows but the dataset has {len(pool)}: "
                          "evaluate it on the dataset it was trained on")
     rep = score_model(model, df, model.splits)
-    import torch
-
-    X = features_of(grid)[:23]
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as SurrogateBoundary runs it
-    try:
-        model.predict(X)
-        times = []
-        for _ in range(50):
-            t0 = time.perf_counter()
-            model.predict(X)
-            times.append(time.perf_counter() - t0)
-    finally:
-        torch.set_num_threads(threads)
-    rep["surrogate"] = {"seconds_per_query": float(np.median(times)), "candidates_per_query": int(len(X)), "threads": 1}
+    rep["onnx"] = model.meta.get("onnx", {})
+    if timings:
+        rep["timing"] = timing(model)
+    rep["goals"] = check_goals(rep)
     rep["paper"] = PAPER_TABLE3
     rep["recorded"] = model.meta.get("metrics", {})
     rep["baselines"] = {}
     if baselines:
-        rep["baselines"]["gbm"] = gbm_baseline(df, model.splits, model.alpha, model.threshold)
+        rep["baselines"]["gbm"] = gbm_baseline(df, model.splits, model.alpha, model.alpha_failure, model.threshold)
     if physics:
         try:
             rep["baselines"]["physics"] = physics_baseline(df)
@@ -149,76 +217,124 @@ def evaluate_model(model: SurrogateModel, df: pd.DataFrame, baselines: bool = Tr
     return rep
 
 
-def format_table3(rep: dict) -> str:  # noqa: C901 - legacy, see tests/test_code_style.py
-    """Plain-text table in the layout of paper table 3, with the paper's numbers and the baselines beside ours."""
-    lines = []
-    hdr = f"{'model':<22}{'set':<9}{'n':>6}{'MSE':>11}{'RMSE':>10}{'MAE':>10}{'MAPE %':>9}"
-    lines += ["Evaluation indexes (layout of paper table 3; MAPE in per cent)", hdr, "-" * len(hdr)]
+_SET_NAMES = {"train": "train", "test": "test", "heldout": "off-grid", "verdict": "verdict", "calib": "calib"}
+
+
+def _models(rep: dict) -> list[tuple[str, dict]]:
+    gbm = rep.get("baselines", {}).get("gbm")
+    return [("Transformer (ours)", rep)] + ([("gradient boosting", gbm)] if gbm and "sets" in gbm else [])
+
+
+def _regression_lines(rep: dict, block: str, title: str, paper: bool) -> list[str]:
+    hdr = f"{'model':<22}{'set':<10}{'n':>6}{'MSE':>11}{'RMSE':>10}{'MAE':>10}{'MAPE %':>9}"
+    lines = [title, hdr, "-" * len(hdr)]
 
     def row(name, split, m):
-        n = m.get("n", "")
-        lines.append(f"{name:<22}{split:<9}{n!s:>6}{m['mse']:>11.6f}{m['rmse']:>10.5f}{m['mae']:>10.5f}{m['mape']:>9.3f}")
+        lines.append(f"{name:<22}{split:<10}{m.get('n', '')!s:>6}{m['mse']:>11.6f}{m['rmse']:>10.5f}{m['mae']:>10.5f}"
+                     f"{m['mape']:>9.3f}")
 
-    for split in ("train", "test"):
-        row("paper (TruckSim)", split, PAPER_TABLE3[split])
-    for split in ("train", "test", "heldout"):
-        if split in rep:
-            row("Transformer (ours)", split, rep[split])
-    gbm = rep.get("baselines", {}).get("gbm")
-    if gbm:
-        for split in ("train", "test", "heldout"):
-            if split in gbm:
-                row("gradient boosting", split, gbm[split])
-    c = rep.get("conformal", {})
-    lines.append("")
-    where = "off-grid held-out set" if "heldout" in c else "test split"
-    lines.append(f"conformal upper bound U = f + q, alpha = {c.get('alpha', 0.01):g}: q = {c.get('q', float('nan')):.4f}; "
-                 f"on the {where}: coverage {100 * c.get('coverage', float('nan')):.2f} %, "
-                 f"false-safe {100 * c.get('false_safe_rate', float('nan')):.2f} % (U < {c.get('threshold', 0.9)} but LTR_max >= it), "
-                 f"false-unsafe {100 * c.get('false_unsafe_rate', float('nan')):.2f} %")
-    if gbm and "conformal" in gbm and "coverage" in gbm["conformal"]:
-        g = gbm["conformal"]
-        lines.append(f"gradient boosting, same calibration: q = {g['q']:.4f}; coverage {100 * g['coverage']:.2f} %, "
-                     f"false-safe {100 * g['false_safe_rate']:.2f} %, false-unsafe {100 * g['false_unsafe_rate']:.2f} %")
-    if gbm and "test" in rep and "test" in gbm:
-        better = rep["test"]["rmse"] < gbm["test"]["rmse"]
-        lines.append(f"Transformer {'beats' if better else 'does NOT beat'} gradient boosting on test RMSE "
-                     f"({rep['test']['rmse']:.5f} vs {gbm['test']['rmse']:.5f})")
-    s = rep.get("surrogate", {})
-    p = rep.get("baselines", {}).get("physics", {})
-    if s:
-        txt = f"time per query ({s.get('candidates_per_query')} candidates): surrogate {1e3 * s['seconds_per_query']:.2f} ms"
+    if paper:
+        for split in ("train", "test"):
+            row("paper (TruckSim)", split, PAPER_TABLE3[split])
+    for name, r in _models(rep):
+        for key in ("train", "test", "heldout"):
+            if key in r["sets"]:
+                row(name, _SET_NAMES[key], r["sets"][key][block])
+    return lines
+
+
+def _failure_lines(rep: dict) -> list[str]:
+    lines = [f"Failure head (unsafe when p >= t; t = {rep['failure_threshold']:.4f}, calibrated for a miss rate "
+             f"<= {100 * rep['alpha_failure']:g} % of failures)",
+             f"{'model':<22}{'set':<10}{'n':>6}{'failed':>8}{'recall':>9}{'precision':>11}{'missed':>8}{'false alarm':>13}"]
+    for name, r in _models(rep):
+        for key in ("test", "heldout", "verdict"):
+            if key in r["sets"]:
+                m = r["sets"][key]["failure"]
+                lines.append(f"{name:<22}{_SET_NAMES[key]:<10}{m['n']:>6}{m['n_failed']:>8}{100 * m['recall']:>8.2f}%"
+                             f"{100 * m['precision']:>10.2f}%{m['missed']:>8}{100 * m['false_alarm_rate']:>12.2f}%")
+    return lines
+
+
+def _boundary_lines(rep: dict) -> list[str]:
+    lines = [f"Boundary (safe iff p < t and f + q < {rep['threshold']}; q = {rep['q']:.4f} at alpha "
+             f"{rep['alpha']:g}) against the physics verdict",
+             f"{'model':<22}{'set':<10}{'n':>6}{'coverage':>10}{'agreement':>11}{'false-safe':>12}{'false-unsafe':>14}"]
+    for name, r in _models(rep):
+        for key in ("test", "heldout", "verdict"):
+            if key in r["sets"]:
+                c, b = r["sets"][key]["conformal"], r["sets"][key]["boundary"]
+                lines.append(f"{name:<22}{_SET_NAMES[key]:<10}{b['n']:>6}{100 * c['coverage']:>9.2f}%"
+                             f"{100 * b['agreement']:>10.2f}%{100 * b['false_safe_rate']:>8.2f}% ({b['false_safe']:>2})"
+                             f"{100 * b['false_unsafe_rate']:>8.2f}% ({b['false_unsafe']:>3})")
+    lines.append("coverage: share of the runs that did not fail with LTR_max <= f + q; false-safe: called safe, "
+                 "unsafe in the roll model (share of all candidates, count)")
+    return lines
+
+
+def _tail_lines(rep: dict) -> list[str]:
+    lines = []
+    t, p = rep.get("timing"), rep.get("baselines", {}).get("physics", {})
+    if t:
+        txt = (f"time ({t['candidates']} candidates, one thread): forward pass {t['forward_ms']:.3f} ms, "
+               f"plan call {t['plan_ms']:.3f} ms (p95 {t['plan_p95_ms']:.3f})")
         if "seconds_per_query" in p:
-            txt += f", physics {1e3 * p['seconds_per_query']:.0f} ms (re-simulated rows differ from the data by {p['max_abs_diff_to_dataset']:.2g})"
-        elif "error" in p:
-            txt += f", physics not available ({p['error']})"
+            txt += (f"; physics boundary {1e3 * p['seconds_per_query']:.0f} ms (re-simulated rows differ from the data by "
+                    f"{p['max_abs_diff_to_dataset']:.2g})")
         lines.append(txt)
-    return "\n".join(lines)
+    goals = rep.get("goals", {})
+    if goals:
+        lines.append("goals: " + "; ".join(
+            f"{k} {g['value']:.4g} {g['op']} {g['target']:g} {'met' if g['met'] else 'MISSED'}"
+            for k, g in goals.items() if g["value"] is not None))
+    return lines
+
+
+def format_report(rep: dict) -> str:
+    """The evaluation as plain-text tables: regression, failure head, boundary, paper table 3, timings, goals."""
+    blocks = [_regression_lines(rep, "regression", "Regression of LTR_max on the runs that did not fail "
+                                                   "(MAPE in per cent)", paper=False),
+              _failure_lines(rep), _boundary_lines(rep),
+              _regression_lines(rep, "table3", "Layout of paper table 3: all runs, a predicted failure counts as "
+                                               "LTR_max = 1", paper=True),
+              _tail_lines(rep)]
+    return "\n\n".join("\n".join(b) for b in blocks if b)
+
+
+format_table3 = format_report  # the name of the first version's formatter
 
 
 def plot_predictions(model: SurrogateModel, df: pd.DataFrame, out, threshold: float | None = None):
-    """Predicted vs true LTR_max (paper figure 10) for train, test and held-out rows; PNG at ``out``."""
+    """Predicted vs true LTR_max (paper figure 10) on train, test and held-out rows that did not fail; PNG at ``out``.
+
+    Predicted failures are drawn at 1 (red crosses: the run did not fail; grey: it did).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from stplan.io import atomic_path
+    from stplan.stability.metrics import regression_metrics
 
-    grid, held = split_frames(df)
-    fg, yg = model.predict(features_of(grid)), grid[TARGET].to_numpy(float)
-    sets = [("train", yg[model.splits["fit"]], fg[model.splits["fit"]]), ("test", yg[model.splits["test"]], fg[model.splits["test"]])]
+    pool = pool_frame(df)
+    sets = [("train", pool.iloc[model.splits["fit"]]), ("test", pool.iloc[model.splits["test"]])]
+    held = design_frame(df, "heldout")
     if len(held):
-        sets.append(("off-grid held-out", held[TARGET].to_numpy(float), model.predict(features_of(held))))
+        sets.append(("off-grid held-out", held))
     thr = model.threshold if threshold is None else threshold
     fig, axes = plt.subplots(1, len(sets), figsize=(4.2 * len(sets), 4.2), sharex=True, sharey=True, constrained_layout=True)
-    for ax, (name, y, f) in zip(np.atleast_1d(axes), sets):
-        m = regression_metrics(y, f)
-        ax.scatter(y, f, s=7, alpha=0.6, lw=0)
+    for ax, (name, d) in zip(np.atleast_1d(axes), sets):
+        f, p = model.outputs(features_of(d))
+        y, fail = d[TARGET].to_numpy(float), failure_of(d)
+        m = regression_metrics(y[~fail], f[~fail])
+        ax.scatter(y[~fail], f[~fail], s=7, alpha=0.6, lw=0, label="did not fail")
+        alarm = ~fail & (p >= model.failure_threshold)
+        ax.scatter(y[alarm], np.ones(alarm.sum()), s=14, marker="x", color="tab:red", lw=0.8, label="called a failure")
         ax.plot([0, 1.05], [0, 1.05], "k-", lw=0.8)
         ax.axhline(thr - model.q, color="tab:red", ls=":", lw=0.8, label=f"f = {thr} - q (U = {thr})")
         ax.axvline(thr, color="tab:red", ls="--", lw=0.8, label=f"LTR_max = {thr}")
-        ax.set_title(f"{name} (n={m['n']}): RMSE {m['rmse']:.4f}, MAPE {m['mape']:.2f} %", fontsize=9)
+        ax.set_title(f"{name} (n={m['n']} did not fail): RMSE {m['rmse']:.4f}, MAPE {m['mape']:.2f} %", fontsize=8)
         ax.set_xlabel("true LTR_max (roll model) [-]")
         ax.set_aspect("equal")
     np.atleast_1d(axes)[0].set_ylabel("predicted LTR_max (Transformer) [-]")

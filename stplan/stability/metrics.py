@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["regression_metrics", "conformal_metrics", "PAPER_TABLE3"]
+__all__ = ["regression_metrics", "conformal_metrics", "classification_metrics", "verdict_metrics", "PAPER_TABLE3"]
 
 # paper table 3 (MAPE converted to per cent)
 PAPER_TABLE3 = {
@@ -58,3 +58,39 @@ def conformal_metrics(y_true, upper, threshold: float = 0.9) -> dict[str, float]
         "n": int(n),
         "n_unsafe": int(unsafe.sum()),
     }
+
+
+def classification_metrics(failure, p, threshold: float) -> dict[str, float]:
+    """The failure head at threshold t (a row is called a failure when p >= t).
+
+    Returns
+    -------
+    dict
+        ``recall`` (failures called failures), ``precision``, ``missed`` (failures called
+        safe, a count), ``false_alarm_rate`` (share of the runs that did not fail called
+        failures), ``accuracy``, ``n``, ``n_failed``, ``threshold``.
+    """
+    y = np.asarray(failure, dtype=bool).ravel()
+    called = np.asarray(p, dtype=np.float64).ravel() >= threshold
+    tp, fn, fp = int(np.sum(called & y)), int(np.sum(~called & y)), int(np.sum(called & ~y))
+    n, n_f = int(y.size), int(y.sum())
+    return {"recall": tp / n_f if n_f else float("nan"), "precision": tp / (tp + fp) if tp + fp else float("nan"),
+            "missed": fn, "false_alarm_rate": fp / (n - n_f) if n > n_f else float("nan"),
+            "accuracy": float(np.mean(called == y)) if n else float("nan"), "n": n, "n_failed": n_f,
+            "threshold": float(threshold)}
+
+
+def verdict_metrics(truly_unsafe, called_safe) -> dict[str, float]:
+    """The boundary's verdicts against the physics verdicts (the roll model's run).
+
+    ``agreement``: share of candidates with the same verdict; ``false_safe_rate``: share of
+    all candidates called safe that are not (the dangerous error); ``false_unsafe_rate``:
+    share rejected although safe (the price of the margins); counts beside them.
+    """
+    u = np.asarray(truly_unsafe, dtype=bool).ravel()
+    s = np.asarray(called_safe, dtype=bool).ravel()
+    n = int(u.size)
+    fs, fu = int(np.sum(s & u)), int(np.sum(~s & ~u))
+    return {"agreement": 1.0 - (fs + fu) / n if n else float("nan"), "false_safe_rate": fs / n if n else float("nan"),
+            "false_unsafe_rate": fu / n if n else float("nan"), "false_safe": fs, "false_unsafe": fu, "n": n,
+            "n_unsafe": int(u.sum())}

@@ -1,4 +1,8 @@
-"""The Transformer regression of LTR_max (paper section 4.1, fig 7), built from ``torch.nn`` layers.
+"""The Transformer surrogate of the roll boundary (paper section 4.1, fig 7), built from ``torch.nn`` layers.
+
+Two questions, two answers (docs/stability.md#two-questions): the network predicts LTR_max
+for runs the truck survives (regression, the paper's output) and the log-odds that the run
+fails (the truck leaves its path, lifts a wheel or rolls over: classification).
 
 Data flow for one sample x = (mu, v, payload, w1, w2), already min-max scaled (eq 18):
 
@@ -10,12 +14,15 @@ Data flow for one sample x = (mu, v, payload, w1, w2), already min-max scaled (e
 3. Encoder: ``nn.TransformerEncoder`` of four identical layers, each multi-head
    self-attention (eq 20-23) and a ReLU feed-forward network (eq 24).
 4. Decoder: ``nn.TransformerDecoder`` (masked multi-head self-attention,
-   encoder-decoder attention, ReLU FFN). Reading: the output "sequence" of a scalar
-   regression has length one, so the decoder input is a single learned query token
-   (plus the position-0 encoding); the causal mask is passed as the paper describes,
-   and over one token it is trivially satisfied. The encoder-decoder attention is what
-   does the work: the query reads the five encoded feature tokens.
-5. Linear regression head on the decoder output -> the (standardised) target.
+   encoder-decoder attention, ReLU FFN). Reading: the output sequence is the two
+   answers, so the decoder input is two learned query tokens (plus the position-0 and
+   position-1 encodings): token 0 answers "LTR_max", token 1 "failure". The causal mask
+   of the paper lets the failure token read the LTR token, not the reverse, so the
+   regression does not depend on the classifier. The encoder-decoder attention is what
+   does the work: each query reads the five encoded feature tokens.
+5. Linear heads: the paper's linear regression head on token 0 -> the standardised
+   LTR_max; a linear classification head on token 1 -> the failure logit.
+   ``forward`` returns ``(batch, 2)``: column 0 the standardised LTR_max, column 1 the logit.
 
 Post-norm layers (``norm_first=False``) are the vanilla Transformer of the paper's
 fig 7; ``norm_first=True`` (pre-norm, as FT-Transformer) is available in the config.
@@ -25,37 +32,12 @@ dropout only adds noise to a 1 000-sample fit.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import nn
 
+from stplan.stability.config import ModelConfig
+
 __all__ = ["ModelConfig", "LTRTransformer", "sinusoidal_encoding"]
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Architecture of :class:`LTRTransformer`."""
-
-    n_features: int = 5  # tokens
-    d_model: int = 32  # token width
-    n_heads: int = 4  # attention heads per layer
-    n_encoder_layers: int = 4  # paper: four identical encoders
-    n_decoder_layers: int = 1  # paper: "the decoder" (one)
-    dim_feedforward: int = 64  # hidden width of the ReLU FFN (eq 24)
-    dropout: float = 0.0
-    norm_first: bool = False  # post-norm = vanilla Transformer
-
-    def to_json(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_json(cls, d: dict) -> "ModelConfig":
-        known = set(cls.__dataclass_fields__)
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown architecture keys {sorted(unknown)}")
-        return cls(**d)
 
 
 def sinusoidal_encoding(n_pos: int, d_model: int) -> torch.Tensor:
@@ -70,7 +52,7 @@ def sinusoidal_encoding(n_pos: int, d_model: int) -> torch.Tensor:
 
 
 class LTRTransformer(nn.Module):
-    """Encoder-decoder Transformer regression: (batch, 5) scaled features -> (batch,) output."""
+    """Encoder-decoder Transformer: (batch, 5) scaled features -> (batch, 2) = (standardised LTR_max, failure logit)."""
 
     def __init__(self, config: ModelConfig = ModelConfig()):
         super().__init__()
@@ -92,17 +74,18 @@ class LTRTransformer(nn.Module):
         dec_layer = nn.TransformerDecoderLayer(c.d_model, c.n_heads, c.dim_feedforward, c.dropout,
                                                activation="relu", batch_first=True, norm_first=c.norm_first)
         self.decoder = nn.TransformerDecoder(dec_layer, c.n_decoder_layers)
-        self.query = nn.Parameter(torch.zeros(1, 1, c.d_model))
+        self.query = nn.Parameter(torch.zeros(1, 2, c.d_model))  # (LTR_max, failure)
         nn.init.normal_(self.query, std=0.02)
-        self.register_buffer("query_mask", nn.Transformer.generate_square_subsequent_mask(1), persistent=False)
+        self.register_buffer("query_mask", nn.Transformer.generate_square_subsequent_mask(2), persistent=False)
         self.final_norm = nn.LayerNorm(c.d_model) if c.norm_first else nn.Identity()
-        self.head = nn.Linear(c.d_model, 1)
+        self.head = nn.Linear(c.d_model, 1)  # regression head (the paper's)
+        self.failure_head = nn.Linear(c.d_model, 1)  # classification head
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.ndim != 2 or x.shape[1] != self.config.n_features:
             raise ValueError(f"expected (batch, {self.config.n_features}) features, got {tuple(x.shape)}")
         tokens = x[:, :, None] * self.token_weight + self.token_bias + self.pos_encoding
         memory = self.encoder(tokens)
-        tgt = (self.query + self.pos_encoding[:1]).expand(x.shape[0], 1, -1)
-        out = self.decoder(tgt, memory, tgt_mask=self.query_mask, tgt_is_causal=True)
-        return self.head(self.final_norm(out[:, 0])).squeeze(-1)
+        tgt = (self.query + self.pos_encoding[:2]).expand(x.shape[0], 2, -1)
+        out = self.final_norm(self.decoder(tgt, memory, tgt_mask=self.query_mask, tgt_is_causal=True))
+        return torch.cat([self.head(out[:, 0]), self.failure_head(out[:, 1])], dim=1)

@@ -1,10 +1,21 @@
 """Dataset table -> trained, calibrated, evaluated surrogate (what ``stplan stability train`` runs).
 
 The dataset table is the one :mod:`stplan.stability.dataset` writes: one row per
-closed-loop run with the feature columns ``mu, speed, payload_kg, w1, w2``, the target
-``ltr_max`` and a ``design`` column: ``grid`` rows are split for training / validation /
-test, ``calib`` rows (off-grid) give the conformal quantile, ``heldout`` rows (off-grid,
-independent of ``calib``) are used only for evaluation.
+closed-loop run with the feature columns ``mu, speed, payload_kg, w1, w2``, the targets
+``ltr_max`` and ``failure``, and a ``design`` column:
+
+* ``grid`` and ``train`` rows form the training pool, split 7:3 into train and test
+  (the train part again into ``fit`` and ``val`` for early stopping);
+* ``calib`` rows (off-grid) calibrate the two margins: the conformal offset q of LTR_max
+  on the rows that did not fail, and the failure threshold t on the rows that did;
+* ``heldout`` rows (off-grid, independent of ``calib``) check both;
+* ``verdict`` rows (off-grid conditions x every ratio) measure the agreement of the
+  boundary with the physics verdict, candidate by candidate, as the planner uses it.
+
+Two questions, two answers (docs/stability.md#two-questions): regression metrics are
+over the rows that did not fail (their LTR_max is a smooth function of the conditions);
+the failure head is scored by recall and precision; ``table3`` keeps the paper's layout
+over *all* rows, with the combined estimate (1 for a predicted failure, else f).
 """
 from __future__ import annotations
 
@@ -18,15 +29,18 @@ import pandas as pd
 
 from stplan.errors import InputError
 from stplan.stability.artefact import SurrogateModel, current_model_hash
-from stplan.stability.conformal import conformal_quantile
+from stplan.stability.conformal import conformal_quantile, failure_threshold
 from stplan.stability.features import FEATURES
-from stplan.stability.metrics import conformal_metrics, regression_metrics
-from stplan.stability.model import ModelConfig
+from stplan.stability.metrics import (classification_metrics, conformal_metrics, regression_metrics,
+                                      verdict_metrics)
+from stplan.stability.config import ModelConfig
 from stplan.stability.train import TrainConfig, make_splits, train_model
 
-__all__ = ["TARGET", "split_frames", "calibration_rows", "features_of", "train_surrogate", "score_model"]
+__all__ = ["TARGET", "POOL_DESIGNS", "pool_frame", "design_frame", "split_frames", "calibration_rows", "features_of",
+           "failure_of", "train_surrogate", "score_model"]
 
 TARGET = "ltr_max"
+POOL_DESIGNS = ("grid", "train")  # the designs the 7:3 train / test split cuts
 
 
 def features_of(df: pd.DataFrame) -> np.ndarray:
@@ -37,70 +51,115 @@ def features_of(df: pd.DataFrame) -> np.ndarray:
     return df.loc[:, list(FEATURES)].to_numpy(dtype=np.float64)
 
 
-def split_frames(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(grid rows, held-out rows), each with a fresh 0-based index (the split indices refer to it)."""
+def failure_of(df: pd.DataFrame) -> np.ndarray:
+    """The failure flags: the ``failure`` column, else ``failed | wheel_lift``, else ``ltr_max >= 1``."""
+    if "failure" in df.columns:
+        return df["failure"].to_numpy(dtype=bool)
+    if "failed" in df.columns:
+        lift = df["wheel_lift"].to_numpy(dtype=bool) if "wheel_lift" in df.columns else False
+        return df["failed"].to_numpy(dtype=bool) | lift
+    return df[TARGET].to_numpy(dtype=float) >= 1.0
+
+
+def unsafe_of(df: pd.DataFrame) -> np.ndarray:
+    """The physics verdict "unsafe": the run failed or its LTR_max reached 0.9."""
+    return failure_of(df) | (df[TARGET].to_numpy(dtype=float) >= 0.9)
+
+
+def design_frame(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """The rows of one design, with a fresh 0-based index (empty without a design column)."""
     if "design" not in df.columns:
-        return df.reset_index(drop=True), df.iloc[:0]
-    grid = df[df["design"] == "grid"].reset_index(drop=True)
-    held = df[df["design"] == "heldout"].reset_index(drop=True)
-    return grid, held
+        return df.iloc[:0]
+    return df[df["design"] == name].reset_index(drop=True)
 
 
-def calibration_rows(df: pd.DataFrame, splits: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, str]:
-    """(X, y, source) of the conformal calibration: the ``calib`` design if present, else the grid's calib split."""
-    if "design" in df.columns and (df["design"] == "calib").any():
-        cal = df[df["design"] == "calib"]
-        return features_of(cal), cal[TARGET].to_numpy(float), "calib design (off-grid Latin hypercube)"
-    grid, _ = split_frames(df)
-    idx = splits["calib"]
-    return features_of(grid)[idx], grid[TARGET].to_numpy(float)[idx], "calib split of the grid rows"
+def pool_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """The training pool (grid and train designs; every row without a design column), fresh index."""
+    if "design" not in df.columns:
+        return df.reset_index(drop=True)
+    return df[df["design"].isin(POOL_DESIGNS)].reset_index(drop=True)
+
+
+def split_frames(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(training pool, held-out rows), each with a fresh 0-based index (the split indices refer to the pool)."""
+    return pool_frame(df), design_frame(df, "heldout")
+
+
+def calibration_rows(df: pd.DataFrame, splits: dict[str, np.ndarray]) -> tuple[pd.DataFrame, str]:
+    """(rows, source) of the calibration: the ``calib`` design if present, else the pool's calib split."""
+    cal = design_frame(df, "calib")
+    if len(cal):
+        return cal, "calib design (off-grid Latin hypercube)"
+    return pool_frame(df).iloc[splits["calib"]].reset_index(drop=True), "calib split of the training pool"
+
+
+def calibrate(model: SurrogateModel, cal: pd.DataFrame) -> None:
+    """Set the model's conformal offset q (rows that did not fail) and failure threshold t (rows that failed)."""
+    f, p = model.outputs(features_of(cal))
+    fail = failure_of(cal)
+    y = cal[TARGET].to_numpy(float)
+    model.q = conformal_quantile(y[~fail], f[~fail], model.alpha) if (~fail).any() else float("inf")
+    model.failure_threshold = failure_threshold(p[fail], model.alpha_failure) if fail.any() else 0.5
+
+
+def _set_scores(model: SurrogateModel, d: pd.DataFrame) -> dict:
+    """Every score of ``model`` on the rows ``d``."""
+    f, p = model.outputs(features_of(d))
+    y, fail = d[TARGET].to_numpy(float), failure_of(d)
+    safe = model.safe(f, p)
+    return {
+        "regression": regression_metrics(y[~fail], f[~fail]),
+        "table3": regression_metrics(y, model.combined(f, p)),
+        "failure": classification_metrics(fail, p, model.failure_threshold),
+        "conformal": conformal_metrics(y[~fail], f[~fail] + model.q, model.threshold),
+        "boundary": verdict_metrics(unsafe_of(d), safe),
+    }
 
 
 def score_model(model: SurrogateModel, df: pd.DataFrame, splits: dict[str, np.ndarray]) -> dict:
-    """Metrics of ``model`` on each split and the held-out set, and the conformal checks."""
-    grid, held = split_frames(df)
-    Xg, yg = features_of(grid), grid[TARGET].to_numpy(float)
-    fg = model.predict(Xg)
-    out: dict = {}
-    for key, name in {"fit": "train", "val": "val", "test": "test"}.items():
-        idx = splits[key]
-        out[name] = regression_metrics(yg[idx], fg[idx])
-    Xc, yc, _ = calibration_rows(df, splits)
-    out["calib"] = regression_metrics(yc, model.predict(Xc)) if yc.size else regression_metrics([], [])
-    conf = {"q": model.q, "alpha": model.alpha, "threshold": model.threshold}
-    test = splits["test"]
-    conf["test"] = conformal_metrics(yg[test], fg[test] + model.q, model.threshold)
-    if len(held):
-        Xh, yh = features_of(held), held[TARGET].to_numpy(float)
-        fh = model.predict(Xh)
-        out["heldout"] = regression_metrics(yh, fh)
-        conf["heldout"] = conformal_metrics(yh, fh + model.q, model.threshold)
-        # the headline figures of the boundary are those on the off-grid set
-        conf.update({k: conf["heldout"][k] for k in ("coverage", "false_safe_rate", "missed_unsafe_rate", "false_unsafe_rate")})
-    else:
-        conf.update({k: conf["test"][k] for k in ("coverage", "false_safe_rate", "missed_unsafe_rate", "false_unsafe_rate")})
-    out["conformal"] = conf
-    return out
+    """Metrics of ``model`` per set: the pool's fit / val / test splits and the off-grid designs.
+
+    Returns
+    -------
+    dict
+        ``sets``: per set (``train`` = the fit rows, ``val``, ``test``, ``calib``, ``heldout``,
+        ``verdict``) the blocks ``regression`` (rows that did not fail), ``table3`` (all rows,
+        combined estimate), ``failure`` (the head at threshold t), ``conformal`` (coverage of
+        f + q on the rows that did not fail) and ``boundary`` (verdicts vs physics);
+        ``q``, ``alpha``, ``failure_threshold``, ``alpha_failure``, ``threshold``.
+    """
+    pool = pool_frame(df)
+    sets = {name: pool.iloc[splits[key]] for key, name in (("fit", "train"), ("val", "val"), ("test", "test"))}
+    sets["calib"] = calibration_rows(df, splits)[0]
+    for name in ("heldout", "verdict"):
+        if len(design_frame(df, name)):
+            sets[name] = design_frame(df, name)
+    return {"sets": {name: _set_scores(model, d) for name, d in sets.items() if len(d)},
+            "q": model.q, "alpha": model.alpha, "failure_threshold": model.failure_threshold,
+            "alpha_failure": model.alpha_failure, "threshold": model.threshold}
 
 
 def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_config: ModelConfig = ModelConfig(),
                     config: TrainConfig = TrainConfig(), alpha: float = 0.01, threshold: float = 0.9,
-                    progress: bool = True) -> SurrogateModel:
+                    progress: bool = True, alpha_failure: float = 0.005) -> SurrogateModel:
     """Train, calibrate and score a surrogate on a dataset table.
 
     Parameters
     ----------
     df : DataFrame
-        The dataset (grid rows for fitting, held-out rows for evaluation).
+        The dataset (pool rows for fitting, calib rows for the margins, heldout and verdict
+        rows for evaluation).
     dataset_meta : dict, optional
         The dataset's metadata JSON, recorded in the model (roll-model hash, design, ...).
     model_config, config : ModelConfig, TrainConfig
     alpha : float
-        Miscoverage of the conformal upper bound (0.01 -> 99 %).
+        Miscoverage of the conformal upper bound of LTR_max (0.01 -> 99 %).
     threshold : float
         LTR_max boundary.
     progress : bool
         tqdm progress on stderr.
+    alpha_failure : float
+        Allowed share of failed runs called safe by the failure head (0.005 -> recall 99.5 %).
 
     Returns
     -------
@@ -108,28 +167,59 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
         With ``meta`` (metrics, config, provenance) and ``splits`` filled in, ready for
         :func:`stplan.stability.artefact.save_model`.
     """
-    import torch
+    from stplan.stability.runtime import export_onnx
 
     dataset_meta = dict(dataset_meta or {})
-    grid, _ = split_frames(df)
-    if len(grid) < 50:
-        raise InputError(f"dataset has {len(grid)} grid rows; at least 50 are needed to train")
-    X, y = features_of(grid), grid[TARGET].to_numpy(float)
+    pool = pool_frame(df)
+    if len(pool) < 50:
+        raise InputError(f"dataset has {len(pool)} training rows (grid and train designs); at least 50 are needed")
+    X, y, fail = features_of(pool), pool[TARGET].to_numpy(float), failure_of(pool)
     if not np.all(np.isfinite(y)):
         raise InputError("dataset target ltr_max contains non-finite values")
-    external = "design" in df.columns and bool((df["design"] == "calib").any())
-    splits = make_splits(len(grid), config, external_calib=external)
-    res = train_model(X[splits["fit"]], y[splits["fit"]], X[splits["val"]], y[splits["val"]], model_config, config, progress)
-    model = SurrogateModel(res.net, res.scaling, res.y_mean, res.y_std, alpha=alpha, threshold=threshold, splits=splits)
-    Xc, yc, cal_source = calibration_rows(df, splits)
-    model.q = conformal_quantile(yc, model.predict(Xc), alpha) if yc.size else float("inf")
-    roll_hash = dataset_meta.get("roll_model_hash") or current_model_hash()
+    splits = make_splits(len(pool), config, external_calib=bool(len(design_frame(df, "calib"))))
+    fit, val = splits["fit"], splits["val"]
+    res = train_model(X[fit], y[fit], X[val], y[val], model_config, config, progress, fail_fit=fail[fit], fail_val=fail[val])
+    model = SurrogateModel(model_config, export_onnx(res.net), res.scaling, res.y_mean, res.y_std, alpha=alpha,
+                           threshold=threshold, alpha_failure=alpha_failure, splits=splits, _net=res.net,
+                           log_target=config.log_target)
+    cal, cal_source = calibration_rows(df, splits)
+    calibrate(model, cal)
+    model.meta = _provenance(res, config, splits, dataset_meta)
+    model.meta["onnx"] = {"opset": 17, "max_abs_diff_to_torch": _onnx_vs_torch(model, X[splits["test"]])}
+    model.meta["metrics"] = score_model(model, df, splits)
+    n_fail = int(failure_of(cal).sum())
+    model.meta["conformal"] = {"q": model.q, "alpha": model.alpha, "n_calib": int(len(cal) - n_fail), "calibration": cal_source,
+                               "rows": "calibration rows that did not fail",
+                               "rank": "ceil((n+1)(1-alpha))-th smallest signed residual y - f"}
+    model.meta["failure"] = {"threshold": model.failure_threshold, "alpha": model.alpha_failure, "n_calib": n_fail,
+                             "rule": "unsafe when p >= threshold; threshold = the k-th smallest p of the failed "
+                                     "calibration rows, k = floor(alpha (n + 1))"}
+    return model
+
+
+def _onnx_vs_torch(model: SurrogateModel, X: np.ndarray) -> float:
+    """Largest difference of the two raw outputs between the exported graph and the torch module."""
+    import torch
+
+    Xn = model.scaling.transform(X)
+    with torch.no_grad():
+        ref = model.net(torch.as_tensor(Xn, dtype=torch.float32)).double().numpy()
+    from stplan.stability.runtime import run
+
+    return float(np.max(np.abs(run(model.session(None), Xn) - ref))) if len(X) else 0.0
+
+
+def _provenance(res, config: TrainConfig, splits: dict, dataset_meta: dict) -> dict:
+    import torch
+
     hist = res.history
-    model.meta = {
+    return {
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "roll_model_hash": roll_hash,
+        "roll_model_hash": dataset_meta.get("roll_model_hash") or current_model_hash(),
         "features": list(FEATURES),
         "target": TARGET,
+        "outputs": ["ltr_max (standardised; regression on the rows that did not fail)",
+                    "failure logit (off path, wheel lift, rollover, jackknife)"],
         "training": {
             "config": config.to_json(),
             "optimizer_note": "Adam; paper schedule (lr halved every 80 epochs) with the initial lr in config",
@@ -147,12 +237,15 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
             "split_sizes": {k: int(v.size) for k, v in splits.items()},
         },
         "dataset": dataset_meta,
-        "versions": {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version()},
+        "versions": {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
+                     "onnxruntime": _ort_version()},
     }
-    model.meta["metrics"] = score_model(model, df, splits)
-    model.meta["conformal"] = {"q": model.q, "alpha": model.alpha, "n_calib": int(yc.size), "calibration": cal_source,
-                               "rank": "ceil((n+1)(1-alpha))-th smallest signed residual y - f on the calibration rows"}
-    return model
+
+
+def _ort_version() -> str:
+    import onnxruntime
+
+    return onnxruntime.__version__
 
 
 def with_epochs(config: TrainConfig, epochs: int | None = None, seed: int | None = None) -> TrainConfig:

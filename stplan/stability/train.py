@@ -82,6 +82,9 @@ class TrainConfig:
     val_fraction: float = 0.1  # of the training part
     calib_fraction: float = 0.2  # of the training part, only for datasets without a calib design
     log_w2: bool = True  # scale w2 on a log10 axis (see features.py)
+    failure_weight: float = 1.0  # weight of the failure head's cross-entropy beside the LTR_max MSE (standardised units)
+    log_target: bool = False  # regress log(LTR_max): the MSE then weighs relative errors (MAPE) evenly
+    early_stop: str = "loss"  # what the validation watches: "loss" (MSE + weighted cross-entropy) or "mse" (the regression only)
     seed: int = 0
     dtype: str = "float32"  # training precision, float32 or float64 (module docstring: neither is kernel-independent)
     threads: int | None = 1  # torch intra-op threads during training (1: small batches gain nothing from more, and 1 survives a loaded machine; None: leave as is)
@@ -128,6 +131,19 @@ def _device_tensors(X: np.ndarray, y: np.ndarray | None = None, dtype=torch.floa
     return Xt if y is None else (Xt, torch.as_tensor(y, dtype=dtype))
 
 
+def two_head_loss(out: torch.Tensor, y: torch.Tensor, failure: torch.Tensor, failure_weight: float = 1.0):
+    """(total, mse, bce): the LTR_max MSE over the rows that did not fail plus the weighted failure cross-entropy.
+
+    ``out`` is the network's ``(batch, 2)`` output, ``y`` the standardised LTR_max (any value on
+    failed rows: it is not used there), ``failure`` 1.0 for a failed run, else 0.0.
+    """
+    ok = failure < 0.5
+    n_ok = ok.sum()
+    mse = ((out[:, 0] - y) ** 2 * ok).sum() / n_ok.clamp(min=1)
+    bce = nn.functional.binary_cross_entropy_with_logits(out[:, 1], failure)
+    return mse + failure_weight * bce, mse, bce
+
+
 def _torch_dtype(name: str) -> torch.dtype:
     dtype = {"float32": torch.float32, "float64": torch.float64}.get(name)
     if dtype is None:
@@ -135,7 +151,7 @@ def _torch_dtype(name: str) -> torch.dtype:
     return dtype
 
 
-def _train_epoch(net, opt, loss_fn, Xf, yf, gen, config: TrainConfig) -> float:
+def _train_epoch(net, opt, Xf, yf, ff, gen, config: TrainConfig) -> float:
     """One pass over the fit rows in seeded random mini-batches; the mean loss (standardised units)."""
     net.train()
     n = Xf.shape[0]
@@ -144,7 +160,7 @@ def _train_epoch(net, opt, loss_fn, Xf, yf, gen, config: TrainConfig) -> float:
     for i in range(0, n, config.batch_size):
         idx = perm[i:i + config.batch_size]
         opt.zero_grad(set_to_none=True)
-        loss = loss_fn(net(Xf[idx]), yf[idx])
+        loss = two_head_loss(net(Xf[idx]), yf[idx], ff[idx], config.failure_weight)[0]
         loss.backward()
         if config.grad_clip:
             nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
@@ -155,84 +171,117 @@ def _train_epoch(net, opt, loss_fn, Xf, yf, gen, config: TrainConfig) -> float:
 
 def train_model(X_fit: np.ndarray, y_fit: np.ndarray, X_val: np.ndarray, y_val: np.ndarray,
                 model_config: ModelConfig = ModelConfig(), config: TrainConfig = TrainConfig(),
-                progress: bool = True) -> TrainResult:
-    """Fit an :class:`LTRTransformer` on (X_fit, y_fit) with early stopping on (X_val, y_val).
+                progress: bool = True, fail_fit: np.ndarray | None = None, fail_val: np.ndarray | None = None) -> TrainResult:
+    """Fit an :class:`LTRTransformer` on (X_fit, y_fit, fail_fit) with early stopping on the validation rows.
 
     Parameters
     ----------
     X_fit, X_val : ndarray, shape (n, 5)
         Features in SI units (see :mod:`stplan.stability.features`); scaling is fitted on X_fit.
     y_fit, y_val : ndarray, shape (n,)
-        LTR_max targets.
+        LTR_max targets (used on the rows that did not fail).
     model_config, config : ModelConfig, TrainConfig
     progress : bool
         Show a tqdm bar on stderr.
+    fail_fit, fail_val : ndarray of bool, optional
+        The failure flags (the classification target); default none failed.
 
     Returns
     -------
     TrainResult
-        The network (eval mode, best validation epoch), scaling and history.
+        The network (eval mode, best validation epoch), scaling and history. The history's
+        ``val_mse`` is the LTR_max MSE over the validation rows that did not fail, in LTR units,
+        ``val_bce`` the failure cross-entropy; early stopping watches their weighted sum.
     """
-    from tqdm.auto import tqdm
-
     t0 = time.perf_counter()
     old_threads = torch.get_num_threads()
     if config.threads:
         torch.set_num_threads(config.threads)
     try:
-        scaling = MinMaxScaling.fit(X_fit, log_w2=config.log_w2)
-        y_fit = np.asarray(y_fit, dtype=np.float64)
-        y_mean = float(y_fit.mean())
-        y_std = float(y_fit.std()) or 1.0
-        dtype = _torch_dtype(config.dtype)
-        Xf, yf = _device_tensors(scaling.transform(X_fit), (y_fit - y_mean) / y_std, dtype)
-        Xv, yv = _device_tensors(scaling.transform(X_val), (np.asarray(y_val, dtype=np.float64) - y_mean) / y_std, dtype)
-
-        # the weights' initialisation uses torch's global generator: fork it so that
-        # training neither depends on nor disturbs the caller's torch RNG state
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(config.seed)
-            net = LTRTransformer(model_config).to(dtype)
-        gen = torch.Generator().manual_seed(config.seed + 1)  # data order
-        opt_cls = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}.get(config.optimizer)
-        if opt_cls is None:
-            raise ValueError(f"unknown optimizer {config.optimizer!r}")
-        opt = opt_cls(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=config.lr_step_epochs, gamma=config.lr_decay)
-        loss_fn = nn.MSELoss()
-
-        best = (math.inf, 0, {k: v.detach().clone() for k, v in net.state_dict().items()})
-        history: list[dict] = []
-        stopped_by = "epochs"
-        bar = tqdm(range(1, config.epochs + 1), desc="train", unit="epoch", file=sys.stderr,
-                   disable=not progress, dynamic_ncols=True, mininterval=0.5)
-        epoch = 0
-        for epoch in bar:
-            train_mse = _train_epoch(net, opt, loss_fn, Xf, yf, gen, config)
-            lr = opt.param_groups[0]["lr"]
-            sched.step()
-            net.eval()
-            with torch.no_grad():
-                val_mse = float(loss_fn(net(Xv), yv))
-            # losses are in standardised units; history keeps them in LTR units too
-            history.append({"epoch": epoch, "lr": lr, "train_mse": train_mse * y_std**2, "val_mse": val_mse * y_std**2})
-            if not math.isfinite(train_mse):
-                stopped_by = "diverged"
-                break
-            if val_mse < best[0] * (1 - 1e-4):
-                best = (val_mse, epoch, {k: v.detach().clone() for k, v in net.state_dict().items()})
-            if progress and (epoch % 10 == 0 or epoch == 1):
-                bar.set_postfix(train_rmse=f"{math.sqrt(train_mse) * y_std:.4f}",
-                                val_rmse=f"{math.sqrt(val_mse) * y_std:.4f}", best=best[1], refresh=False)
-            if epoch - best[1] >= config.patience:
-                stopped_by = "early_stopping"
-                break
-            if config.max_seconds is not None and time.perf_counter() - t0 > config.max_seconds:
-                stopped_by = "time_limit"
-                break
-        bar.close()
+        data = _prepare(X_fit, y_fit, fail_fit, X_val, y_val, fail_val, config)
+        net, opt, sched = _build(model_config, config, data["dtype"])
+        best, history, stopped_by, epoch = _fit_loop(net, opt, sched, data, config, progress, t0)
         net.load_state_dict(best[2])
         net = net.float().eval()  # the artefact and inference are float32 (a deterministic cast)
-        return TrainResult(net, scaling, y_mean, y_std, history, best[1], epoch, time.perf_counter() - t0, stopped_by)
+        return TrainResult(net, data["scaling"], data["y_mean"], data["y_std"], history, best[1], epoch,
+                           time.perf_counter() - t0, stopped_by)
     finally:
         torch.set_num_threads(old_threads)
+
+
+def _prepare(X_fit, y_fit, fail_fit, X_val, y_val, fail_val, config: TrainConfig) -> dict:
+    """Scaled tensors of the fit and validation rows; target scaling from the fit rows that did not fail."""
+    scaling = MinMaxScaling.fit(X_fit, log_w2=config.log_w2)
+    y_fit = np.asarray(y_fit, dtype=np.float64)
+    y_val = np.asarray(y_val, dtype=np.float64)
+    fail_fit = np.zeros(y_fit.size, bool) if fail_fit is None else np.asarray(fail_fit, dtype=bool)
+    fail_val = np.zeros(y_val.size, bool) if fail_val is None else np.asarray(fail_val, dtype=bool)
+    if fail_fit.all():
+        raise ValueError("every fit row failed: no LTR_max to regress")
+    if config.log_target:
+        # failed rows carry LTR_max 1 (log 0); their regression target is not used
+        y_fit, y_val = np.log(np.clip(y_fit, 1e-6, None)), np.log(np.clip(y_val, 1e-6, None))
+    y_mean = float(y_fit[~fail_fit].mean())
+    y_std = float(y_fit[~fail_fit].std()) or 1.0
+    dtype = _torch_dtype(config.dtype)
+    Xf, yf = _device_tensors(scaling.transform(X_fit), (y_fit - y_mean) / y_std, dtype)
+    Xv, yv = _device_tensors(scaling.transform(X_val), (y_val - y_mean) / y_std, dtype)
+    return {"scaling": scaling, "y_mean": y_mean, "y_std": y_std, "dtype": dtype, "Xf": Xf, "yf": yf, "Xv": Xv, "yv": yv,
+            "ff": torch.tensor(fail_fit, dtype=dtype), "fv": torch.tensor(fail_val, dtype=dtype)}
+
+
+def _build(model_config: ModelConfig, config: TrainConfig, dtype):
+    """The seeded network, its optimiser and the paper's step schedule."""
+    # the weights' initialisation uses torch's global generator: fork it so that
+    # training neither depends on nor disturbs the caller's torch RNG state
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        net = LTRTransformer(model_config).to(dtype)
+    opt_cls = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}.get(config.optimizer)
+    if opt_cls is None:
+        raise ValueError(f"unknown optimizer {config.optimizer!r}")
+    opt = opt_cls(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=config.lr_step_epochs, gamma=config.lr_decay)
+    return net, opt, sched
+
+
+def _fit_loop(net, opt, sched, d: dict, config: TrainConfig, progress: bool, t0: float):
+    """Epochs until the limit, early stopping, divergence or the time limit; (best, history, stopped_by, epoch)."""
+    from tqdm.auto import tqdm
+
+    if config.early_stop not in ("loss", "mse"):
+        raise ValueError(f"early_stop must be 'loss' or 'mse', got {config.early_stop!r}")
+    gen = torch.Generator().manual_seed(config.seed + 1)  # data order
+    best = (math.inf, 0, {k: v.detach().clone() for k, v in net.state_dict().items()})
+    history: list[dict] = []
+    stopped_by = "epochs"
+    var = d["y_std"] ** 2
+    bar = tqdm(range(1, config.epochs + 1), desc="train", unit="epoch", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True, mininterval=0.5)
+    epoch = 0
+    for epoch in bar:
+        train_loss = _train_epoch(net, opt, d["Xf"], d["yf"], d["ff"], gen, config)
+        lr = opt.param_groups[0]["lr"]
+        sched.step()
+        net.eval()
+        with torch.no_grad():
+            val_loss, val_mse, val_bce = (float(v) for v in two_head_loss(net(d["Xv"]), d["yv"], d["fv"], config.failure_weight))
+        # losses are in standardised units; history keeps the MSE in target units (LTR, or log LTR)
+        history.append({"epoch": epoch, "lr": lr, "train_loss": train_loss, "val_loss": val_loss,
+                        "val_mse": val_mse * var, "val_bce": val_bce})
+        if not math.isfinite(train_loss):
+            stopped_by = "diverged"
+            break
+        watched = val_mse if config.early_stop == "mse" else val_loss
+        if watched < best[0] * (1 - 1e-4):
+            best = (watched, epoch, {k: v.detach().clone() for k, v in net.state_dict().items()})
+        if progress and (epoch % 10 == 0 or epoch == 1):
+            bar.set_postfix(val_rmse=f"{math.sqrt(val_mse * var):.4f}", val_bce=f"{val_bce:.4f}", best=best[1], refresh=False)
+        if epoch - best[1] >= config.patience:
+            stopped_by = "early_stopping"
+            break
+        if config.max_seconds is not None and time.perf_counter() - t0 > config.max_seconds:
+            stopped_by = "time_limit"
+            break
+    bar.close()
+    return best, history, stopped_by, epoch

@@ -1,4 +1,9 @@
-"""Synthetic LTR-like data for the surrogate tests: a smooth known function of the five features."""
+"""Synthetic LTR-like data for the surrogate tests: a smooth known function of the five features.
+
+Runs whose uncapped value reaches 1, and sharp paths on slippery roads, are "failures" (as a
+rollover or a lost path is in the roll model): their target is 1 and ``failure`` is set, the
+dataset's convention.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -10,21 +15,33 @@ from stplan.stability.model import ModelConfig
 TINY = ModelConfig(d_model=16, n_heads=2, n_encoder_layers=1, n_decoder_layers=1, dim_feedforward=32)
 
 
-def synthetic_ltr(X: np.ndarray) -> np.ndarray:
-    """Rises with speed^2 and payload, falls with log10(w2), saturates with friction; capped at 1."""
+def synthetic_raw(X: np.ndarray) -> np.ndarray:
+    """Rises with speed^2 and payload, falls with log10(w2), saturates with friction (uncapped)."""
     mu, v, p, _, w2 = X.T
     ay = (v / 30.0) ** 2 * (1.2 - 0.2 * np.log10(w2))
-    return np.minimum(1.0, 0.15 + 0.5 * ay * (0.6 + p / 40_000.0) * np.minimum(1.0, mu / 0.5))
+    return 0.15 + 0.8 * ay * (0.6 + p / 40_000.0) * np.minimum(1.0, mu / 0.5)
 
 
-def synthetic_frame(n_grid: int = 800, n_held: int = 150, seed: int = 0) -> pd.DataFrame:
+def synthetic_ltr(X: np.ndarray) -> np.ndarray:
+    """The target: the raw value capped at 1."""
+    return np.minimum(1.0, synthetic_raw(X))
+
+
+def synthetic_failure(X: np.ndarray) -> np.ndarray:
+    """Failure: the raw value reaches 1, or a sharp path (w2 < 1000) on a slippery road (mu < 0.35)."""
+    return (synthetic_raw(X) >= 1.0) | ((X[:, 0] < 0.35) & (X[:, 4] < 1000.0))
+
+
+def synthetic_frame(n_grid: int = 800, n_held: int = 150, seed: int = 0, n_calib: int = 250) -> pd.DataFrame:
     rng = np.random.default_rng(seed)
     rows = []
-    for design, n in (("grid", n_grid), ("heldout", n_held)):
+    for design, n in (("grid", n_grid), ("heldout", n_held), ("calib", n_calib)):
         X = np.column_stack([rng.uniform(0.2, 1.0, n), rng.uniform(50 / 3.6, 110 / 3.6, n), rng.uniform(0, 40_000, n),
                              np.ones(n), 10 ** rng.uniform(2, 4, n)])
         d = pd.DataFrame(X, columns=["mu", "speed", "payload_kg", "w1", "w2"])
         d["ltr_max"] = synthetic_ltr(X)
+        d["failure"] = synthetic_failure(X)
+        d.loc[d["failure"], "ltr_max"] = 1.0
         d["design"] = design
         rows.append(d)
     return pd.concat(rows, ignore_index=True)
@@ -42,7 +59,7 @@ def tiny_model(synth_df):
     from stplan.stability.train import TrainConfig
 
     return train_surrogate(synth_df, {"roll_model_hash": "synthetic"}, TINY,
-                           TrainConfig(epochs=6, lr=3e-3, seed=1, patience=50), progress=False)
+                           TrainConfig(epochs=6, lr=3e-3, seed=1, patience=50), progress=False, alpha_failure=0.05)
 
 
 @pytest.fixture()

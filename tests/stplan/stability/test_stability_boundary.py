@@ -1,4 +1,4 @@
-"""SurrogateBoundary: verdicts from f + q, one forward pass, domain handling; the shipped model."""
+"""SurrogateBoundary: verdicts from p < t and f + q < 0.9, one forward pass, domain handling; the shipped model."""
 from __future__ import annotations
 
 import warnings
@@ -17,18 +17,38 @@ def test_verdict_is_upper_bound_below_threshold(tiny_model):
     b = SurrogateBoundary(tiny_model)
     assert isinstance(b, StabilityBoundary) and b.name == "surrogate"
     paths = [None] * RATIOS.size  # the surrogate reads the ratios, not the geometry
-    v = b.evaluate(paths, RATIOS, 0.6, 25.0, 20_000.0)
-    assert isinstance(v, BoundaryVerdict)
-    expected = tiny_model.predict(feature_matrix(0.6, 25.0, 20_000.0, 1.0, RATIOS))
-    np.testing.assert_allclose(v.ltr_max, expected, rtol=1e-6)
-    np.testing.assert_allclose(v.upper, expected + tiny_model.q, rtol=1e-6)
-    np.testing.assert_array_equal(v.feasible, v.upper < 0.9)
+    for mu in (0.25, 0.6):  # on the slippery road the sharp paths are (synthetic) failures
+        v = b.evaluate(paths, RATIOS, mu, 25.0, 20_000.0)
+        assert isinstance(v, BoundaryVerdict)
+        f, p = tiny_model.outputs(feature_matrix(mu, 25.0, 20_000.0, 1.0, RATIOS))
+        fail = p >= tiny_model.failure_threshold
+        np.testing.assert_allclose(v.failure_probability, p, atol=1e-6)
+        np.testing.assert_allclose(v.ltr_max, np.where(fail, 1.0, f), atol=1e-6)
+        np.testing.assert_allclose(v.upper, np.where(fail, np.maximum(f + tiny_model.q, 1.0), f + tiny_model.q), atol=1e-6)
+        np.testing.assert_array_equal(v.feasible, ~fail & (f + tiny_model.q < 0.9))
+        np.testing.assert_array_equal(v.feasible, tiny_model.safe(f, p))
+
+
+def test_a_predicted_failure_is_infeasible_whatever_its_ltr(tiny_model):
+    """Two answers: a low LTR_max estimate does not rescue a candidate the failure head rejects."""
+    from dataclasses import replace
+
+    paths = [None] * RATIOS.size
+    never = SurrogateBoundary(replace(tiny_model, failure_threshold=1.0, _sessions={}))
+    always = SurrogateBoundary(replace(tiny_model, failure_threshold=0.0, _sessions={}))
+    v_never = never.evaluate(paths, RATIOS, 0.6, 20.0, 5_000.0)
+    v_always = always.evaluate(paths, RATIOS, 0.6, 20.0, 5_000.0)
+    assert v_never.feasible.any()
+    assert not v_always.feasible.any() and np.all(v_always.ltr_max == 1.0)
 
 
 def test_threshold_is_honoured(tiny_model):
+    from dataclasses import replace
+
     paths = [None] * RATIOS.size
-    strict = SurrogateBoundary(tiny_model, threshold=0.0).evaluate(paths, RATIOS, 0.6, 25.0, 20_000.0)
-    loose = SurrogateBoundary(tiny_model, threshold=10.0).evaluate(paths, RATIOS, 0.6, 25.0, 20_000.0)
+    no_failure_head = replace(tiny_model, failure_threshold=1.0, _sessions={})  # the LTR bound alone
+    strict = SurrogateBoundary(no_failure_head, threshold=0.0).evaluate(paths, RATIOS, 0.6, 25.0, 20_000.0)
+    loose = SurrogateBoundary(no_failure_head, threshold=10.0).evaluate(paths, RATIOS, 0.6, 25.0, 20_000.0)
     assert not strict.feasible.any() and loose.feasible.all()
 
 
@@ -50,18 +70,13 @@ def test_out_of_domain_is_infeasible_or_delegated(tiny_model):
         b.evaluate(paths[:3], RATIOS, 0.6, 25.0, 0.0)
 
 
-def test_traced_inference_matches_eager(tiny_model, synth_df):
-    from stplan.stability.pipeline import features_of
-
-    X = features_of(synth_df)
-    traced = tiny_model.predict(X)
-    tiny_model.jit = False
-    try:
-        eager = tiny_model.predict(X)
-    finally:
-        tiny_model.jit = True
-    np.testing.assert_allclose(traced, eager, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(tiny_model.predict(X[:1]), eager[:1], atol=1e-6)  # batch size is not baked in
+def test_packed_candidates_follow_a_new_candidate_set(tiny_model):
+    """The packed feature template is per candidate set: another set gets its own verdicts."""
+    b = SurrogateBoundary(tiny_model)
+    other = RATIOS[::2]
+    v1 = b.evaluate([None] * RATIOS.size, RATIOS, 0.6, 25.0, 20_000.0)
+    v2 = b.evaluate([None] * other.size, other, 0.6, 25.0, 20_000.0)
+    np.testing.assert_allclose(v2.ltr_max, v1.ltr_max[::2], atol=1e-6)
 
 
 shipped = pytest.mark.skipif(
@@ -79,12 +94,15 @@ def test_shipped_model_reproduces_its_recorded_metrics():
     m = load_surrogate(check_hash=False)
     df, meta = read_dataset(m.path / "ltr_dataset.parquet")
     assert meta["roll_model_hash"] == m.roll_model_hash
-    got = score_model(m, df, m.splits)
-    rec = m.meta["metrics"]
+    got = score_model(m, df, m.splits)["sets"]
+    rec = m.meta["metrics"]["sets"]
     for split in ("train", "test", "heldout"):
         for k in ("mse", "rmse", "mae", "mape"):
-            assert got[split][k] == pytest.approx(rec[split][k], rel=1e-4, abs=1e-9), (split, k)
-    assert got["conformal"]["coverage"] == rec["conformal"]["coverage"]
+            assert got[split]["regression"][k] == pytest.approx(rec[split]["regression"][k], rel=1e-4, abs=1e-9), (split, k)
+    # verdict counts may move by a row where a score sits within float rounding of a threshold
+    for split in ("heldout", "verdict"):
+        assert abs(got[split]["boundary"]["false_safe"] - rec[split]["boundary"]["false_safe"]) <= 1
+        assert abs(got[split]["boundary"]["false_unsafe"] - rec[split]["boundary"]["false_unsafe"]) <= 2
     assert m.q == pytest.approx(m.meta["conformal"]["q"])
 
 
@@ -99,8 +117,8 @@ def test_planner_with_the_shipped_surrogate():
     ltr = np.array([c.ltr_max for c in p.candidates])
     up = np.array([c.ltr_upper for c in p.candidates])
     feas = np.array([c.feasible for c in p.candidates])
-    assert np.all(np.isfinite(ltr)) and np.all(up > ltr)
-    np.testing.assert_array_equal(feas, up < 0.9)
+    assert np.all(np.isfinite(ltr)) and np.all(up >= ltr)
+    assert not np.any(feas & (up >= 0.9))
     if p.chosen is not None:
         assert feas[p.chosen]
 
@@ -129,6 +147,6 @@ def test_shipped_surrogate_agrees_with_physics_on_a_small_grid():
                 false_safe += int(np.sum(s & ~p))
                 n += s.size
     # a sanity check on 184 verdicts; the measured rates come from `stplan stability evaluate`
-    # (368 off-grid runs) and benchmarks/bench_surrogate.py (2875 verdicts)
+    # (1000 off-grid runs and 2300 off-grid verdicts)
     assert false_safe <= 0.03 * n
     assert agree >= 0.9 * n

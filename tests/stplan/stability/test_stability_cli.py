@@ -20,7 +20,7 @@ def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     out = tmp_path / "m"
     rc = main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "2", "--no-progress"])
     assert rc == 0, capsys.readouterr().err
-    assert (out / "model.pt").is_file() and (out / "ltr_dataset.parquet").is_file()
+    assert (out / "model.pt").is_file() and (out / "model.onnx").is_file() and (out / "ltr_dataset.parquet").is_file()
     capsys.readouterr()
     fig = tmp_path / "fig10.png"
     rc = main(["stability", "evaluate", "--model", str(out), "--json", "--no-physics", "--figure", str(fig)])
@@ -28,13 +28,19 @@ def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     assert rc == 0, cap.err
     rep = json.loads(cap.out)  # stdout holds the JSON alone
     for split in ("train", "test", "heldout"):
-        assert set(rep[split]) >= {"mse", "rmse", "mae", "mape"}
-    assert set(rep["conformal"]) >= {"q", "coverage", "false_safe_rate"}
-    assert set(rep["baselines"]["gbm"]["test"]) >= {"mse", "rmse", "mae", "mape"}
+        for block in ("regression", "table3"):
+            assert set(rep["sets"][split][block]) >= {"mse", "rmse", "mae", "mape"}
+        assert set(rep["sets"][split]["failure"]) >= {"recall", "precision", "missed"}
+        assert set(rep["sets"][split]["boundary"]) >= {"agreement", "false_safe_rate", "false_unsafe_rate"}
+    assert rep["sets"]["heldout"]["conformal"]["coverage"] >= 0 and rep["q"] >= 0 and 0 <= rep["failure_threshold"] <= 1
+    assert set(rep["baselines"]["gbm"]["sets"]["test"]["regression"]) >= {"mse", "rmse", "mae", "mape"}
+    assert rep["timing"]["plan_ms"] > 0 and rep["timing"]["forward_ms"] > 0
+    assert {"plan call [ms]", "off-grid failure recall"} <= set(rep["goals"])
+    assert all(g["met"] in (True, False, None) for g in rep["goals"].values())
     assert fig.stat().st_size > 10_000
     # training recorded the metrics that evaluate recomputes
     doc = json.loads((out / "model.json").read_text())
-    assert rep["test"]["rmse"] == pytest.approx(doc["metrics"]["test"]["rmse"], rel=1e-6)
+    assert rep["sets"]["test"]["regression"]["rmse"] == pytest.approx(doc["metrics"]["sets"]["test"]["regression"]["rmse"], rel=1e-6)
     # the synthetic table claims another roll model: one warning line on stderr, evaluated anyway
     assert doc["roll_model_hash"] == "synthetic"
     warning_lines = [ln for ln in cap.err.splitlines() if ln.startswith("warning:")]

@@ -26,15 +26,21 @@ def test_design_has_paper_size_and_off_grid_sets():
     assert sorted(np.round(grid.mu.unique(), 6)) == pytest.approx([0.2, 0.466667, 0.733333, 1.0], abs=1e-6)
     assert grid.speed_kmh.min() == pytest.approx(50) and grid.speed_kmh.max() == pytest.approx(110)
     assert grid.payload_kg.max() == pytest.approx(40_000)
-    for name in ("heldout", "calib"):
+    for name, n in (("heldout", 1000), ("calib", 1000), ("train", 2944)):
         d = df[df.design == name]
-        assert len(d) == 368 and d.mu.between(0.2, 1.0).all() and d.payload_kg.between(0, 40_000).all()
+        assert len(d) == n and d.mu.between(0.2, 1.0).all() and d.payload_kg.between(0, 40_000).all()
         # off the grid: no held-out condition coincides with a grid node
         assert not np.isin(np.round(d.mu, 9), np.round(grid.mu.unique(), 9)).any()
         # Latin hypercube: one sample per stratum in each dimension
         assert np.bincount((((d.mu - 0.2) / 0.8) * len(d)).astype(int).clip(0, len(d) - 1), minlength=len(d)).max() == 1
-    held, cal = df[df.design == "heldout"], df[df.design == "calib"]
+    held, cal, train = df[df.design == "heldout"], df[df.design == "calib"], df[df.design == "train"]
     assert not np.isin(held.mu.to_numpy(), cal.mu.to_numpy()).any()  # independent draws
+    assert not np.isin(train.mu.to_numpy(), np.r_[held.mu.to_numpy(), cal.mu.to_numpy()]).any()
+    # verdict design: 100 off-grid conditions, each with every ratio, as the planner asks
+    v = df[df.design == "verdict"]
+    assert len(v) == 100 * 23 and v.groupby("condition").ratio_index.nunique().eq(23).all()
+    assert v.groupby("condition")[["mu", "speed", "payload_kg"]].nunique().eq(1).all().all()
+    assert (df.loc[df.design != "verdict", "condition"] == -1).all()
     np.testing.assert_array_equal(df.w2, ratios[df.ratio_index])
     assert (df.w1 == 1).all() and df.sample_id.is_unique
 
@@ -44,7 +50,7 @@ def test_real_runs_follow_physical_expectations(small_cluster):
     from stplan.vehicle import MODEL_HASH
 
     design = DatasetDesign(mu_range=(1.0, 1.0), speed_range_kmh=(50, 90), payload_range_t=(20, 20), grid=(1, 2, 1),
-                           n_heldout=2, n_calib=0)
+                           n_heldout=2, n_calib=0, n_train=0, n_verdict=0)
     df, meta = generate_dataset(load_cluster(small_cluster), design, progress=False)
     assert len(df) == 4 + 2 and meta["roll_model_hash"] == MODEL_HASH and meta["n_grid"] == 4
     ok = df[~df.failed]
@@ -56,17 +62,19 @@ def test_real_runs_follow_physical_expectations(small_cluster):
         assert g.loc[(r, 90.0)] > g.loc[(r, 50.0)]
     assert g.loc[(0, 90.0)] >= g.loc[(1, 90.0)]  # the short, sharp path (small w2) transfers more load
     assert (df.unsafe == (df.ltr_max >= 0.9)).all()
+    assert (df.failure == (df.failed | df.wheel_lift)).all()
     assert meta["timing"]["simulation_seconds"] > 0 and meta["status_counts"]
 
 
 def test_dataset_cli_writes_parquet_and_metadata(small_cluster, tmp_path, capsys):
     out = tmp_path / "ds.parquet"
     rc = main(["stability", "dataset", "--out", str(out), "--size", "1x1x1", "--heldout", "2", "--calib", "1",
-               "--cluster", str(small_cluster), "--no-progress"])
+               "--train", "1", "--verdict", "1", "--cluster", str(small_cluster), "--no-progress"])
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     assert cap.out.strip() == str(out)
     df, meta = read_dataset(out)
-    assert len(df) == 2 + 2 + 1 and set(df.design) == {"grid", "heldout", "calib"}
+    assert len(df) == 2 + 2 + 1 + 1 + 2 and set(df.design) == {"grid", "heldout", "calib", "train", "verdict"}
     assert json.loads(out.with_suffix(".json").read_text())["design"]["grid"] == [1, 1, 1]
-    assert {"ltr_max", "wheel_lift", "max_cross_track", "status", "failed", "unsafe", "ltr_bound_by"} <= set(df.columns)
+    assert {"ltr_max", "wheel_lift", "max_cross_track", "status", "failed", "failure", "unsafe", "ltr_bound_by",
+            "condition"} <= set(df.columns)

@@ -8,17 +8,18 @@ import pytest
 import torch
 
 from stplan.errors import InputError
-from stplan.stability.conformal import conformal_quantile
+from stplan.stability.conformal import conformal_quantile, failure_threshold
 from stplan.stability.features import FEATURES, MinMaxScaling, feature_matrix
-from stplan.stability.metrics import conformal_metrics, regression_metrics
+from stplan.stability.metrics import classification_metrics, conformal_metrics, regression_metrics, verdict_metrics
 from stplan.stability.model import LTRTransformer, ModelConfig, sinusoidal_encoding
-from stplan.stability.train import TrainConfig, make_splits, train_model
+from stplan.stability.train import TrainConfig, make_splits, train_model, two_head_loss
 
 
 def test_forward_shapes_and_layers():
     net = LTRTransformer(ModelConfig())
     out = net(torch.rand(7, 5))
-    assert out.shape == (7,)
+    assert out.shape == (7, 2)  # (standardised LTR_max, failure logit)
+    assert net.query.shape == (1, 2, 32)  # one decoder token per answer
     # torch.nn layers, four encoder layers, one decoder layer with masked self-attn and cross-attn
     assert isinstance(net.encoder, torch.nn.TransformerEncoder) and len(net.encoder.layers) == 4
     dec = net.decoder.layers[0]
@@ -33,12 +34,37 @@ def test_each_feature_changes_the_output(tiny_config):
     net = LTRTransformer(tiny_config).eval()
     x = torch.full((1, 5), 0.5)
     with torch.no_grad():
-        base = float(net(x))
+        base = net(x)[0]
     for j in range(5):
         x2 = x.clone()
         x2[0, j] = 0.9
         with torch.no_grad():
-            assert float(net(x2)) != pytest.approx(base, abs=1e-7), FEATURES[j]
+            out = net(x2)[0]
+        for head in (0, 1):
+            assert float(out[head]) != pytest.approx(float(base[head]), abs=1e-7), (FEATURES[j], head)
+
+
+def test_regression_head_does_not_read_the_failure_token():
+    """The decoder's causal mask: the LTR_max token (0) cannot attend to the failure token (1)."""
+    torch.manual_seed(0)
+    net = LTRTransformer(ModelConfig(d_model=16, n_heads=2, n_encoder_layers=1, dim_feedforward=32)).eval()
+    x = torch.rand(4, 5)
+    with torch.no_grad():
+        before = net(x)
+        net.query.data[0, 1] += 1.0  # change only the failure query
+        after = net(x)
+    torch.testing.assert_close(after[:, 0], before[:, 0])
+    assert not torch.allclose(after[:, 1], before[:, 1])
+
+
+def test_two_head_loss_regresses_only_rows_that_did_not_fail():
+    out = torch.tensor([[0.0, 0.0], [5.0, 0.0]])
+    y = torch.tensor([1.0, -100.0])  # the failed row's target is never looked at
+    fail = torch.tensor([0.0, 1.0])
+    total, mse, bce = two_head_loss(out, y, fail, failure_weight=2.0)
+    assert float(mse) == pytest.approx(1.0)
+    assert float(bce) == pytest.approx(math.log(2.0))
+    assert float(total) == pytest.approx(1.0 + 2.0 * math.log(2.0))
 
 
 def test_sinusoidal_encoding_matches_eq19():
@@ -101,6 +127,25 @@ def test_conformal_coverage_on_synthetic_data():
     assert m["false_unsafe_rate"] == pytest.approx(1 / 3)
 
 
+def test_failure_threshold_rank_and_guarantee():
+    p = np.linspace(0.01, 0.99, 199)  # scores of 199 failed calibration runs
+    assert failure_threshold(p, alpha=0.01) == pytest.approx(p[1])  # k = floor(0.01 * 200) = 2
+    assert failure_threshold(p[:50], alpha=0.01) == 0.0  # k = 0: no threshold above 0 is valid
+    rng = np.random.default_rng(1)
+    missed = []
+    for _ in range(200):  # fresh failures miss the threshold at most alpha of the time (on average)
+        t = failure_threshold(rng.beta(5, 1, 400), alpha=0.02)
+        missed.append(np.mean(rng.beta(5, 1, 2000) < t))
+    assert np.mean(missed) <= 0.02 + 0.004
+
+
+def test_classification_and_verdict_metrics_known_values():
+    m = classification_metrics([True, True, False, False], [0.9, 0.1, 0.6, 0.2], threshold=0.5)
+    assert m["recall"] == 0.5 and m["precision"] == 0.5 and m["missed"] == 1 and m["false_alarm_rate"] == 0.5
+    v = verdict_metrics([True, True, False, False], [True, False, False, True])
+    assert v["false_safe"] == 1 and v["false_unsafe"] == 1 and v["agreement"] == 0.5
+
+
 def test_splits_disjoint_and_seeded():
     s = make_splits(1472, TrainConfig(seed=4))
     idx = np.concatenate(list(s.values()))
@@ -111,20 +156,21 @@ def test_splits_disjoint_and_seeded():
 
 
 def _short_training(make_frame, model_config, seed, epochs=4, lr=3e-3, batch_size=64):
-    df = make_frame(300, 0, seed=2)
-    X, y = df[list(FEATURES)].to_numpy(), df["ltr_max"].to_numpy()
+    df = make_frame(300, 0, seed=2, n_calib=0)
+    X, y, fail = df[list(FEATURES)].to_numpy(), df["ltr_max"].to_numpy(), df["failure"].to_numpy()
     return train_model(X[:250], y[:250], X[250:], y[250:], model_config,
-                       TrainConfig(epochs=epochs, lr=lr, batch_size=batch_size, seed=seed, patience=100), progress=False)
+                       TrainConfig(epochs=epochs, lr=lr, batch_size=batch_size, seed=seed, patience=100), progress=False,
+                       fail_fit=fail[:250], fail_val=fail[250:])
 
 
 def test_training_is_deterministic_with_a_seed(make_frame, tiny_config):
     state_before = torch.random.get_rng_state()
     a, b, c = (_short_training(make_frame, tiny_config, s) for s in (7, 7, 8))
     assert torch.equal(torch.random.get_rng_state(), state_before)  # the caller's RNG is untouched
-    assert [h["train_mse"] for h in a.history] == [h["train_mse"] for h in b.history]
+    assert [h["train_loss"] for h in a.history] == [h["train_loss"] for h in b.history]
     for (k, va), vb in zip(a.net.state_dict().items(), b.net.state_dict().values()):
         assert torch.equal(va, vb), k
-    assert a.history[-1]["train_mse"] != c.history[-1]["train_mse"]
+    assert a.history[-1]["train_loss"] != c.history[-1]["train_loss"]
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -138,10 +184,11 @@ def test_short_real_training_learns_the_function(make_frame, seed):
     seeds 0-2 (measured, docs/stability.md), so a limit of 0.25 leaves a factor of about 4.
     """
     r = _short_training(make_frame, ModelConfig(), seed, epochs=20, lr=1e-3, batch_size=16)
-    var = np.var(make_frame(300, 0, seed=2)["ltr_max"].to_numpy()[250:])
+    df = make_frame(300, 0, seed=2, n_calib=0)
+    y = df["ltr_max"].to_numpy()[250:][~df["failure"].to_numpy()[250:]]
     best_val = min(h["val_mse"] for h in r.history)
-    assert best_val < 0.25 * var
-    assert r.history[-1]["train_mse"] < 0.4 * r.history[0]["train_mse"]
+    assert best_val < 0.25 * np.var(y)
+    assert r.history[-1]["train_loss"] < 0.4 * r.history[0]["train_loss"]
     assert r.best_epoch >= 2 and r.stopped_by == "epochs"
 
 
