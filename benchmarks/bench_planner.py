@@ -1,12 +1,15 @@
-"""Median time of one plan(...) call over the shipped path cluster.
+"""Median time of one plan(...) call over the shipped path cluster, and of ``stplan plan`` from the shell.
 
-Run: .venv/bin/python benchmarks/bench_planner.py [--boundary unconstrained|surrogate|physics]
-Goals: <= 2 ms without the surrogate (unconstrained), <= 5 ms with the surrogate.
+Run: .venv/bin/python benchmarks/bench_planner.py [--boundary unconstrained|surrogate|physics] [--cli 5]
+Goals: <= 2 ms without the surrogate (unconstrained), <= 1 ms with the surrogate (one core);
+``stplan plan`` from the command line <= 2 s wall, imports included (``--cli N`` runs it N times).
 """
 from __future__ import annotations
 
 import argparse
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -28,10 +31,23 @@ def bench(boundary: str, repeats: int) -> dict:
     return {"boundary": boundary, "calls": repeats, "median_ms": 1e3 * statistics.median(times), "p95_ms": 1e3 * float(np.percentile(times, 95))}
 
 
+def cli_wall(runs: int) -> dict:
+    """Wall time of ``stplan plan --mu 0.6 --speed 100 --load 40`` in fresh processes (imports included)."""
+    cmd = [sys.executable, "-m", "stplan.cli", "plan", "--mu", "0.6", "--speed", "100", "--load", "40"]
+    subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        times.append(time.perf_counter() - t0)
+    return {"runs": runs, "median_s": statistics.median(times), "max_s": max(times)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--boundary", action="append", help="boundary to time (repeatable); default unconstrained and surrogate")
     ap.add_argument("--repeats", type=int, default=300)
+    ap.add_argument("--cli", type=int, default=0, metavar="N", help="also time `stplan plan` from the shell N times")
     args = ap.parse_args()
     for name in args.boundary or ["unconstrained", "surrogate"]:
         try:
@@ -40,6 +56,9 @@ def main() -> None:
             print(f"plan() with boundary {name}: not available ({type(exc).__name__}: {exc})")
             continue
         print(f"plan() with boundary {r['boundary']:<13} median {r['median_ms']:.3f} ms  p95 {r['p95_ms']:.3f} ms  over {r['calls']} calls")
+    if args.cli:
+        c = cli_wall(args.cli)
+        print(f"`stplan plan` from the shell: median {c['median_s']:.2f} s wall, max {c['max_s']:.2f} s over {c['runs']} runs")
 
 
 if __name__ == "__main__":

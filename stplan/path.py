@@ -56,7 +56,6 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
 from scipy.interpolate import BSpline, make_interp_spline
 
 from stplan.errors import InputError
@@ -424,6 +423,8 @@ def uniform_x_grid(x0: float, x1: float, spacing: float) -> np.ndarray:
 
 def _cumulative_integral(f: np.ndarray, x: np.ndarray) -> np.ndarray:
     if x.size >= 3:
+        from scipy.integrate import cumulative_simpson  # scipy.integrate costs 0.3 s to import; only cluster builds need it
+
         return np.concatenate(([0.0], cumulative_simpson(f, x=x)))
     return np.concatenate(([0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))))
 

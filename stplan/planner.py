@@ -182,6 +182,7 @@ class Planner:
         self._mirrored: tuple[ReferencePath, ...] | None = None
         self.integrals = path_integrals(self.paths)
         self.ratios = np.asarray(cluster.ratios, dtype=float)
+        self._static: list[tuple] | None = None
 
     def _paths_for(self, lateral_offset: float) -> tuple[ReferencePath, ...]:
         base = float(self.paths[0].lateral_offset)
@@ -192,6 +193,27 @@ class Planner:
                 self._mirrored = tuple(p.mirrored() for p in self.paths)
             return self._mirrored
         raise InputError(f"lateral offset {lateral_offset} m is not +/- the cluster's {base} m")
+
+    def _static_columns(self) -> list[tuple]:
+        """Per candidate (ratio, k1, k2, length, x_length, mean and max curvature) as Python floats, made once."""
+        if self._static is None:
+            c = self.cluster
+            cols = (self.ratios, c.k1, c.k2, c.length, self.integrals.x_length, c.mean_curvature, c.max_curvature)
+            self._static = list(zip(*(np.asarray(a, dtype=float).tolist() for a in cols)))
+        return self._static
+
+    def _candidates(self, n: int, verdict: BoundaryVerdict, feasible, raw: dict, norm: dict, total) -> tuple:
+        """The plan's candidates (lists instead of per-element numpy indexing: a plan call is on the co-simulation's step)."""
+        ltr, upper = np.asarray(verdict.ltr_max, dtype=float).tolist(), np.asarray(verdict.upper, dtype=float).tolist()
+        feas, tot = feasible.tolist(), np.asarray(total, dtype=float).tolist()
+        raw_l, norm_l = _column_lists(raw), _column_lists(norm)
+        return tuple(
+            Candidate(index=i, ratio=r, k1=k1, k2=k2, length=length, x_length=xl, mean_curvature=mk, max_curvature=xk,
+                      ltr_max=ltr[i], ltr_upper=upper[i], feasible=feas[i],
+                      cost_raw={k: raw_l[k][i] for k in TERMS},
+                      cost={**{k: norm_l[k][i] for k in TERMS}, "total": tot[i]})
+            for i, (r, k1, k2, length, xl, mk, xk) in zip(range(n), self._static_columns())
+        )
 
     def plan(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None) -> Plan:
         """Plan a lane change.
@@ -225,25 +247,7 @@ class Planner:
         if feasible.any():
             masked = np.where(feasible, total, np.inf)
             chosen = int(np.argmin(masked))
-        c = self.cluster
-        candidates = tuple(
-            Candidate(
-                index=i,
-                ratio=float(self.ratios[i]),
-                k1=float(c.k1[i]),
-                k2=float(c.k2[i]),
-                length=float(c.length[i]),
-                x_length=float(self.integrals.x_length[i]),
-                mean_curvature=float(c.mean_curvature[i]),
-                max_curvature=float(c.max_curvature[i]),
-                ltr_max=float(verdict.ltr_max[i]),
-                ltr_upper=float(verdict.upper[i]),
-                feasible=bool(feasible[i]),
-                cost_raw={k: float(raw[k][i]) for k in TERMS},
-                cost={**{k: float(norm[k][i]) for k in TERMS}, "total": float(total[i])},
-            )
-            for i in range(len(paths))
-        )
+        candidates = self._candidates(len(paths), verdict, feasible, raw, norm, total)
         return Plan(
             # the surrogate hands conditions outside its training ranges to its fallback: name who judged
             boundary=getattr(self.boundary, "last_used", None) or self.boundary.name,
@@ -257,6 +261,10 @@ class Planner:
             weights=self.weights,
             paths=paths,
         )
+
+
+def _column_lists(d: dict) -> dict:
+    return {k: np.asarray(v, dtype=float).tolist() for k, v in d.items()}
 
 
 def plan(mu: float, speed: float, payload_kg: float, cluster=None, boundary: StabilityBoundary | str | None = None, weights: CostWeights | None = None, lateral_offset: float | None = None) -> Plan:

@@ -110,14 +110,16 @@ def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, seed, cluster
 @click.option("--max-seconds", default=None, type=click.FloatRange(min=1), help="Wall-clock limit of the training loop.")
 @click.option("--dtype", default=None, type=click.Choice(["float32", "float64"]),
               help="Training precision (default float32; float64 is slower and no less kernel-dependent, docs/stability.md).")
-@click.option("--failure-weight", default=None, type=click.FloatRange(min=0), help="Weight of the failure head's cross-entropy beside the LTR_max MSE (default 1).")
+@click.option("--failure-weight", default=None, type=click.FloatRange(min=0), help="Weight of the failure head's cross-entropy beside the LTR_max MSE (default 0.3).")
+@click.option("--early-stop", default=None, type=click.Choice(["mse", "loss"]),
+              help="What early stopping watches on the validation rows: the LTR_max MSE (default) or the whole loss.")
 @click.option("--alpha-failure", default=0.005, show_default=True, type=click.FloatRange(0, 1, min_open=True, max_open=True),
               help="Share of failed calibration runs the failure threshold may miss (0.005: recall 99.5 %).")
 @click.option("--no-copy-data", is_flag=True, help="Do not copy the dataset into the model directory.")
 @overwrite_option
 @no_progress_option
 def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, norm_first, batch_size, max_seconds, dtype,
-              failure_weight, alpha_failure, no_copy_data, overwrite, no_progress):
+              failure_weight, early_stop, alpha_failure, no_copy_data, overwrite, no_progress):
     """Train the Transformer surrogate (LTR_max and failure heads) and calibrate its two margins."""
     from dataclasses import replace
 
@@ -133,7 +135,8 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
     check_out_dir(out, "surrogate", overwrite=overwrite, inputs=[data_path, data_path.with_suffix(".json")])
     df, meta = read_dataset(data_path)
     kw = {k: v for k, v in {"epochs": epochs, "seed": seed, "lr": lr, "patience": patience, "max_seconds": max_seconds,
-                            "batch_size": batch_size, "dtype": dtype, "failure_weight": failure_weight}.items() if v is not None}
+                            "batch_size": batch_size, "dtype": dtype, "failure_weight": failure_weight,
+                            "early_stop": early_stop}.items() if v is not None}
     config = replace(TrainConfig(), **kw)
     arch = {k: v for k, v in {"d_model": d_model, "dim_feedforward": dim_ff, "n_heads": heads,
                               "norm_first": norm_first or None}.items() if v is not None}

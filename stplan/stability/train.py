@@ -82,9 +82,9 @@ class TrainConfig:
     val_fraction: float = 0.1  # of the training part
     calib_fraction: float = 0.2  # of the training part, only for datasets without a calib design
     log_w2: bool = True  # scale w2 on a log10 axis (see features.py)
-    failure_weight: float = 1.0  # weight of the failure head's cross-entropy beside the LTR_max MSE (standardised units)
+    failure_weight: float = 0.3  # weight of the failure head's cross-entropy beside the LTR_max MSE (standardised units)
     log_target: bool = False  # regress log(LTR_max): the MSE then weighs relative errors (MAPE) evenly
-    early_stop: str = "loss"  # what the validation watches: "loss" (MSE + weighted cross-entropy) or "mse" (the regression only)
+    early_stop: str = "mse"  # what the validation watches: "mse" (the regression only) or "loss" (MSE + weighted cross-entropy)
     seed: int = 0
     dtype: str = "float32"  # training precision, float32 or float64 (module docstring: neither is kernel-independent)
     threads: int | None = 1  # torch intra-op threads during training (1: small batches gain nothing from more, and 1 survives a loaded machine; None: leave as is)
