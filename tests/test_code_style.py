@@ -20,8 +20,6 @@ LEGACY = {
     "stplan/vehicle/_kernels.py::_update_summary": "numba kernel, one pass over the per-axle outputs",
     "stplan/decision.py::evaluate_scalar": "scalar Mamdani engine unrolled for the 20 Hz loop (bench_decision.py)",
     "stplan/pso.py::pso_minimize": "vectorised PSO with its bookkeeping in one loop",
-    "stplan/stability/artefact.py::load_model": "one check per field of the artefact",
-    "stplan/stability/evaluate.py::format_table3": "table formatter",
     "analysis/batch.py::_run_local": "supervised process pool",
     "analysis/sweep.py::sweep_from_dict": "sweep file validation",
     "analysis/figures.py::density_figure": "figure layout",

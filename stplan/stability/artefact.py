@@ -244,7 +244,7 @@ def _bad(meta_path: Path, what: str) -> ArtefactError:
     return ArtefactError(f"{meta_path}: {what}; the surrogate is not used (retrain it with `stplan stability train`)")
 
 
-def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y_mean: float, y_std: float, q: float,  # noqa: C901 - one guard per recorded number
+def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y_mean: float, y_std: float, q: float,
                  alpha: float, threshold: float, n_calib=None, failure_threshold: float = 0.5) -> None:
     """Raise :class:`ArtefactError` unless the numbers of ``model.json`` can make a valid boundary.
 
@@ -252,12 +252,9 @@ def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y
     is above the boundary (a truck that rolls over with ``status: ok``); an infinite ``q``
     (a calibration set too small for ``alpha``) would reject every candidate. The feature
     names must be the five features in order, the scaling ranges finite, ordered and
-    physical (:mod:`stplan.limits`), the target scaling finite with a positive spread.
+    physical (:mod:`stplan.limits`), the target scaling finite with a positive spread, the
+    failure threshold a probability.
     """
-    from stplan.limits import MU, PAYLOAD, TRUCK_SPEED
-
-    from stplan.stability.features import FEATURES
-
     if not (isinstance(q, float) and math.isfinite(q)):
         why = f" (its calibration set of {n_calib} rows is too small for alpha = {alpha:g})" if math.isinf(q) else ""
         raise _bad(meta_path, f"conformal.q = {q!r} is not a finite number{why}")
@@ -271,6 +268,15 @@ def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y
         raise _bad(meta_path, f"threshold = {threshold!r} is not an LTR boundary in (0, 1]")
     if not (math.isfinite(y_mean) and math.isfinite(y_std) and y_std > 0):
         raise _bad(meta_path, f"target_scaling (mean {y_mean!r}, std {y_std!r}) needs a finite mean and a positive std")
+    _check_scaling(meta_path, config, scaling)
+
+
+def _check_scaling(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling) -> None:
+    """The feature names in order and finite, ordered, physical scaling ranges."""
+    from stplan.limits import MU, PAYLOAD, TRUCK_SPEED
+
+    from stplan.stability.features import FEATURES
+
     if config.n_features != len(FEATURES) or tuple(scaling.names) != FEATURES:
         raise _bad(meta_path, f"features {tuple(scaling.names)} ({config.n_features} inputs) differ from {FEATURES}")
     lo, hi = np.asarray(scaling.lo, dtype=float), np.asarray(scaling.hi, dtype=float)

@@ -45,7 +45,7 @@ float64 does not cure this (measured on the shipped dataset, seed 1: its losses 
 digits at epoch 10 and differ in the first digit by epoch 50; full runs stopped at epochs 791
 and 386 with test RMSE 0.035 and 0.023) and is 2-6x slower, so it is not the default. What
 holds across kernels is the quality of the result, within the tolerance stated in
-``docs/stability.md#retraining-on-another-cpu``; the model records the kernel that trained it
+``docs/stability.md#seeds-and-cpu-kernels``; the model records the kernel that trained it
 (``training.cpu_capability``).
 """
 from __future__ import annotations
