@@ -199,10 +199,13 @@ def evaluate_model(model: SurrogateModel, df: pd.DataFrame, baselines: bool = Tr
     if n_split != len(pool) or max(int(v.max()) for v in model.splits.values() if v.size) >= len(pool):
         raise InputError(f"the model's splits cover {n_split} training rows but the dataset has {len(pool)}: "
                          "evaluate it on the dataset it was trained on")
+    # timed first, in a process that has done nothing else yet (as a planner's): after scoring
+    # 9000 rows the same calls measured 30-40 % slower here
+    times = timing(model, repeats=1000) if timings else None
     rep = score_model(model, df, model.splits)
     rep["onnx"] = model.meta.get("onnx", {})
-    if timings:
-        rep["timing"] = timing(model)
+    if times:
+        rep["timing"] = times
     rep["goals"] = check_goals(rep)
     rep["paper"] = PAPER_TABLE3
     rep["recorded"] = model.meta.get("metrics", {})

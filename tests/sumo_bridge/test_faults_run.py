@@ -118,12 +118,12 @@ def test_gui_without_display_keeps_the_good_run(file_tree, one_error, good_run, 
 def test_corrupt_artefact_named_in_the_scenario_is_a_preflight_error(file_tree, one_error, good_run, tmp_path, capsys):
     model = tmp_path / "model"
     shutil.copytree(ROOT / "stplan" / "data" / "surrogate", model, ignore=shutil.ignore_patterns("ltr_dataset*"))
-    (model / "model.pt").write_bytes((model / "model.pt").read_bytes()[:-100])  # truncated weights
+    (model / "model.onnx").write_bytes((model / "model.onnx").read_bytes()[:-100])  # truncated network (the file the planner runs)
     run = _copy_run(good_run, tmp_path)
     before = file_tree(run)
     assert main(["simulate", str(CASE1), "--out", str(run), "--overwrite", "--set", f"planner.surrogate={model}", *SHORT]) == 2
     msg = one_error()
-    assert "model.pt" in msg and "corrupted" in msg
+    assert "model.onnx" in msg and "corrupted" in msg
     assert file_tree(run) == before and not (tmp_path / "run.partial").exists()
 
 
