@@ -85,7 +85,10 @@ def retrain(capability: str, seed: int, out: Path, cfg: dict, fresh: bool) -> di
     env.pop("ATEN_CPU_CAPABILITY", None)
     if capability != "native":
         env["ATEN_CPU_CAPABILITY"] = capability
-    subprocess.run(_command(cfg, seed, out), check=True, env=env, cwd=REPO, stdout=subprocess.DEVNULL)
+    proc = subprocess.run(_command(cfg, seed, out), env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"training {capability} seed {seed} failed: {proc.stderr.strip().splitlines()[-1:]}")
     return figures(json.loads(done.read_text()))
 
 
