@@ -127,8 +127,8 @@ def make_splits(n: int, config: TrainConfig = TrainConfig(), external_calib: boo
 
 
 def _device_tensors(X: np.ndarray, y: np.ndarray | None = None, dtype=torch.float32):
-    Xt = torch.as_tensor(X, dtype=dtype)
-    return Xt if y is None else (Xt, torch.as_tensor(y, dtype=dtype))
+    Xt = torch.tensor(X, dtype=dtype)  # a copy: the caller's array may be read-only
+    return Xt if y is None else (Xt, torch.tensor(y, dtype=dtype))
 
 
 def two_head_loss(out: torch.Tensor, y: torch.Tensor, failure: torch.Tensor, failure_weight: float = 1.0):

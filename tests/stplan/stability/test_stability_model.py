@@ -180,8 +180,9 @@ def test_short_real_training_learns_the_function(make_frame, seed):
     A property with margin, not a knife edge: six epochs left the training loss anywhere from
     0.12 to 0.98 of the target variance depending on torch's CPU kernels (AVX-512 vs AVX2 vs
     the scalar fallback round differently, and early Adam steps amplify that). After 20
-    epochs the best validation MSE was 0.013-0.066 of the variance on all three kernels and
-    seeds 0-2 (measured, docs/stability.md), so a limit of 0.25 leaves a factor of about 4.
+    epochs of the two-answer loss the best validation MSE was 0.015-0.059 of the variance and
+    the last training loss 0.07-0.21 of the first, on all three kernels and seeds 0-2
+    (measured), so the limits of 0.25 and 0.4 leave a factor of about 2-4.
     """
     r = _short_training(make_frame, ModelConfig(), seed, epochs=20, lr=1e-3, batch_size=16)
     df = make_frame(300, 0, seed=2, n_calib=0)
