@@ -247,7 +247,7 @@ def _regression_lines(rep: dict, block: str, title: str, paper: bool) -> list[st
 
 
 def _failure_lines(rep: dict) -> list[str]:
-    lines = [f"Failure head (unsafe when p >= t; t = {rep['failure_threshold']:.4f}, calibrated for a miss rate "
+    lines = [f"Failure head (unsafe when p >= t; t = {rep['failure_threshold']:.3g}, calibrated for a miss rate "
              f"<= {100 * rep['alpha_failure']:g} % of failures)",
              f"{'model':<22}{'set':<10}{'n':>6}{'failed':>8}{'recall':>9}{'precision':>11}{'missed':>8}{'false alarm':>13}"]
     for name, r in _models(rep):
@@ -287,9 +287,9 @@ def _tail_lines(rep: dict) -> list[str]:
         lines.append(txt)
     goals = rep.get("goals", {})
     if goals:
-        lines.append("goals: " + "; ".join(
-            f"{k} {g['value']:.4g} {g['op']} {g['target']:g} {'met' if g['met'] else 'MISSED'}"
-            for k, g in goals.items() if g["value"] is not None))
+        lines += ["", "Goals"]
+        lines += [f"  {'met' if g['met'] else 'MISSED':<7}{k:<34}{g['value']:>10.4g} {g['op']} {g['target']:g}"
+                  for k, g in goals.items() if g["value"] is not None]
     return lines
 
 
