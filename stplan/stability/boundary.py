@@ -79,6 +79,9 @@ class SurrogateBoundary:
         lo, hi = np.asarray(model.scaling.lo[:3]), np.asarray(model.scaling.hi[:3])
         tol = 1e-6 * np.maximum(np.abs(hi - lo), np.maximum(np.abs(lo), np.abs(hi))) + 1e-12
         self._lo, self._hi = lo - tol, hi + tol
+        # eq 18 for the three condition columns (no log axis among them), done per call
+        span = hi - lo
+        self._c_lo, self._c_span, self._c_const = lo, np.where(span > 0, span, 1.0), span <= 0
         self.threshold = float(threshold)
         self.fallback = fallback
         self.q = float(model.q)
@@ -126,7 +129,7 @@ class SurrogateBoundary:
         ltr, upper, p = np.full(n, np.nan), np.full(n, np.inf), np.full(n, np.nan)
         if inside.any():
             Xn = template.copy()
-            Xn[:, :3] = self.model.scaling.transform(np.array([[mu, speed, payload_kg, 1.0, ratios[0]]]))[0, :3]
+            Xn[:, :3] = np.where(self._c_const, 0.0, (cond - self._c_lo) / self._c_span)
             f, p_all = self.model.raw(Xn, batch=n)
             fail = p_all >= self.model.failure_threshold
             ltr[inside] = np.where(fail, 1.0, f)[inside]
