@@ -18,6 +18,7 @@ Boundaries (``make_boundary(name)``):
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,6 +79,7 @@ class Candidate:
     feasible: bool
     cost_raw: dict  # comfort [m^2/s^5], speed [m], offset [m^2 s], efficiency [s]
     cost: dict  # normalised terms and "total" [-]
+    failure_probability: float = float("nan")  # surrogate: estimated P(off path / wheel lift / rollover) [-]; NaN if none
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the ``stplan plan --json`` candidate layout)."""
@@ -93,6 +95,7 @@ class Candidate:
             "ltr_max": _nan_to_none(self.ltr_max),
             "ltr_upper": _nan_to_none(self.ltr_upper),
             "feasible": self.feasible,
+            "failure_probability": _nan_to_none(self.failure_probability),
             "cost": {k: float(v) for k, v in self.cost.items()},
             "cost_raw": {k: float(v) for k, v in self.cost_raw.items()},
         }
@@ -205,13 +208,15 @@ class Planner:
     def _candidates(self, n: int, verdict: BoundaryVerdict, feasible, raw: dict, norm: dict, total) -> tuple:
         """The plan's candidates (lists instead of per-element numpy indexing: a plan call is on the co-simulation's step)."""
         ltr, upper = np.asarray(verdict.ltr_max, dtype=float).tolist(), np.asarray(verdict.upper, dtype=float).tolist()
+        p = verdict.failure_probability
+        p_fail = [math.nan] * n if p is None else np.asarray(p, dtype=float).tolist()
         feas, tot = feasible.tolist(), np.asarray(total, dtype=float).tolist()
         raw_l, norm_l = _column_lists(raw), _column_lists(norm)
         return tuple(
             Candidate(index=i, ratio=r, k1=k1, k2=k2, length=length, x_length=xl, mean_curvature=mk, max_curvature=xk,
                       ltr_max=ltr[i], ltr_upper=upper[i], feasible=feas[i],
                       cost_raw={k: raw_l[k][i] for k in TERMS},
-                      cost={**{k: norm_l[k][i] for k in TERMS}, "total": tot[i]})
+                      cost={**{k: norm_l[k][i] for k in TERMS}, "total": tot[i]}, failure_probability=p_fail[i])
             for i, (r, k1, k2, length, xl, mk, xk) in zip(range(n), self._static_columns())
         )
 

@@ -49,14 +49,15 @@ def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_s
         click.echo(json.dumps(result.to_dict(), indent=2))
         return
     click.echo(f"boundary: {result.boundary} (LTR_max threshold {result.threshold})   mu {mu}  payload {load_t} t  speed {speed_kmh} km/h  to the {direction}")
-    click.echo(f"{'#':>3} {'ratio':>8} {'k1 m':>6} {'k2 m':>6} {'x-len m':>8} {'mean|k| 1/m':>11} {'LTR_max':>8} {'bound':>7} {'ok':>3} {'comfort':>8} {'speed':>6} {'offset':>6} {'effic.':>6} {'J':>6}")
+    click.echo(f"{'#':>3} {'ratio':>8} {'k1 m':>6} {'k2 m':>6} {'x-len m':>8} {'mean|k| 1/m':>11} {'LTR_max':>8} {'bound':>7} {'p_fail':>7} {'ok':>3} {'comfort':>8} {'speed':>6} {'offset':>6} {'effic.':>6} {'J':>6}")
     for c in result.candidates:
         ltr = "-" if c.ltr_max != c.ltr_max else f"{c.ltr_max:.3f}"
         up = "-" if c.ltr_upper != c.ltr_upper else f"{c.ltr_upper:.3f}"
+        pf = "-" if c.failure_probability != c.failure_probability else f"{c.failure_probability:.3f}"
         mark = "<-" if c.index == result.chosen else ""
         cost = c.cost
         click.echo(
-            f"{c.index:>3} {c.ratio:>8.0f} {c.k1:>6.2f} {c.k2:>6.2f} {c.x_length:>8.2f} {c.mean_curvature:>11.5f} {ltr:>8} {up:>7} {'y' if c.feasible else 'n':>3} "
+            f"{c.index:>3} {c.ratio:>8.0f} {c.k1:>6.2f} {c.k2:>6.2f} {c.x_length:>8.2f} {c.mean_curvature:>11.5f} {ltr:>8} {up:>7} {pf:>7} {'y' if c.feasible else 'n':>3} "
             f"{cost['comfort']:>8.3f} {cost['speed']:>6.3f} {cost['offset']:>6.3f} {cost['efficiency']:>6.3f} {cost['total']:>6.3f} {mark}"
         )
     if result.chosen is None:
