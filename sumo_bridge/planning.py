@@ -44,6 +44,15 @@ def surrogate_available(path: str) -> bool:
         return False
 
 
+def _surrogate_record(model, path) -> dict:
+    """What identifies the surrogate a run used (its versions.json ``artefacts.surrogate``)."""
+    meta, training = model.meta, model.meta.get("training", {})
+    return {"path": path or "shipped", "onnx_sha256": meta.get("onnx_sha256"), "weights_sha256": meta.get("weights_sha256"),
+            "created_utc": meta.get("created_utc"), "seed": training.get("config", {}).get("seed"),
+            "cpu_capability": training.get("cpu_capability"), "roll_model_hash": model.roll_model_hash,
+            "q": model.q, "failure_threshold": model.failure_threshold, "threshold": model.threshold}
+
+
 class PathSource:
     """The scenario planner's candidates at one speed.
 
@@ -123,6 +132,7 @@ class PathSource:
                 self.boundary_name = "physics"
                 return make_boundary("physics")
             self.boundary_name = "surrogate"
+            self.artefacts["surrogate"] = _surrogate_record(made.model, self.cfg.surrogate)
             return made
         except ImportError as exc:
             raise SimulationError(f"planner {self.name!r}: the {boundary} boundary is not available ({exc})") from None

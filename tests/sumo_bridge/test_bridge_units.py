@@ -114,3 +114,23 @@ def test_hard_brakes_caused_count_the_origin_lane_only_while_the_truck_overlaps_
     assert _brakes_caused(run, df.assign(target_follower_gap=80.0, origin_follower_gap=80.0)) == 0.0
     # a truck that never leaves its lane caused none
     assert _brakes_caused(run, df.assign(obs_y=-9.375)) == 0.0
+
+
+def test_a_run_records_the_surrogate_it_used():
+    """versions.json names the surrogate of a run (its ONNX file's hash, seed, kernel, margins); no SUMO needed."""
+    import warnings
+
+    from stplan.stability.artefact import default_model_dir
+    from sumo_bridge import load_scenario
+    from sumo_bridge.planning import PathSource
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "case1.toml", {"planner.boundary": "surrogate"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        source = PathSource(sc.planner, 3.75)
+    rec = source.artefacts["surrogate"]
+    doc = json.loads((default_model_dir() / "model.json").read_text())
+    assert source.boundary_name == "surrogate" and rec["path"] == "shipped"
+    assert rec["onnx_sha256"] == doc["onnx_sha256"] and rec["seed"] == doc["training"]["config"]["seed"]
+    assert 0.0 <= rec["failure_threshold"] <= 1.0 and rec["q"] == doc["conformal"]["q"]
+    json.dumps(rec)  # it goes into versions.json as it is
