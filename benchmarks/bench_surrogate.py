@@ -89,7 +89,7 @@ def plan_time(repeats: int = 300) -> dict:
         planner.plan(*c)
         times.append(time.perf_counter() - t0)
     b = planner.boundary
-    Xn = b._pack(np.asarray(planner.ratios, dtype=float))[1]
+    Xn = b.pack(np.asarray(planner.ratios, dtype=float))[1]
     t_fwd = []
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -185,7 +185,10 @@ class Planner:
         self._mirrored: tuple[ReferencePath, ...] | None = None
         self.integrals = path_integrals(self.paths)
         self.ratios = np.asarray(cluster.ratios, dtype=float)
-        self._static: list[tuple] | None = None
+        c = cluster
+        cols = (self.ratios, c.k1, c.k2, c.length, self.integrals.x_length, c.mean_curvature, c.max_curvature)
+        # per candidate (ratio, k1, k2, length, x_length, mean and max curvature) as Python floats
+        self._static = list(zip(*(np.asarray(a, dtype=float).tolist() for a in cols)))
 
     def _paths_for(self, lateral_offset: float) -> tuple[ReferencePath, ...]:
         base = float(self.paths[0].lateral_offset)
@@ -196,14 +199,6 @@ class Planner:
                 self._mirrored = tuple(p.mirrored() for p in self.paths)
             return self._mirrored
         raise InputError(f"lateral offset {lateral_offset} m is not +/- the cluster's {base} m")
-
-    def _static_columns(self) -> list[tuple]:
-        """Per candidate (ratio, k1, k2, length, x_length, mean and max curvature) as Python floats, made once."""
-        if self._static is None:
-            c = self.cluster
-            cols = (self.ratios, c.k1, c.k2, c.length, self.integrals.x_length, c.mean_curvature, c.max_curvature)
-            self._static = list(zip(*(np.asarray(a, dtype=float).tolist() for a in cols)))
-        return self._static
 
     def _candidates(self, n: int, verdict: BoundaryVerdict, feasible, raw: dict, norm: dict, total) -> tuple:
         """The plan's candidates (lists instead of per-element numpy indexing: a plan call is on the co-simulation's step)."""
@@ -217,7 +212,7 @@ class Planner:
                       ltr_max=ltr[i], ltr_upper=upper[i], feasible=feas[i],
                       cost_raw={k: raw_l[k][i] for k in TERMS},
                       cost={**{k: norm_l[k][i] for k in TERMS}, "total": tot[i]}, failure_probability=p_fail[i])
-            for i, (r, k1, k2, length, xl, mk, xk) in zip(range(n), self._static_columns())
+            for i, (r, k1, k2, length, xl, mk, xk) in zip(range(n), self._static)
         )
 
     def plan(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None) -> Plan:

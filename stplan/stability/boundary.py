@@ -75,13 +75,9 @@ class SurrogateBoundary:
         if not isinstance(model, SurrogateModel):
             model = load_surrogate(model)
         self.model = model
-        self._packed: tuple | None = None  # (ratios, scaled feature template, ratios known, in domain)
-        lo, hi = np.asarray(model.scaling.lo[:3]), np.asarray(model.scaling.hi[:3])
-        tol = 1e-6 * np.maximum(np.abs(hi - lo), np.maximum(np.abs(lo), np.abs(hi))) + 1e-12
-        self._lo, self._hi = lo - tol, hi + tol
-        # eq 18 for the three condition columns (no log axis among them), done per call
-        span = hi - lo
-        self._c_lo, self._c_span, self._c_const = lo, np.where(span > 0, span, 1.0), span <= 0
+        self._packed: tuple | None = None  # (ratios, scaled feature template, ratios in domain)
+        lo, hi = model.scaling.bounds()
+        self._lo, self._hi = lo[:3], hi[:3]  # the conditions' training ranges (mu, speed, payload)
         self.threshold = float(threshold)
         self.fallback = fallback
         self.q = float(model.q)
@@ -102,8 +98,10 @@ class SurrogateBoundary:
         r = np.asarray(ratios, dtype=float)
         return feature_matrix(np.full(r.shape, mu), speed, payload_kg, 1.0, r)
 
-    def _pack(self, ratios: np.ndarray) -> tuple:
-        """The scaled feature template of a candidate set (w1, w2 columns filled), cached per set."""
+    def pack(self, ratios: np.ndarray) -> tuple:
+        """``(ratios, template, ratio_ok)`` of a candidate set, cached per set: the scaled ``(n, 5)``
+        float32 features with the w1, w2 columns filled (a plan call fills the three condition
+        columns), and which ratios lie inside the training range."""
         if self._packed is not None and self._packed[0].shape == ratios.shape and np.array_equal(self._packed[0], ratios):
             return self._packed
         X = self.features(ratios, self.model.scaling.lo[0], self.model.scaling.lo[1], self.model.scaling.lo[2])
@@ -123,13 +121,13 @@ class SurrogateBoundary:
         n = ratios.size
         if len(paths) != n:
             raise ValueError(f"{len(paths)} paths but {n} ratios")
-        _, template, ratio_ok = self._pack(ratios)
+        _, template, ratio_ok = self.pack(ratios)
         cond = np.array([mu, speed, payload_kg], dtype=float)
         inside = ratio_ok & bool(np.all((cond >= self._lo) & (cond <= self._hi)))
         ltr, upper, p = np.full(n, np.nan), np.full(n, np.inf), np.full(n, np.nan)
         if inside.any():
             Xn = template.copy()
-            Xn[:, :3] = np.where(self._c_const, 0.0, (cond - self._c_lo) / self._c_span)
+            Xn[:, :3] = self.model.scaling.transform_leading(cond)
             f, p_all = self.model.raw(Xn, batch=n)
             fail = p_all >= self.model.failure_threshold
             ltr[inside] = np.where(fail, 1.0, f)[inside]

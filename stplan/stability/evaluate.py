@@ -34,7 +34,7 @@ from stplan.stability.metrics import PAPER_TABLE3
 from stplan.stability.pipeline import (TARGET, calibrate, calibration_rows, design_frame, failure_of, features_of,
                                        pool_frame, score_model)
 
-__all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_report", "format_table3", "plot_predictions",
+__all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_report", "plot_predictions",
            "GOALS", "check_goals"]
 
 # docs/stability.md#goals (issue "two questions, two answers"): name -> (measure, comparison, target)
@@ -146,7 +146,7 @@ def _timing(planner, model: SurrogateModel, repeats: int) -> dict:
     lo, hi = np.asarray(model.scaling.lo[:3]), np.asarray(model.scaling.hi[:3])
     conds = lo + rng.uniform(size=(repeats, 3)) * (hi - lo)
     n = len(planner.ratios)
-    Xn = planner.boundary._pack(np.asarray(planner.ratios, dtype=float))[1]
+    Xn = planner.boundary.pack(np.asarray(planner.ratios, dtype=float))[1]
     planner.plan(*conds[0])  # warm-up: the fixed-batch session is made here
     fwd, calls = [], []
     for mu, v, m in conds:
@@ -228,6 +228,14 @@ def _models(rep: dict) -> list[tuple[str, dict]]:
     return [("Transformer (ours)", rep)] + ([("gradient boosting", gbm)] if gbm and "sets" in gbm else [])
 
 
+def _set_rows(rep: dict, keys: tuple[str, ...]):
+    """(model name, set name, the set's score blocks) for every model of the report and every set in ``keys``."""
+    for name, r in _models(rep):
+        for key in keys:
+            if key in r["sets"]:
+                yield name, _SET_NAMES[key], r["sets"][key]
+
+
 def _regression_lines(rep: dict, block: str, title: str, paper: bool) -> list[str]:
     hdr = f"{'model':<22}{'set':<10}{'n':>6}{'MSE':>11}{'RMSE':>10}{'MAE':>10}{'MAPE %':>9}"
     lines = [title, hdr, "-" * len(hdr)]
@@ -239,10 +247,8 @@ def _regression_lines(rep: dict, block: str, title: str, paper: bool) -> list[st
     if paper:
         for split in ("train", "test"):
             row("paper (TruckSim)", split, PAPER_TABLE3[split])
-    for name, r in _models(rep):
-        for key in ("train", "test", "heldout"):
-            if key in r["sets"]:
-                row(name, _SET_NAMES[key], r["sets"][key][block])
+    for name, set_name, scores in _set_rows(rep, ("train", "test", "heldout")):
+        row(name, set_name, scores[block])
     return lines
 
 
@@ -250,12 +256,10 @@ def _failure_lines(rep: dict) -> list[str]:
     lines = [f"Failure head (unsafe when p >= t; t = {rep['failure_threshold']:.3g}, calibrated for a miss rate "
              f"<= {100 * rep['alpha_failure']:g} % of failures)",
              f"{'model':<22}{'set':<10}{'n':>6}{'failed':>8}{'recall':>9}{'precision':>11}{'missed':>8}{'false alarm':>13}"]
-    for name, r in _models(rep):
-        for key in ("test", "heldout", "verdict"):
-            if key in r["sets"]:
-                m = r["sets"][key]["failure"]
-                lines.append(f"{name:<22}{_SET_NAMES[key]:<10}{m['n']:>6}{m['n_failed']:>8}{100 * m['recall']:>8.2f}%"
-                             f"{100 * m['precision']:>10.2f}%{m['missed']:>8}{100 * m['false_alarm_rate']:>12.2f}%")
+    for name, set_name, scores in _set_rows(rep, ("test", "heldout", "verdict")):
+        m = scores["failure"]
+        lines.append(f"{name:<22}{set_name:<10}{m['n']:>6}{m['n_failed']:>8}{100 * m['recall']:>8.2f}%"
+                     f"{100 * m['precision']:>10.2f}%{m['missed']:>8}{100 * m['false_alarm_rate']:>12.2f}%")
     return lines
 
 
@@ -263,13 +267,11 @@ def _boundary_lines(rep: dict) -> list[str]:
     lines = [f"Boundary (safe iff p < t and f + q < {rep['threshold']}; q = {rep['q']:.4f} at alpha "
              f"{rep['alpha']:g}) against the physics verdict",
              f"{'model':<22}{'set':<10}{'n':>6}{'coverage':>10}{'agreement':>11}{'false-safe':>12}{'false-unsafe':>14}"]
-    for name, r in _models(rep):
-        for key in ("test", "heldout", "verdict"):
-            if key in r["sets"]:
-                c, b = r["sets"][key]["conformal"], r["sets"][key]["boundary"]
-                lines.append(f"{name:<22}{_SET_NAMES[key]:<10}{b['n']:>6}{100 * c['coverage']:>9.2f}%"
-                             f"{100 * b['agreement']:>10.2f}%{100 * b['false_safe_rate']:>8.2f}% ({b['false_safe']:>2})"
-                             f"{100 * b['false_unsafe_rate']:>8.2f}% ({b['false_unsafe']:>3})")
+    for name, set_name, scores in _set_rows(rep, ("test", "heldout", "verdict")):
+        c, b = scores["conformal"], scores["boundary"]
+        lines.append(f"{name:<22}{set_name:<10}{b['n']:>6}{100 * c['coverage']:>9.2f}%"
+                     f"{100 * b['agreement']:>10.2f}%{100 * b['false_safe_rate']:>8.2f}% ({b['false_safe']:>2})"
+                     f"{100 * b['false_unsafe_rate']:>8.2f}% ({b['false_unsafe']:>3})")
     lines.append("coverage: share of the runs that did not fail with LTR_max <= f + q; false-safe: called safe, "
                  "unsafe in the roll model (share of all candidates, count)")
     return lines
@@ -303,8 +305,6 @@ def format_report(rep: dict) -> str:
               _tail_lines(rep)]
     return "\n\n".join("\n".join(b) for b in blocks if b)
 
-
-format_table3 = format_report  # the name of the first version's formatter
 
 
 def plot_predictions(model: SurrogateModel, df: pd.DataFrame, out, threshold: float | None = None):

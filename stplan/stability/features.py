@@ -90,12 +90,29 @@ class MinMaxScaling:
             Z[:, 4] = 10.0 ** Z[:, 4]
         return Z
 
+    def bounds(self, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """Per-feature training range widened by a small tolerance (in the scaled units of ``lo``/``hi``)."""
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        tol = rtol * np.maximum(np.abs(hi - lo), np.maximum(np.abs(lo), np.abs(hi))) + 1e-12
+        return lo - tol, hi + tol
+
     def in_domain(self, X: np.ndarray, rtol: float = 1e-6) -> np.ndarray:
         """Boolean per row: every feature inside the training range (a small tolerance)."""
         Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2)
-        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
-        tol = rtol * np.maximum(np.abs(hi - lo), np.maximum(np.abs(lo), np.abs(hi))) + 1e-12
-        return np.all((Z >= lo - tol) & (Z <= hi + tol), axis=1)
+        lo, hi = self.bounds(rtol)
+        return np.all((Z >= lo) & (Z <= hi), axis=1)
+
+    def transform_leading(self, values: np.ndarray) -> np.ndarray:
+        """:meth:`transform` of the first ``len(values)`` features of one row (mu, speed, payload, ...).
+
+        The fast path of a plan call, which changes only the conditions; w2, the one feature
+        on a log axis, is never among them (at most the first four).
+        """
+        k = len(values)
+        if k > 4:
+            raise ValueError("transform_leading covers the first four features at most (w2 is on a log axis)")
+        lo, span = np.asarray(self.lo[:k]), np.asarray(self.hi[:k]) - np.asarray(self.lo[:k])
+        return np.where(span > 0, (np.asarray(values, dtype=np.float64) - lo) / np.where(span > 0, span, 1.0), 0.0)
 
     def to_json(self) -> dict:
         return {"names": list(self.names), "lo": list(self.lo), "hi": list(self.hi), "log_w2": self.log_w2,

@@ -36,7 +36,7 @@ from stplan.stability.metrics import (classification_metrics, conformal_metrics,
 from stplan.stability.config import ModelConfig
 from stplan.stability.train import TrainConfig, make_splits, train_model
 
-__all__ = ["TARGET", "POOL_DESIGNS", "pool_frame", "design_frame", "split_frames", "calibration_rows", "features_of",
+__all__ = ["TARGET", "POOL_DESIGNS", "pool_frame", "design_frame", "calibration_rows", "features_of",
            "failure_of", "train_surrogate", "score_model"]
 
 TARGET = "ltr_max"
@@ -78,11 +78,6 @@ def pool_frame(df: pd.DataFrame) -> pd.DataFrame:
     if "design" not in df.columns:
         return df.reset_index(drop=True)
     return df[df["design"].isin(POOL_DESIGNS)].reset_index(drop=True)
-
-
-def split_frames(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(training pool, held-out rows), each with a fresh 0-based index (the split indices refer to the pool)."""
-    return pool_frame(df), design_frame(df, "heldout")
 
 
 def calibration_rows(df: pd.DataFrame, splits: dict[str, np.ndarray]) -> tuple[pd.DataFrame, str]:
@@ -132,8 +127,7 @@ def score_model(model: SurrogateModel, df: pd.DataFrame, splits: dict[str, np.nd
     sets = {name: pool.iloc[splits[key]] for key, name in (("fit", "train"), ("val", "val"), ("test", "test"))}
     sets["calib"] = calibration_rows(df, splits)[0]
     for name in ("heldout", "verdict"):
-        if len(design_frame(df, name)):
-            sets[name] = design_frame(df, name)
+        sets[name] = design_frame(df, name)
     return {"sets": {name: _set_scores(model, d) for name, d in sets.items() if len(d)},
             "q": model.q, "alpha": model.alpha, "failure_threshold": model.failure_threshold,
             "alpha_failure": model.alpha_failure, "threshold": model.threshold}
