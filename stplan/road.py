@@ -26,7 +26,7 @@ from scipy.integrate import cumulative_simpson
 
 from stplan.errors import InputError
 
-__all__ = ["RoadReference", "ROAD_SPACING"]
+__all__ = ["RoadReference", "ROAD_SPACING", "Segment", "Alignment", "SEGMENT_KINDS"]
 
 ROAD_SPACING = 0.5  # default sample spacing of a reference line [m]
 
@@ -160,3 +160,91 @@ class RoadReference:
     def packed(self) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray]:
         """``(s0, ds, x, y, heading)`` for the roll model's kernels."""
         return self.s0, self.ds, np.ascontiguousarray(self.x), np.ascontiguousarray(self.y), np.ascontiguousarray(self.heading)
+
+
+# ----------------------------------------------------------------------------- alignments
+SEGMENT_KINDS = ("straight", "clothoid", "arc")
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One element of a highway alignment.
+
+    ``straight``: zero curvature over ``length_m``. ``arc``: constant curvature
+    ``1 / radius_m`` turning ``direction`` ("left" or "right") over ``length_m``.
+    ``clothoid``: a transition whose curvature changes linearly over ``length_m`` from the
+    curvature at the end of the previous element to that at the start of the next one
+    (zero at either end of the alignment), so that curvature is continuous.
+    """
+
+    kind: str  # "straight", "clothoid" or "arc"
+    length_m: float  # arc length of the element [m]
+    radius_m: float = math.inf  # arc: radius [m]
+    direction: str = "left"  # arc: "left" or "right" (seen in the direction of travel)
+
+    def __post_init__(self) -> None:
+        if self.kind not in SEGMENT_KINDS:
+            raise InputError(f"alignment segment kind must be one of {', '.join(SEGMENT_KINDS)}, got {self.kind!r}")
+        if not (math.isfinite(self.length_m) and self.length_m > 0.0):
+            raise InputError(f"alignment segment length_m must be a positive number, got {self.length_m!r}")
+        if self.kind == "arc":
+            if not (math.isfinite(self.radius_m) and self.radius_m >= 50.0):
+                raise InputError(f"arc radius_m must be a number of at least 50 m, got {self.radius_m!r}")
+            if self.direction not in ("left", "right"):
+                raise InputError(f"arc direction must be 'left' or 'right', got {self.direction!r}")
+
+    @property
+    def curvature(self) -> float:
+        """Signed curvature of an arc [1/m] (+ = left); 0 for a straight; NaN for a clothoid."""
+        if self.kind == "arc":
+            return (1.0 if self.direction == "left" else -1.0) / self.radius_m
+        return 0.0 if self.kind == "straight" else math.nan
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """A highway alignment: straights, clothoid transitions and arcs, in order of travel."""
+
+    segments: tuple[Segment, ...]
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if not self.segments:
+            raise InputError("an alignment needs at least one segment")
+        object.__setattr__(self, "segments", tuple(self.segments))
+
+    @property
+    def length(self) -> float:
+        """Total arc length [m]."""
+        return float(sum(seg.length_m for seg in self.segments))
+
+    def knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stations [m] and curvatures [1/m] of the piecewise-linear curvature profile."""
+        ends = [0.0]
+        for seg in self.segments:
+            ends.append(ends[-1] + seg.length_m)
+        fixed = [seg.curvature for seg in self.segments]
+        s_k, k_k = [], []
+        for i, seg in enumerate(self.segments):
+            if seg.kind == "clothoid":
+                before = next((c for c in reversed(fixed[:i]) if not math.isnan(c)), 0.0)
+                after = next((c for c in fixed[i + 1:] if not math.isnan(c)), 0.0)
+                k0, k1 = before, after
+            else:
+                k0 = k1 = seg.curvature
+            s_k += [ends[i], ends[i + 1]]
+            k_k += [k0, k1]
+        return np.array(s_k), np.array(k_k)
+
+    def curvature_at(self, s) -> np.ndarray:
+        """Signed curvature [1/m] at stations ``s`` [m] from the start (0 outside)."""
+        s_k, k_k = self.knots()
+        s = np.asarray(s, dtype=float)
+        # np.interp with repeated stations takes the right-hand value at a jump
+        return np.where((s < 0.0) | (s > s_k[-1]), 0.0, np.interp(s, s_k, k_k))
+
+    def reference(self, origin: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
+                  ds: float = ROAD_SPACING) -> RoadReference:
+        """The alignment's line as a :class:`RoadReference` starting at ``origin``."""
+        return RoadReference.from_curvature(self.length, self.curvature_at, origin, heading, 0.0, ds, name=self.name,
+                                            params={"segments": [vars(seg) for seg in self.segments]})
