@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -38,6 +38,8 @@ __all__ = [
     "Candidate",
     "Plan",
     "Planner",
+    "SpeedChoice",
+    "SpeedSearch",
     "plan",
     "validate_conditions",
 ]
@@ -119,6 +121,8 @@ class Plan:
     chosen: int | None  # index into candidates; None if no candidate is feasible
     weights: CostWeights
     paths: tuple[ReferencePath, ...] = field(repr=False)
+    road_curvature: float = 0.0  # road curvature at the change [1/m], + = the road turns left
+    speed_choice: "SpeedChoice | None" = None  # set by Planner.plan_speed: why the plan is at this speed
 
     @property
     def chosen_path(self) -> ReferencePath | None:
@@ -135,12 +139,72 @@ class Plan:
         return {
             "boundary": self.boundary,
             "threshold": self.threshold,
-            "conditions": {"mu": self.mu, "speed_mps": self.speed, "payload_kg": self.payload_kg, "lateral_offset_m": self.lateral_offset},
+            "conditions": {"mu": self.mu, "speed_mps": self.speed, "payload_kg": self.payload_kg, "lateral_offset_m": self.lateral_offset,
+                           "road_curvature_1_m": self.road_curvature},
+            "speed_choice": None if self.speed_choice is None else self.speed_choice.to_dict(),
             "weights": self.weights.as_dict(),
             "candidates": [c.to_dict() for c in self.candidates],
             "chosen": self.chosen,
             "feasible_count": self.feasible_count,
         }
+
+
+@dataclass(frozen=True)
+class SpeedSearch:
+    """How :meth:`Planner.plan_speed` looks for a speed at which a lane change is feasible.
+
+    Speeds are tried downwards from the current one in ``step_mps`` steps to ``floor_mps``;
+    the first feasible step is then refined by bisection against the infeasible step above it
+    to ``resolution_mps``. The floor is a highway's: a truck that would have to slow below it
+    to change lanes stays in its lane (it would become the hazard it wants to avoid).
+    """
+
+    floor_mps: float = 40.0 / 3.6  # lowest speed proposed [m/s] (40 km/h)
+    step_mps: float = 5.0 / 3.6  # coarse step [m/s] (5 km/h)
+    resolution_mps: float = 1.0 / 3.6  # bisection resolution [m/s] (1 km/h)
+
+    def __post_init__(self):
+        for name in ("floor_mps", "step_mps", "resolution_mps"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"SpeedSearch.{name} must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class SpeedChoice:
+    """Why a plan is at its speed (the result of :meth:`Planner.plan_speed`).
+
+    ``reason`` is ``"feasible"`` (a candidate is feasible at the requested speed),
+    ``"slow_down"`` (none is; ``speed`` is the highest speed found at which one is) or
+    ``"none"`` (no candidate is feasible at any speed down to the search floor: do not
+    change lanes). ``tried`` lists every (speed [m/s], feasible candidates) evaluated.
+    """
+
+    requested: float  # [m/s]
+    speed: float | None  # [m/s] the plan's speed; None when reason == "none"
+    reason: str
+    tried: tuple[tuple[float, int], ...]
+
+    @property
+    def reduction(self) -> float:
+        """Requested minus proposed speed [m/s] (0 when feasible; NaN when none)."""
+        return math.nan if self.speed is None else self.requested - self.speed
+
+    def describe(self) -> str:
+        """One line for people."""
+        req = self.requested * 3.6
+        if self.reason == "feasible":
+            return f"feasible at the current speed {req:.1f} km/h"
+        if self.reason == "slow_down":
+            return (f"no candidate feasible at {req:.1f} km/h; highest feasible speed {self.speed * 3.6:.1f} km/h "
+                    f"(slow down by {self.reduction * 3.6:.1f} km/h before the change)")
+        low = min(v for v, _ in self.tried) * 3.6
+        return f"no candidate feasible at any speed from {req:.1f} down to {low:.1f} km/h: do not change lanes"
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {"requested_mps": self.requested, "speed_mps": self.speed, "reason": self.reason,
+                "description": self.describe(), "tried": [{"speed_mps": v, "feasible": k} for v, k in self.tried]}
 
 
 def validate_conditions(mu: float, speed: float, payload_kg: float) -> None:
@@ -215,7 +279,8 @@ class Planner:
             for i, (r, k1, k2, length, xl, mk, xk) in zip(range(n), self._static)
         )
 
-    def plan(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None) -> Plan:
+    def plan(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None,
+             road_curvature: float = 0.0) -> Plan:
         """Plan a lane change.
 
         Parameters
@@ -229,6 +294,10 @@ class Planner:
         lateral_offset : float, optional
             Signed lateral offset of the target lane centre [m] (+ = left). Default: the
             cluster's (one lane to the left).
+        road_curvature : float
+            Signed curvature of the road at the change [1/m] (+ = the road turns left);
+            0 = straight (docs/road.md). The cost is the same on every road (it is taken
+            along the lane, in the road frame); the roll boundary sees the curve.
 
         Returns
         -------
@@ -237,8 +306,7 @@ class Planner:
         """
         validate_conditions(mu, speed, payload_kg)
         paths = self.paths if lateral_offset is None else self._paths_for(lateral_offset)
-        # stability is symmetric left/right, so the boundary always sees the canonical paths
-        verdict = self.boundary.evaluate(self.paths, self.ratios, float(mu), float(speed), float(payload_kg))
+        verdict = self._verdict(mu, speed, payload_kg, float(paths[0].lateral_offset), road_curvature)
         feasible = np.asarray(verdict.feasible, dtype=bool)
         raw = cost_terms(self.integrals, float(speed))
         norm = normalise_terms(raw, feasible)
@@ -260,16 +328,89 @@ class Planner:
             chosen=chosen,
             weights=self.weights,
             paths=paths,
+            road_curvature=float(road_curvature),
         )
+
+    def _verdict(self, mu: float, speed: float, payload_kg: float, lateral_offset: float, road_curvature: float) -> BoundaryVerdict:
+        """The boundary's verdict on the canonical (left-changing) paths.
+
+        Stability is mirror-symmetric, so the boundary always sees the canonical paths; a
+        change to the right in a right-hand curve is the mirror of a change to the left in a
+        left-hand curve, so the curvature is handed over in the canonical paths' frame. On a
+        straight road the boundary is called without the keyword (any boundary works there).
+        """
+        args = (self.paths, self.ratios, float(mu), float(speed), float(payload_kg))
+        kappa = float(road_curvature)
+        if not math.isfinite(kappa):
+            raise InputError(f"road curvature must be a finite number, got {road_curvature!r} 1/m")
+        if kappa == 0.0:
+            return self.boundary.evaluate(*args)
+        return self.boundary.evaluate(*args, road_curvature=math.copysign(1.0, lateral_offset) * kappa)
+
+    def plan_speed(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None,
+                   road_curvature: float = 0.0, search: SpeedSearch | None = None) -> Plan:
+        """Plan at the highest speed (at most ``speed``) at which a candidate is feasible.
+
+        Speed is part of the plan (docs/road.md#speed-as-part-of-the-plan): when no
+        candidate is feasible at the current speed (in a curve, on a low-friction road),
+        the truck can slow down to one at which a candidate is, or not change lanes.
+        The returned plan is at the chosen speed, or at the requested speed with no chosen
+        candidate when there is none; its ``speed_choice`` says which and why.
+
+        Parameters are those of :meth:`plan`; ``search`` sets the floor and steps
+        (:class:`SpeedSearch`).
+        """
+        search = search or SpeedSearch()
+        tried: list[tuple[float, int]] = []
+
+        def at(v: float) -> Plan:
+            p = self.plan(mu, v, payload_kg, lateral_offset=lateral_offset, road_curvature=road_curvature)
+            tried.append((float(v), p.feasible_count))
+            return p
+
+        first = at(speed)
+        if first.chosen is not None:
+            return replace(first, speed_choice=SpeedChoice(float(speed), float(speed), "feasible", tuple(tried)))
+        found, above = None, float(speed)
+        for v in _descending(float(speed), search):
+            p = at(v)
+            if p.chosen is not None:
+                found = p
+                break
+            above = v
+        if found is None:
+            return replace(first, speed_choice=SpeedChoice(float(speed), None, "none", tuple(tried)))
+        lo = found.speed
+        while above - lo > search.resolution_mps:
+            mid = 0.5 * (lo + above)
+            p = at(mid)
+            if p.chosen is not None:
+                found, lo = p, mid
+            else:
+                above = mid
+        return replace(found, speed_choice=SpeedChoice(float(speed), float(found.speed), "slow_down", tuple(tried)))
+
+
+def _descending(speed: float, search: SpeedSearch) -> list[float]:
+    """Coarse speeds below ``speed`` down to the floor (the floor itself last)."""
+    out, v = [], speed - search.step_mps
+    while v > search.floor_mps + 1e-9:
+        out.append(v)
+        v -= search.step_mps
+    if speed > search.floor_mps:
+        out.append(search.floor_mps)
+    return out
 
 
 def _column_lists(d: dict) -> dict:
     return {k: np.asarray(v, dtype=float).tolist() for k, v in d.items()}
 
 
-def plan(mu: float, speed: float, payload_kg: float, cluster=None, boundary: StabilityBoundary | str | None = None, weights: CostWeights | None = None, lateral_offset: float | None = None) -> Plan:
+def plan(mu: float, speed: float, payload_kg: float, cluster=None, boundary: StabilityBoundary | str | None = None,
+         weights: CostWeights | None = None, lateral_offset: float | None = None, road_curvature: float = 0.0) -> Plan:
     """One-shot planning call (builds a :class:`Planner`; reuse a Planner in loops)."""
-    return Planner(cluster=cluster, boundary=boundary, weights=weights).plan(mu, speed, payload_kg, lateral_offset=lateral_offset)
+    return Planner(cluster=cluster, boundary=boundary, weights=weights).plan(
+        mu, speed, payload_kg, lateral_offset=lateral_offset, road_curvature=road_curvature)
 
 
 def default_boundary_name() -> str:

@@ -21,13 +21,21 @@ from stplan.units import kmh_to_mps, t_to_kg
 @click.option("--w-speed", type=float, default=1.0, show_default=True, help="Weight of the normalised speed-keeping term.")
 @click.option("--w-offset", type=float, default=1.0, show_default=True, help="Weight of the normalised lateral-offset term.")
 @click.option("--w-efficiency", type=float, default=1.0, show_default=True, help="Weight of the normalised duration term.")
+@click.option("--curve-radius", "curve_radius_m", type=click.FloatRange(min=50.0), default=None,
+              help="Radius of the road's curve at the change [m] (default: a straight road).")
+@click.option("--curve", "curve_direction", type=click.Choice(["left", "right"]), default="left", show_default=True,
+              help="Side the road turns to (with --curve-radius); a change to the same side is to the inside of the curve.")
+@click.option("--fixed-speed", is_flag=True, help="Plan at SPEED only; by default, when nothing is feasible there, the highest feasible lower speed is planned.")
 @click.option("--json", "as_json", is_flag=True, help="Print the plan as JSON.")
-def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_speed, w_offset, w_efficiency, as_json):
+def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_speed, w_offset, w_efficiency,
+        curve_radius_m, curve_direction, fixed_speed, as_json):
     """Plan a lane change for friction MU, payload LOAD and speed SPEED.
 
     Every candidate of the path cluster gets a roll-stability verdict (LTR_max < 0.9)
     and the four cost terms of the paper's eq 29-32 (normalised over the feasible
-    candidates); the feasible candidate with the lowest total cost is chosen.
+    candidates); the feasible candidate with the lowest total cost is chosen. When no
+    candidate is feasible at SPEED, the plan is made at the highest lower speed at which
+    one is (speed as part of the plan; docs/road.md), unless --fixed-speed.
     """
     from stplan.cluster import load_cluster
     from stplan.cost import CostWeights
@@ -44,11 +52,16 @@ def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_s
     made = make_boundary(name, fallback=make_boundary("physics")) if name == "surrogate" else make_boundary(name)
     planner = Planner(cluster=cluster, boundary=made, weights=weights)
     base = abs(planner.paths[0].lateral_offset)
-    result = planner.plan(mu, kmh_to_mps(speed_kmh), t_to_kg(load_t), lateral_offset=base if direction == "left" else -base)
+    kappa = 0.0 if curve_radius_m is None else (1.0 if curve_direction == "left" else -1.0) / curve_radius_m
+    run = planner.plan if fixed_speed else planner.plan_speed
+    result = run(mu, kmh_to_mps(speed_kmh), t_to_kg(load_t), lateral_offset=base if direction == "left" else -base, road_curvature=kappa)
     if as_json:
         click.echo(json.dumps(result.to_dict(), indent=2))
         return
-    click.echo(f"boundary: {result.boundary} (LTR_max threshold {result.threshold})   mu {mu}  payload {load_t} t  speed {speed_kmh} km/h  to the {direction}")
+    road = "straight road" if kappa == 0.0 else f"{curve_direction} curve R {curve_radius_m:g} m ({'inside' if curve_direction == direction else 'outside'})"
+    click.echo(f"boundary: {result.boundary} (LTR_max threshold {result.threshold})   mu {mu}  payload {load_t} t  speed {speed_kmh} km/h  to the {direction}  {road}")
+    if result.speed_choice is not None and result.speed_choice.reason != "feasible":
+        click.echo(f"speed: {result.speed_choice.describe()}")
     click.echo(f"{'#':>3} {'ratio':>8} {'k1 m':>6} {'k2 m':>6} {'x-len m':>8} {'mean|k| 1/m':>11} {'LTR_max':>8} {'bound':>7} {'p_fail':>7} {'ok':>3} {'comfort':>8} {'speed':>6} {'offset':>6} {'effic.':>6} {'J':>6}")
     for c in result.candidates:
         ltr = "-" if c.ltr_max != c.ltr_max else f"{c.ltr_max:.3f}"
@@ -64,4 +77,5 @@ def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_s
         click.echo("no feasible candidate: the lane change should be postponed")
     else:
         c = result.candidates[result.chosen]
-        click.echo(f"chosen: #{c.index} ratio {c.ratio:.0f} (k1 {c.k1:.2f} m, k2 {c.k2:.2f} m, {c.x_length:.1f} m long)")
+        click.echo(f"chosen: #{c.index} ratio {c.ratio:.0f} (k1 {c.k1:.2f} m, k2 {c.k2:.2f} m, {c.x_length:.1f} m long) "
+                   f"at {result.speed * 3.6:.1f} km/h")
