@@ -157,6 +157,13 @@ class PathSource:
         feasible.sort(key=lambda c: c.cost["total"])
         return [PathOption.of(c.index, paths[c.index], c.cost["total"]) for c in feasible], info
 
+    def feasible_speed(self, mu: float, speed: float, payload_kg: float) -> tuple[float, str]:
+        """(highest speed below ``speed`` with a feasible candidate [m/s] or nan, why) (stplan planners only)."""
+        if self.planner is None:
+            return math.nan, ""
+        choice = self.planner.plan_speed(mu, speed, payload_kg, lateral_offset=self._use).speed_choice
+        return (math.nan if choice.speed is None else float(choice.speed)), choice.describe()
+
 
 class PlanService:
     """Callable ``speed -> PlanResult`` for the policy, with a cache per rounded-up speed."""
@@ -180,15 +187,27 @@ class PlanService:
         if hit is None:
             t0 = _time.perf_counter()
             options, info = self.source.candidates(self.mu, v_plan, self.payload_kg)
-            reason = "" if options else "no candidate inside the roll-stability boundary"
+            reason, slow_to = "", math.nan
+            if not options:
+                slow_to, why = self._slow_to(v_plan)
+                reason = f"no candidate inside the roll-stability boundary ({why})" if why else \
+                    "no candidate inside the roll-stability boundary"
             dt = _time.perf_counter() - t0
             info = {**info, "compute_s": dt, "speed": v_plan}
-            hit = (options, info, reason)
+            hit = (options, info, reason, slow_to)
             self._cache[v_plan] = hit
             self.calls += 1
             self.compute_s += dt
-        options, info, reason = hit
-        return PlanResult(v_plan, lead_in(speed, self.driver), tuple(options), reason, info)
+        options, info, reason, slow_to = hit
+        return PlanResult(v_plan, lead_in(speed, self.driver), tuple(options), reason, info, slow_to)
+
+    def _slow_to(self, v_plan: float) -> tuple[float, str]:
+        """The speed to slow to for a feasible change, on the plan grid (rounded down), and why."""
+        v, why = self.source.feasible_speed(self.mu, v_plan, self.payload_kg)
+        if not math.isfinite(v) or self.step <= 0:
+            return v, why
+        # plans are made at the speed rounded up to the grid: slow to a grid speed at or below v
+        return math.floor(v / self.step + 1e-9) * self.step, why
 
 
 class AbortPaths:

@@ -143,6 +143,9 @@ SUMMARY_FIELDS: dict[str, str] = {
     "lane_change_end_time_s": _T, "lane_change_end_x_m": "rear-axle x at the end of the path [m]",
     "lane_change_duration_s": "start to end [s]", "lane_change_distance_m": "rear-axle x at the end minus at the start [m]",
     "decision_to_end_s": "[s]", "settle_time_s": "end of the path to the roll model settled on the lane centre [s]",
+    "speed_reduction_to_kmh": "speed the roll boundary had the truck slow to before the change (no candidate was feasible "
+                              "at its speed; speed as part of the plan, docs/road.md) [km/h]; NaN: none",
+    "speed_reduction_reason": "why (the planner's speed choice)",
     "attempts": "lane changes started [count]", "aborted": "aborts [count]",
     "cancelled": "changes called off before the truck had moved sideways (no abort manoeuvre) [count]",
     "postponed": "postponements [count]",
@@ -383,6 +386,14 @@ def _braking(run, df) -> dict[str, Any]:
             "emergency_brakes": len(_events(run, "emergency_braking")), "hard_brakes_caused": _brakes_caused(run, df)}
 
 
+def _speed_reduction(run) -> dict[str, Any]:
+    """The last speed the roll boundary asked the truck to slow to before a change, and why."""
+    red = _events(run, "speed_reduction")
+    if not red:
+        return {"speed_reduction_to_kmh": math.nan, "speed_reduction_reason": ""}
+    return {"speed_reduction_to_kmh": mps_to_kmh(red[-1]["to"]), "speed_reduction_reason": str(red[-1].get("reason", ""))}
+
+
 def _lane_change(run) -> dict[str, Any]:
     """Decision, start and end figures (the start of the attempt that completed, else the first)."""
     t0 = run.t_depart
@@ -411,6 +422,7 @@ def _lane_change(run) -> dict[str, Any]:
         "postponed": len(_events(run, "lane_change_postponed")),
         "lane_conflicts": len(_events(run, "lane_conflict")),
     }
+    out.update(_speed_reduction(run))
     post = _events(run, "lane_change_postponed")
     t_stop = start["time"] if start else run.t_end
     out["postponed_s"] = (t_stop - post[0]["time"]) if post and post[0]["time"] <= t_stop else 0.0

@@ -8,6 +8,8 @@ States (``PolicyState.mode``)::
               reading the truck holds its speed exactly, down to eq 6's safety distance)
     follow    at or inside the braking point without a started change: the simulator's car
               following brakes the truck behind the leader (service braking)
+              (in approach and follow the set speed is capped at the speed the roll boundary
+              allows the change at, when that is lower: speed as part of the plan)
     changing  driving a lane-change path (the roll model moves the truck)
     aborting  driving an abort-back path to the origin lane
     done      the change is complete (the roll model settles, then the simulator drives)
@@ -97,6 +99,7 @@ class PlanResult:
     options: tuple[PathOption, ...]
     reason: str = ""  # why there is no option
     info: dict = field(default_factory=dict)  # for the plan event
+    slow_to: float = math.nan  # no option at this speed: the highest lower speed at which there is one [m/s]; nan: none known
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,6 +137,7 @@ class PolicyState:
     leader: str = ""  # the slower leader the decision is about
     d_sp: float = math.nan  # start distance D_sp of the latched decision [m]
     next_decision_at: float = -math.inf  # [s]
+    speed_cap: float = math.inf  # the roll boundary allows the change only at or below this speed [m/s]
 
 
 @dataclass(frozen=True)
@@ -248,7 +252,7 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     if lead is None:
         if state.decided:
             events.append(("decision_cancelled", {"reason": "no slower leader in the lane"}))
-        return StepResult(replace(state, mode=CRUISE, decided=False, postpone_reason="", leader=""),
+        return StepResult(replace(state, mode=CRUISE, decided=False, postpone_reason="", leader="", speed_cap=math.inf),
                           Action("cruise", ctx.v_set), tuple(events), {"policy_mode": CRUISE})
     v, cfg = inp.truck.speed, ctx.cfg
     if state.leader and lead.id != state.leader:
@@ -261,6 +265,7 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     if can_try and lead.gap <= _window_top(gap_brake, v, cfg) + _LOOKAHEAD_M:
         want, d_sp, state = _wanted(state, inp, lead, ctx, rec, events)
         if want:
+            state = _speed_for_change(state, inp, ctx, events)
             started, reason = _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events)
             if started is not None:
                 return started
@@ -272,9 +277,29 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     # paper's constant-speed setting has it
     mode = APPROACH if lead.gap > gap_brake else FOLLOW
     rec["policy_mode"] = mode
-    hold = mode == APPROACH and cfg.start == "paper"
-    action = Action("hold", inp.truck.speed) if hold else Action("cruise", ctx.v_set)
+    hold = mode == APPROACH and cfg.start == "paper" and inp.truck.speed <= state.speed_cap
+    action = Action("hold", inp.truck.speed) if hold else Action("cruise", min(ctx.v_set, state.speed_cap))
+    if math.isfinite(state.speed_cap):
+        rec["speed_cap"] = state.speed_cap
     return StepResult(replace(state, mode=mode), action, tuple(events), rec)
+
+
+def _speed_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, events: list) -> PolicyState:
+    """Slow down for the change when the roll boundary allows one only at a lower speed.
+
+    Speed is part of the plan (docs/road.md#speed-as-part-of-the-plan): when no candidate is
+    feasible at the truck's speed (a curve, a low-friction road) but one is at a lower speed,
+    the simulator drives the truck at that speed (its car following brakes at the service
+    deceleration) until a change starts or the slower leader is gone. The plan is asked
+    as soon as the decision wants the change, so that the truck slows on its approach rather
+    than inside the start window.
+    """
+    plan = ctx.plan(inp.truck.speed)
+    if plan.options or not math.isfinite(plan.slow_to) or plan.slow_to >= min(state.speed_cap, ctx.v_set):
+        return state
+    events.append(("speed_reduction", {"speed": inp.truck.speed, "to": plan.slow_to, "planned_speed": plan.speed,
+                                       "reason": plan.reason, "leader": state.leader}))
+    return replace(state, speed_cap=plan.slow_to)
 
 
 def _window_top(gap_brake: float, v: float, cfg: PolicyConfig) -> float:
@@ -350,7 +375,7 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
                                          "path": opt.path.summary(), "target_lane": verdict.to_dict()}))
     rec.update(policy_mode=CHANGING, start_gap_needed=need)
     new = replace(state, mode=CHANGING, man=man, attempt=state.attempt + 1, aborts=0, postpone_reason="",
-                  conflict_logged=False)
+                  conflict_logged=False, speed_cap=math.inf)
     return StepResult(new, Action("manoeuvre", v, start=man), tuple(events), rec), None
 
 

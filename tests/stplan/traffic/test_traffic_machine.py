@@ -265,3 +265,40 @@ def test_a_conflict_before_the_truck_has_moved_cancels_instead_of_aborting():
     assert kinds(res) == ["lane_change_cancelled"] and res.state.mode == FOLLOW
     assert res.action.longitudinal == "cruise" and res.action.start is None  # SUMO drives again at once
     assert res.state.aborts == 0 and res.state.attempt == 1 and res.state.retry_at == pytest.approx(0.1 + 2.0)
+
+
+def test_a_change_feasible_only_slower_slows_the_truck_then_starts():
+    """Speed as part of the plan: no option at 100 km/h, one at 80 km/h -> cruise at 80, then change."""
+    slow = 80 / 3.6
+
+    def plan(speed):
+        if speed <= slow + 1e-9:
+            return plan_at(speed)
+        return PlanResult(speed, speed + 10.0, (), reason="no candidate inside the roll-stability boundary", slow_to=slow)
+
+    ctx = context(plan=plan)
+    res = run(PolicyState(), obs(lead=lead_truck(200.0, speed=60 / 3.6)), ctx)
+    assert res.state.speed_cap == pytest.approx(slow) and res.action.longitudinal == "cruise"
+    assert res.action.speed == pytest.approx(slow)
+    red = dict(res.events)["speed_reduction"]
+    assert red["to"] == pytest.approx(slow) and red["speed"] == pytest.approx(V)
+    again = run(res.state, obs(t=0.05, lead=lead_truck(199.0, speed=60 / 3.6)), ctx)
+    assert "speed_reduction" not in kinds(again)  # logged once
+    at_speed = run(again.state, obs(t=6.0, speed=slow, lead=lead_truck(90.0, speed=60 / 3.6)), ctx)
+    assert at_speed.state.mode == CHANGING and at_speed.state.speed_cap == float("inf")
+    assert dict(at_speed.events)["lane_change_start"]["speed"] == pytest.approx(slow)
+
+
+def test_the_speed_cap_is_lifted_when_the_slower_leader_is_gone():
+    slow = 80 / 3.6
+    ctx = context(plan=lambda v: PlanResult(v, v + 10.0, (), reason="none at this speed", slow_to=slow))
+    res = run(PolicyState(), obs(lead=lead_truck(200.0, speed=60 / 3.6)), ctx)
+    assert res.action.speed == pytest.approx(slow)
+    gone = run(res.state, obs(t=1.0, lead=NONE), ctx)
+    assert gone.state.mode == CRUISE and gone.action.speed == pytest.approx(V) and gone.state.speed_cap == float("inf")
+
+
+def test_no_speed_known_keeps_the_set_speed():
+    res = run(PolicyState(), obs(lead=lead_truck(200.0, speed=60 / 3.6)), context(plan=no_plan))
+    assert res.state.speed_cap == float("inf") and res.action.speed == pytest.approx(V)
+    assert "speed_reduction" not in kinds(res)
