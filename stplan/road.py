@@ -12,23 +12,67 @@ and signed curvature (+ = turning left). It is built from a curvature profile
 once: heading exactly (trapezoid on a piecewise-linear profile), position by the cumulative
 Simpson rule on a grid four times finer than the samples.
 
+Between samples the line is a cubic Hermite curve: position with the unit tangent of the
+sampled heading as its derivative, heading with the sampled curvature as its derivative, and
+curvature linear (:meth:`RoadReference.at`). For a table made by :meth:`from_curvature` on a
+profile whose knots are samples, the heading increments are the trapezoid integrals of the
+curvature, and then the Hermite heading is exactly the integral of the linear curvature (the
+cubic degenerates to that quadratic): heading, curvature and curvature rate agree with each
+other, which the exact curvature of Frenet paths relies on (:mod:`stplan.frenet`). Before the
+first and after the last sample the line continues along the end tangent with zero curvature.
+
+:meth:`RoadReference.to_world` maps road coordinates ``(s, d)`` to the world,
+:meth:`RoadReference.to_frenet` back: the nearest sample (``scipy.spatial.cKDTree``) starts a
+Newton iteration on ``(p - r(s)) . t(s) = 0``, the exact inverse of ``to_world``'s
+``p = r(s) + d n(s)``.
+
 Hand-written because it is small and specific: sumolib reads SUMO's polylines but does not
 integrate curvature profiles, and no maintained Python package provides a Frenet frame over
 a tabulated reference with the conventions the roll model's driver needs.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
 
 from stplan.errors import InputError
 
-__all__ = ["RoadReference", "ROAD_SPACING", "Segment", "Alignment", "SEGMENT_KINDS"]
+__all__ = ["RoadReference", "RoadPoint", "RoadPose", "FrenetPoint", "ROAD_SPACING", "Segment", "Alignment",
+           "SEGMENT_KINDS"]
 
 ROAD_SPACING = 0.5  # default sample spacing of a reference line [m]
+
+
+class RoadPoint(NamedTuple):
+    """The reference line at some stations (arrays of the stations' shape)."""
+
+    x: np.ndarray  # world position [m]
+    y: np.ndarray  # world position [m]
+    heading: np.ndarray  # direction of travel [rad]
+    curvature: np.ndarray  # signed curvature, + = turning left [1/m]
+
+
+class RoadPose(NamedTuple):
+    """World position of road coordinates ``(s, d)`` and the heading of the line of constant ``d`` there."""
+
+    x: np.ndarray  # [m]
+    y: np.ndarray  # [m]
+    heading: np.ndarray  # [rad]
+
+
+class FrenetPoint(NamedTuple):
+    """Road coordinates of world points."""
+
+    s: np.ndarray  # station along the reference [m]
+    d: np.ndarray  # lateral offset, + = left of the direction of travel [m]
+
+
+def _float_or_array(a: np.ndarray):
+    return float(a) if a.ndim == 0 else a
 
 
 def _readonly(a) -> np.ndarray:
@@ -110,6 +154,8 @@ class RoadReference:
         """
         if not (math.isfinite(length) and length > 0.0):
             raise InputError(f"road length must be a positive number, got {length!r}")
+        from scipy.integrate import cumulative_simpson  # 0.3 s to import: only building a line needs it
+
         n = int(math.ceil(length / ds - 1e-9)) + 1
         fine = np.linspace(0.0, (n - 1) * ds, 4 * (n - 1) + 1)
         kappa = np.asarray(curvature_at(fine), dtype=float) * np.ones_like(fine)
@@ -123,6 +169,8 @@ class RoadReference:
     def straight(cls, length: float, origin: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
                  s0: float = 0.0, ds: float = ROAD_SPACING) -> "RoadReference":
         """A straight line; with the defaults the x axis from ``s0``, where ``(s, d) = (x, y)``."""
+        if not (math.isfinite(length) and length > 0.0):
+            raise InputError(f"road length must be a positive number, got {length!r}")
         n = int(math.ceil(length / ds - 1e-9)) + 1
         s = np.arange(n) * ds
         c, sn = math.cos(heading), math.sin(heading)
@@ -160,6 +208,158 @@ class RoadReference:
     def packed(self) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray]:
         """``(s0, ds, x, y, heading)`` for the roll model's kernels."""
         return self.s0, self.ds, np.ascontiguousarray(self.x), np.ascontiguousarray(self.y), np.ascontiguousarray(self.heading)
+
+    def mirrored(self) -> "RoadReference":
+        """The mirror image about the x axis: a left curve becomes a right one (``y``, heading, curvature change sign)."""
+        return RoadReference(s0=self.s0, ds=self.ds, x=self.x, y=-self.y, heading=-self.heading,
+                             curvature=-self.curvature, name=self.name,
+                             params={**self.params, "mirrored": not self.params.get("mirrored", False)})
+
+    # ------------------------------------------------------------------ evaluation
+    def at(self, s) -> RoadPoint:
+        """The line at stations ``s`` [m] (any shape).
+
+        Cubic Hermite between samples (position with the tangent, heading with the curvature
+        as derivative), curvature linear; along the end tangents with zero curvature outside
+        ``[s0, s_end]``.
+
+        Parameters
+        ----------
+        s : array_like
+            Stations [m].
+
+        Returns
+        -------
+        RoadPoint
+            ``x, y`` [m], ``heading`` [rad], ``curvature`` [1/m]; floats for a scalar ``s``.
+        """
+        x, y, heading, kappa, _ = self._evaluate(s)
+        return RoadPoint(*(_float_or_array(a) for a in (x, y, heading, kappa)))
+
+    def curvature_rate(self, s) -> np.ndarray | float:
+        """``d(curvature)/ds`` [1/m^2] at stations ``s`` [m]: the slope of the linear curvature, 0 outside."""
+        return _float_or_array(self._evaluate(s)[4])
+
+    def to_world(self, s, d) -> RoadPose:
+        """World position of road coordinates: ``r(s) + d n(s)``, ``n`` the left unit normal.
+
+        Parameters
+        ----------
+        s : array_like
+            Stations [m].
+        d : array_like
+            Lateral offsets [m], + = left of the direction of travel (broadcast with ``s``).
+
+        Returns
+        -------
+        RoadPose
+            ``x, y`` [m] and ``heading`` [rad] of the line of constant offset through the
+            point (parallel to the reference, so the reference's heading at ``s``).
+        """
+        s, d = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(d, dtype=float))
+        x, y, heading, _, _ = self._evaluate(s)
+        return RoadPose(_float_or_array(x - d * np.sin(heading)), _float_or_array(y + d * np.cos(heading)),
+                        _float_or_array(heading))
+
+    def to_frenet(self, x, y, iterations: int = 20) -> FrenetPoint:
+        """Road coordinates ``(s, d)`` of world points: the inverse of :meth:`to_world`.
+
+        The nearest sample (k-d tree) starts a Newton iteration on
+        ``g(s) = (p - r(s)) . t(s) = 0``, whose derivative is ``-(1 - kappa d)``; it
+        converges to machine precision in a few steps for points nearer to the line than
+        its radius of curvature (``|kappa d| < 1``). Where the line comes back near itself
+        (a hairpin) the nearest branch is taken.
+
+        Parameters
+        ----------
+        x, y : array_like
+            World positions [m] (broadcast together).
+        iterations : int
+            Most Newton steps.
+
+        Returns
+        -------
+        FrenetPoint
+            ``s`` [m] (outside ``[s0, s_end]`` along the end tangents) and ``d`` [m].
+        """
+        px, py = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
+            raise InputError("to_frenet needs finite world positions")
+        shape = px.shape
+        px, py = px.ravel(), py.ravel()
+        _, i = self._tree.query(np.column_stack((px, py)))
+        s = self.s0 + self.ds * np.asarray(i, dtype=float)
+        for _ in range(int(iterations)):
+            rx, ry, heading, kappa, _ = self._evaluate(s)
+            c, sn = np.cos(heading), np.sin(heading)
+            ex, ey = px - rx, py - ry
+            d = ey * c - ex * sn
+            # beyond the centre of curvature (kappa d >= 1) the projection is not unique: bounded steps
+            step = (ex * c + ey * sn) / np.maximum(1.0 - kappa * d, 0.1)
+            s = s + step
+            if np.max(np.abs(step), initial=0.0) < 1e-11:
+                break
+        rx, ry, heading, _, _ = self._evaluate(s)
+        d = (py - ry) * np.cos(heading) - (px - rx) * np.sin(heading)
+        return FrenetPoint(_float_or_array(s.reshape(shape)), _float_or_array(d.reshape(shape)))
+
+    def offset_curvature(self, s, d) -> np.ndarray | float:
+        """Curvature of the line of constant offset ``d`` [m] at stations ``s`` [m]: ``kappa / (1 - kappa d)`` [1/m].
+
+        Raises
+        ------
+        InputError
+            If an offset reaches the centre of curvature (``kappa d >= 1``).
+        """
+        s, d = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(d, dtype=float))
+        kappa = self._evaluate(s)[3]
+        a = 1.0 - kappa * d
+        if np.any(a <= 0.0):
+            raise InputError("an offset reaches the road's centre of curvature (kappa * d >= 1)")
+        return _float_or_array(kappa / a)
+
+    def _evaluate(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """x, y, heading, curvature and curvature rate at stations ``s`` (arrays of its shape)."""
+        s = np.asarray(s, dtype=float)
+        if not np.all(np.isfinite(s)):
+            raise InputError("road stations must be finite")
+        u = (s - self.s0) / self.ds
+        i = np.clip(np.floor(u), 0, self.n - 2).astype(np.intp)
+        t = np.clip(u - i, 0.0, 1.0)
+        t2 = t * t
+        t3 = t2 * t
+        h00, h01 = 2.0 * t3 - 3.0 * t2 + 1.0, 3.0 * t2 - 2.0 * t3
+        h10, h11 = self.ds * (t3 - 2.0 * t2 + t), self.ds * (t3 - t2)
+        cos, sin, th, k = self._cos, self._sin, self.heading, self.curvature
+        x = h00 * self.x[i] + h10 * cos[i] + h01 * self.x[i + 1] + h11 * cos[i + 1]
+        y = h00 * self.y[i] + h10 * sin[i] + h01 * self.y[i + 1] + h11 * sin[i + 1]
+        heading = h00 * th[i] + h10 * k[i] + h01 * th[i + 1] + h11 * k[i + 1]
+        kappa = k[i] + t * (k[i + 1] - k[i])
+        rate = (k[i + 1] - k[i]) / self.ds
+        before, after = u < 0.0, u > self.n - 1
+        if np.any(before) or np.any(after):
+            ahead = np.where(before, s - self.s0, s - self.s_end)
+            x = np.where(before, self.x[0] + ahead * cos[0], np.where(after, self.x[-1] + ahead * cos[-1], x))
+            y = np.where(before, self.y[0] + ahead * sin[0], np.where(after, self.y[-1] + ahead * sin[-1], y))
+            heading = np.where(before, th[0], np.where(after, th[-1], heading))
+            outside = before | after
+            kappa = np.where(outside, 0.0, kappa)
+            rate = np.where(outside, 0.0, rate)
+        return x, y, heading, kappa, rate
+
+    @functools.cached_property
+    def _cos(self) -> np.ndarray:
+        return np.cos(self.heading)
+
+    @functools.cached_property
+    def _sin(self) -> np.ndarray:
+        return np.sin(self.heading)
+
+    @functools.cached_property
+    def _tree(self):
+        from scipy.spatial import cKDTree  # imported when first needed: the planner's import stays light
+
+        return cKDTree(np.column_stack((self.x, self.y)))
 
 
 # ----------------------------------------------------------------------------- alignments
