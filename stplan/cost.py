@@ -23,6 +23,11 @@ tractor rear-axle centre driven at the intended speed ``v_r``:
   dominates by its units) before the weights (default 1 each, recorded in every plan)
   are applied.
 
+On a curved road the candidate is the offset profile ``d(s)`` along the road (its x read as
+the station s, its y as the offset d) and the same integrals are taken over it: the cost is
+computed in the road frame and ranks the manoeuvre relative to the lane; the road's own
+curvature is common to every candidate and is the roll boundary's business (docs/road.md).
+
 The geometric integrals do not depend on the speed; they are computed once per path
 (:func:`path_integrals`) and scaled per call (:func:`cost_terms`), so ranking a whole
 path cluster costs microseconds.
