@@ -298,9 +298,10 @@ class RoadReference:
             step = (ex * c + ey * sn) / np.maximum(1.0 - kappa * d, 0.1)
             s = s + step
             if np.max(np.abs(step), initial=0.0) < 1e-11:
-                break
-        rx, ry, heading, _, _ = self._evaluate(s)
-        d = (py - ry) * np.cos(heading) - (px - rx) * np.sin(heading)
+                break  # d moves by |step| * |g| / |p - r|, far below the step: no re-evaluation
+        else:
+            rx, ry, heading, _, _ = self._evaluate(s)
+            d = (py - ry) * np.cos(heading) - (px - rx) * np.sin(heading)
         return FrenetPoint(_float_or_array(s.reshape(shape)), _float_or_array(d.reshape(shape)))
 
     def offset_curvature(self, s, d) -> np.ndarray | float:
