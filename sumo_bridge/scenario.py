@@ -27,20 +27,26 @@ Example
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 from stplan.errors import InputError
 from stplan.limits import MU, OTHER_SPEED, PAYLOAD, TRUCK_SPEED
+from stplan.road import SEGMENT_KINDS, Alignment, Segment
 from stplan.units import kmh_to_mps, t_to_kg
+
+from .alignments import ALIGNMENTS, CUSTOM, STRAIGHT, road_alignment
 
 __all__ = [
     "PLANNERS",
     "LATERAL_MODES",
     "RoadConfig",
+    "RoadSegment",
     "TrafficConfig",
     "EgoConfig",
     "ScriptedVehicle",
@@ -72,17 +78,70 @@ def _f(default, lo=None, hi=None, *, doc="", choices=None, kind=None, lo_open=Fa
 
 
 @dataclass(frozen=True)
-class RoadConfig:
-    """A straight one-way highway built by netconvert."""
+class RoadSegment:
+    """One element of a custom road alignment (`road.alignment = "custom"`), in order of travel.
 
-    length_m: float = _f(3000.0, 300.0, 50000.0, doc="length of the straight one-way road, from its entry to its end [m]")
+    A `straight` has no curvature; an `arc` has the constant curvature 1 / `radius_m` to the
+    `direction` side; a `clothoid` is a transition whose curvature changes linearly from that
+    of the element before it to that of the element after it (zero at either end of the
+    alignment), so that a clothoid between a straight and an arc, or between a left and a
+    right arc, makes the curvature continuous. An arc right after a straight, without a
+    clothoid, is allowed (a curvature jump). Lengths are measured along the road's reference
+    line, its left edge; the alignment starts at the road's entry and a straight extends it to
+    `road.length_m`. Write one `[[road.segments]]` table per element.
+    """
+
+    kind: str = _f("straight", choices=SEGMENT_KINDS, doc="kind of the element: straight, clothoid (a transition between its neighbours' curvatures) or arc")
+    length_m: float = _f(0.0, 0.0, 50000.0, lo_open=True, doc="length of the element along the road's reference line [m]; must be given")
+    radius_m: float = _f(0.0, 0.0, 100000.0, doc="radius of an arc [m]: at least 50 m and twice the road's width (road.lanes times road.lane_width_m); "
+                         "leave it unset (0) on straights and clothoids")
+    direction: str = _f("left", choices=("left", "right"), doc="side an arc turns to, seen in the direction of travel; arcs only")
+
+    def segment(self) -> Segment:
+        """The element as a :class:`stplan.road.Segment`."""
+        if self.kind == "arc":
+            return Segment("arc", self.length_m, self.radius_m, self.direction)
+        return Segment(self.kind, self.length_m)
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """A one-way highway built by netconvert: straight, or curved along an alignment.
+
+    The road's reference line is its left edge (the lanes lie to its right, lane 0
+    rightmost); it starts at the road's entry at (0, 0) heading along +x, and `road.length_m`
+    is its length. `road.alignment` lays it out: a shipped alignment by name (they are listed
+    in `sumo_bridge/alignments.py`: straight, curve_r800, curve_r600, curve_r800_right,
+    curve_r600_right, s_curve_r800, each with a 250 m lead straight and its 600 m arcs from
+    400 m on), or `custom` for the `[[road.segments]]` below. The alignment starts at the
+    road's entry and a straight extends it to `road.length_m`; an alignment longer than the
+    road is an error. Positions along the road (`ego.depart_pos_m`, offsets) are SUMO lane
+    positions; on a curve SUMO gives every lane one length, the mean of the lanes' own
+    (docs/sumo_notes.md#curved-roads).
+    """
+
+    length_m: float = _f(3000.0, 300.0, 50000.0, doc="length of the one-way road along its reference line (its left edge), from its entry to its end [m]")
     lanes: int = _f(3, 2, 6, doc="number of lanes (lane 0 is the rightmost)")
     lane_width_m: float = _f(3.75, 2.5, 5.0, doc="width of every lane [m]")
     speed_limit_kmh: float = _f(120.0, 30.0, 250.0, doc="speed limit of every lane [km/h]; background cars drive car_speed_factor times it")
+    alignment: str = _f(STRAIGHT, choices=(*ALIGNMENTS, CUSTOM),
+                        doc="plan of the road: a shipped alignment (sumo_bridge/alignments.py; the curves have a 250 m lead "
+                            "straight, a 150 m clothoid and their 600 m arcs from 400 m to 1000 m) or custom = road.segments; "
+                            "a straight extends it to road.length_m")
+    segments: tuple[RoadSegment, ...] = _f((), doc="the elements of a custom alignment in order of travel, one road.segments "
+                                                  "table each (an array of tables; road.alignment = custom only)")
 
     @property
     def speed_limit_mps(self) -> float:  # [m/s]
         return kmh_to_mps(self.speed_limit_kmh)
+
+    @property
+    def width_m(self) -> float:  # width of the carriageway [m]
+        return self.lanes * self.lane_width_m
+
+    def road_alignment(self) -> Alignment:
+        """The alignment from the road's entry to its end (:func:`sumo_bridge.alignments.road_alignment`)."""
+        return road_alignment(self.alignment, self.length_m, [seg.segment() for seg in self.segments])
 
 
 @dataclass(frozen=True)
@@ -275,6 +334,18 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:  # noqa: C9
     return value
 
 
+@functools.lru_cache(maxsize=None)
+def _hints(cls) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _table_array(cls, name: str):
+    """The dataclass of a field that is an array of tables (``tuple[X, ...]``), else None."""
+    typ = _hints(cls).get(name)
+    args = typing.get_args(typ)
+    return args[0] if typing.get_origin(typ) is tuple and args and dataclasses.is_dataclass(args[0]) else None
+
+
 def _build(cls, raw: Any, prefix: str):
     if not isinstance(raw, Mapping):
         raise InputError(f"{prefix} must be a table, got {raw!r}")
@@ -282,7 +353,15 @@ def _build(cls, raw: Any, prefix: str):
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         raise InputError(f"unknown key {prefix}.{unknown[0]} (known: {', '.join(fields)})")
-    kwargs = {name: _check_value(f"{prefix}.{name}", fields[name], value) for name, value in raw.items()}
+    kwargs = {}
+    for name, value in raw.items():
+        item = _table_array(cls, name)
+        if item is None:
+            kwargs[name] = _check_value(f"{prefix}.{name}", fields[name], value)
+        elif isinstance(value, list):
+            kwargs[name] = tuple(_build(item, v, f"{prefix}.{name}[{i}]") for i, v in enumerate(value))
+        else:
+            raise InputError(f"{prefix}.{name} must be an array of tables ([[{prefix}.{name}]]), got {value!r}")
     return cls(**kwargs)
 
 
@@ -316,6 +395,7 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "") -> Scenario:
 
 def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/test_code_style.py
     """Cross-field checks (lanes exist, vehicles fit on the road, ids unique)."""
+    _check_road(sc.road)
     n = sc.road.lanes
     if sc.ego.lane >= n:
         raise InputError(f"ego.lane = {sc.ego.lane} does not exist on a road with road.lanes = {n}")
@@ -350,6 +430,26 @@ def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/
         raise InputError("policy: the keep thresholds must not be stricter than the enter thresholds (hysteresis)")
     if sc.outputs.fcd_period_s and sc.outputs.fcd_period_s < sc.simulation.step_s:
         raise InputError("outputs.fcd_period_s must be 0 or at least simulation.step_s")
+
+
+def _check_road(road: RoadConfig) -> None:
+    """The alignment: custom segments complete and consistent, the whole of it on the road."""
+    previous = ""
+    for i, seg in enumerate(road.segments):
+        key = f"road.segments[{i}]"
+        if seg.length_m <= 0.0:
+            raise InputError(f"{key}.length_m must be given (the element's length in m)")
+        if seg.kind == "arc" and seg.radius_m < max(50.0, 2.0 * road.width_m):
+            raise InputError(f"{key}.radius_m = {seg.radius_m:g} is too small for an arc: at least 50 m and twice the "
+                             f"road's width ({2.0 * road.width_m:g} m)" + (" (it must be given)" if seg.radius_m == 0.0 else ""))
+        if seg.kind != "arc" and seg.radius_m != 0.0:
+            raise InputError(f"{key}.radius_m is set on a {seg.kind}: only arcs have a radius (a clothoid takes its "
+                             "curvatures from its neighbours)")
+        if seg.kind == previous == "clothoid":
+            raise InputError(f"{key} is a second clothoid in a row: a clothoid joins the curvatures of its neighbours, "
+                             "make it one clothoid")
+        previous = seg.kind
+    road.road_alignment()  # a known name, segments only for custom, no longer than the road
 
 
 def _check_no_overlap(sc: Scenario) -> None:
@@ -404,6 +504,8 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any] | None)
             if not isinstance(section, dict):
                 raise InputError(f"{head} must be a table")
             section[parts[1]] = value
+        elif head in _SECTIONS and len(parts) == 4 and isinstance(parts[2], int):
+            _override_table_array(out, key, parts, value)
         elif head == "vehicles" and len(parts) == 3 and isinstance(parts[1], int):
             vehicles = out.get("vehicles", [])
             if parts[1] >= len(vehicles):
@@ -415,6 +517,21 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any] | None)
         else:
             raise InputError(f"unknown override key {key!r}")
     return out
+
+
+def _override_table_array(out: dict[str, Any], key: str, parts: list, value: Any) -> None:
+    """``section.array[i].field = value`` (e.g. ``road.segments[2].radius_m``) on an existing element."""
+    head, name, index, leaf = parts
+    item = _table_array(_SECTIONS[head], name) if isinstance(name, str) else None
+    if item is None:
+        raise InputError(f"unknown override key {key!r}")
+    elements = out.get(head, {}).get(name, []) if isinstance(out.get(head, {}), dict) else []
+    if not isinstance(elements, list) or index >= len(elements):
+        raise InputError(f"override key {key!r}: there are only {len(elements) if isinstance(elements, list) else 0} "
+                         f"{head}.{name} tables")
+    if leaf not in {f.name for f in dataclasses.fields(item)}:
+        raise InputError(f"unknown override key {key!r}")
+    elements[index][leaf] = value
 
 
 def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
@@ -471,7 +588,8 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     """The scenario as a TOML-shaped dict (every field, defaults included)."""
     out: dict[str, Any] = {"name": sc.name, "description": sc.description}
     for name in _SECTIONS:
-        out[name] = dataclasses.asdict(getattr(sc, name))
+        # arrays of tables inside a section (road.segments) as lists, as TOML reads them
+        out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(sc, name)).items()}
     out["vehicles"] = [dataclasses.asdict(v) for v in sc.vehicles]
     return out
 
@@ -499,7 +617,12 @@ def dump_toml(data: Mapping[str, Any]) -> str:
     for k, v in data.items():
         if isinstance(v, dict):
             lines.append(f"\n[{k}]")
-            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items() if not (vv and isinstance(vv, list) and isinstance(vv[0], dict))]
+            for kk, vv in v.items():
+                if vv and isinstance(vv, list) and isinstance(vv[0], dict):  # an array of tables in a table
+                    for item in vv:
+                        lines.append(f"\n[[{k}.{kk}]]")
+                        lines += [f"{kkk} = {_toml_value(x)}" for kkk, x in item.items()]
         elif isinstance(v, list) and any(isinstance(x, dict) for x in v):
             for item in v:
                 lines.append(f"\n[[{k}]]")

@@ -4,7 +4,8 @@ The schema lives once, on the frozen dataclasses of :mod:`sumo_bridge.scenario` 
 made by ``_f(default, lo, hi, doc=..., choices=...)``). This module walks the fields of
 :class:`~sumo_bridge.scenario.Scenario`: its scalars (top level), its dataclass-valued
 fields (TOML tables ``[road]`` ...) and its tuples of dataclasses (arrays of tables
-``[[vehicles]]``), so a key or a section added there shows up here with no edit.
+``[[vehicles]]``) and the arrays of tables inside a table (``[[road.segments]]``), so a key
+or a section added there shows up here with no edit.
 
 ``stplan scenario --schema [--format md|json]`` prints it; ``docs/scenario.md`` is its
 Markdown (``make docs`` rewrites it; a test checks it is current).
@@ -47,14 +48,21 @@ def _default(f: dataclasses.Field) -> Any:
     return None
 
 
+def _table_array(typ) -> type | None:
+    """The dataclass of an array of tables (``tuple[X, ...]``), else None."""
+    args = typing.get_args(typ)
+    return args[0] if typing.get_origin(typ) is tuple and args and dataclasses.is_dataclass(args[0]) else None
+
+
 def _key(f: dataclasses.Field, typ: type) -> dict[str, Any]:
     md = f.metadata
     unit, text = _unit_and_text(md.get("doc", "") or "")
     choices = md.get("choices")
+    array = _table_array(typ) is not None
     return {
         "key": f.name,
-        "type": _TYPES.get(typ, getattr(typ, "__name__", str(typ))),
-        "default": _default(f),
+        "type": "array of tables" if array else _TYPES.get(typ, getattr(typ, "__name__", str(typ))),
+        "default": list(_default(f)) if array else _default(f),
         "unit": unit,
         "min": md.get("lo"),
         "min_excluded": bool(md.get("lo_open")),
@@ -95,6 +103,11 @@ def schema() -> list[dict[str, Any]]:
         args = typing.get_args(typ)
         if dataclasses.is_dataclass(typ):
             out.append({"section": f.name, "kind": "table", "doc": _class_doc(typ), "keys": _keys(typ)})
+            # arrays of tables inside the table ([[road.segments]]) follow it
+            for sub, sub_typ in typing.get_type_hints(typ).items():
+                item = _table_array(sub_typ)
+                if item is not None:
+                    out.append({"section": f"{f.name}.{sub}", "kind": "array", "doc": _class_doc(item), "keys": _keys(item)})
         elif typing.get_origin(typ) is tuple and args and dataclasses.is_dataclass(args[0]):
             out.append({"section": f.name, "kind": "array", "doc": _class_doc(args[0]), "keys": _keys(args[0])})
         else:
@@ -169,7 +182,8 @@ planner and the simulation settings. An example with comments is `scenarios/case
   the road, the truck faster than the speed limit, ...) stop the run with a one-line
   `error: ...` that names the key (exit code 2).
 - **Overrides** use dotted keys: `stplan simulate FILE --set traffic.flow_veh_h_lane=800
-  --set vehicles[0].speed_kmh=60`, and the same keys are the axes of a sweep file.
+  --set vehicles[0].speed_kmh=60 --set road.alignment=s_curve_r800` (an element of an array
+  inside a table: `road.segments[2].radius_m=600`), and the same keys are the axes of a sweep file.
 - Paths (`planner.cluster`, `planner.surrogate`) are relative to the scenario file.
 - Times of scripted events count from the truck's departure (the end of the warm-up).
 """
