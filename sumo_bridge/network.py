@@ -1,23 +1,59 @@
-"""The road: a straight one-way highway built by SUMO's own ``netconvert``, cached.
+"""The road: a one-way highway, straight or curved, built by SUMO's own ``netconvert``, cached.
 
-One edge ``hw`` from node A (x = 0) to node B (x = length) along +x, N lanes of the given
-width, lane 0 rightmost. netconvert runs with ``--precision 4`` because with its default
-two decimals the lane centres are stored 5 mm off (docs/sumo_notes.md#road-network); the lane centres
-and widths the loop uses are read back from the built net with sumolib, never assumed.
+One edge ``hw`` from node A to node B, N lanes of the given width, lane 0 rightmost. Its
+reference line (the node line, which netconvert's default ``spreadType="right"`` makes the
+road's left edge) is the road's alignment (:mod:`sumo_bridge.alignments`) starting at A =
+(0, 0) heading along +x; lane i's centre is that line offset by
+``-(N - i - 1/2) * width`` (+ = left), so the straight road is exactly the net of before:
+B at (length, 0), lane centres at y = -9.375, -5.625, -1.875 m for three 3.75 m lanes.
+netconvert runs with ``--precision 4`` because with its default two decimals the lane
+centres are stored 5 mm off (docs/sumo_notes.md#road-network).
+
+**Curved roads.** The edge gets ``shape=``: the alignment's line, with vertices only at the
+ends of straights and, on clothoids and arcs, uniformly spaced at
+``h = min(2 m, sqrt(8 e R_in))`` with a chord error e = 0.5 mm at the road's inner edge
+(R_in = R - road width; h = 1.78 m at R = 800 m and 1.53 m at R = 600 m on three 3.75 m
+lanes), taken from the integrated alignment (:meth:`stplan.road.Alignment.reference`) by
+cubic Hermite interpolation. netconvert offsets the lanes from it; a curved net is built
+with ``--offset.disable-normalization`` (netconvert otherwise shifts a road that curves into
+negative coordinates so that its bounding box starts at the origin).
+
+**Read back.** :func:`read_network` reads the built net with sumolib, never assuming it:
+lane widths and speeds, the node line (:attr:`Network.reference`) and every lane's centre
+line (:attr:`Network.centrelines`) as a :class:`stplan.road.RoadReference`: positions
+resampled uniformly in arc length (about 0.5 m) on SUMO's polyline, heading and curvature
+from a cubic smoothing spline (``scipy.interpolate.make_smoothing_spline``, lam = 30 m^3,
+an equivalent kernel of a few metres) through its vertices, which filters the 0.1 mm
+rounding of the stored coordinates. :func:`check_network` compares them with the
+generator (the alignment's line offset by each lane's lateral offset, its curvature
+kappa / (1 - d kappa)): every lane centre must lie on it within 1 cm and span it from entry
+to end, head along it within 5e-4 rad and have a curvature inside the generator's range over
++-10 m widened by 1e-5 1/m (the range, because the spline rounds the kinks of the curvature
+at the clothoids' ends). Not compared: the first and last 10 m, where the spline's natural
+ends pull the curvature to zero, and 20 m either side of a curvature jump (an arc without a
+clothoid, custom alignments only), where the spline rounds the heading by about
+1 m x the jump and rings. Measured on the shipped alignments (three 3.75 m lanes): position
+within 0.6 mm (the chord error), heading within 2.4e-5 rad, curvature within 5e-6 1/m of
+the range and 1.1e-5 1/m of the exact value (at the clothoids' ends; 1e-6 rms), against
+1.25e-3 1/m for R = 800 m. Hand-written because sumolib gives lane polylines only; scipy
+provides the splines and the nearest-sample search.
 
 Nets are cached by their parameters (and the netconvert version) in
-``$STPLAN_CACHE_DIR/sumo_nets`` (default ``~/.cache/stplan/sumo_nets``). A net is built in
-a temporary folder and renamed into place, so parallel batch workers that build the same
-net at the same time never see a half-written file. A run never uses the cached file
-itself: :func:`place_network` copies it into the results tree (``nets/`` of the run folder,
-or of a batch's ``shared/`` folder, one copy per net), so that a results folder can be
-rerun, moved or sent to someone without the user's cache.
+``$STPLAN_CACHE_DIR/sumo_nets`` (default ``~/.cache/stplan/sumo_nets``); the straight road
+keeps the key it always had, a curved one adds its segments. A net is built in a temporary
+folder and renamed into place, so parallel batch workers that build the same net at the
+same time never see a half-written file. A run never uses the cached file itself:
+:func:`place_network` copies it into the results tree (``nets/`` of the run folder, or of a
+batch's ``shared/`` folder, one copy per net), so that a results folder can be rerun, moved
+or sent to someone without the user's cache.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -26,15 +62,29 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from stplan.errors import InputError, SimulationError
+import numpy as np
 
+from stplan.errors import InputError, SimulationError
+from stplan.road import ROAD_SPACING, Alignment, RoadReference
+
+from .alignments import is_straight
 from .scenario import RoadConfig
 
-__all__ = ["EDGE_ID", "NETS_DIR", "Network", "build_network", "place_network", "read_network", "cache_dir", "sumo_binary"]
+__all__ = ["EDGE_ID", "NETS_DIR", "Network", "build_network", "place_network", "read_network", "check_network",
+           "cache_dir", "sumo_binary", "CHORD_ERROR_M", "POSITION_TOL_M", "HEADING_TOL_RAD", "CURVATURE_TOL"]
 
 EDGE_ID = "hw"
 NETS_DIR = "nets"  # folder of the nets inside a run folder or a batch's shared/ folder
 _NET_VERSION = 1  # bump when the generated XML changes
+_SHAPE_VERSION = 1  # curved nets: bump when the edge shape's sampling changes
+CHORD_ERROR_M = 0.5e-3  # largest chord error of the curved edge shape at the road's inner edge [m]
+_MAX_VERTEX_SPACING = 2.0  # [m]
+_SMOOTHING = 30.0  # lam of the read-back smoothing spline [m^3]
+POSITION_TOL_M = 0.01  # read-back lane centre vs the generator's offset line [m]
+HEADING_TOL_RAD = 5e-4  # [rad]
+CURVATURE_TOL = 1e-5  # [1/m]
+_CURVATURE_WINDOW = 10.0  # generator curvature range compared with, and the ends left out [m]
+_JUMP_ZONE = 20.0  # not compared within this of a curvature jump (the spline rings over ~15 m) [m]
 
 
 def cache_dir() -> Path:
@@ -73,26 +123,39 @@ def sumo_binary(name: str) -> str:
 
 @dataclass(frozen=True)
 class Network:
-    """A built highway net and the geometry read back from it."""
+    """A built highway net and the geometry read back from it.
+
+    On the straight road the lateral offsets are world y (the reference line is the x axis);
+    on a curved road they are measured from the reference line along its left normal, and
+    positions along the road are stations of the lane centre lines (:attr:`centrelines`).
+    """
 
     net_file: Path  # the .net.xml
     edge_id: str
-    length: float  # edge length [m]
-    lane_centres_y: tuple[float, ...]  # y of each lane centre line, lane 0 first [m]
+    length: float  # SUMO's edge length, every lane's [m]; on a curve the mean of the lanes' own lengths
+    lane_centres_y: tuple[float, ...]  # lateral offset of each lane centre from the reference line, lane 0 first [m]; world y on the straight road
     lane_widths: tuple[float, ...]  # [m]
     speed_limit: float  # [m/s]
+    reference: RoadReference | None = None  # the road's reference line (the node line, its left edge), read back
+    centrelines: tuple[RoadReference, ...] = ()  # each lane's centre line read back from the net, lane 0 first
+    alignment: Alignment | None = None  # the alignment the net was built from and checked against (build / place)
 
     @property
     def lanes(self) -> int:
         return len(self.lane_centres_y)
 
+    @property
+    def is_straight(self) -> bool:
+        """The road is straight along +x (also when its read-back lines are unknown)."""
+        return self.reference is None or (self.reference.is_straight and all(c.is_straight for c in self.centrelines))
+
     def lane_bounds(self, lane: int) -> tuple[float, float]:
-        """(right, left) boundary y of a lane [m]."""
+        """(right, left) boundary lateral offset of a lane [m] (world y on the straight road)."""
         y, w = self.lane_centres_y[lane], self.lane_widths[lane]
         return y - w / 2.0, y + w / 2.0
 
     def lane_of_y(self, y: float) -> int:
-        """Index of the lane that contains lateral position ``y`` (clamped to the road)."""
+        """Index of the lane that contains lateral offset ``y`` (clamped to the road)."""
         for i in range(self.lanes):
             lo, hi = self.lane_bounds(i)
             if lo <= y < hi:
@@ -111,59 +174,132 @@ def _netconvert_version(netconvert: str) -> str:
 
 def _net_key(road: RoadConfig, netconvert: str) -> str:
     version = _netconvert_version(netconvert)
-    payload = json.dumps(
-        {
-            "v": _NET_VERSION,
-            "length": road.length_m,
-            "lanes": road.lanes,
-            "width": road.lane_width_m,
-            "speed": round(road.speed_limit_mps, 6),
-            "netconvert": version,
-        },
-        sort_keys=True,
-    )
+    content = {
+        "v": _NET_VERSION,
+        "length": road.length_m,
+        "lanes": road.lanes,
+        "width": road.lane_width_m,
+        "speed": round(road.speed_limit_mps, 6),
+        "netconvert": version,
+    }
+    alignment = road.road_alignment()
+    if not is_straight(alignment):  # the straight road keeps the key it had before alignments existed
+        content["shape"] = _SHAPE_VERSION
+        content["segments"] = [[seg.kind, seg.length_m, seg.radius_m if seg.kind == "arc" else None,
+                                seg.direction if seg.kind == "arc" else None] for seg in alignment.segments]
+    payload = json.dumps(content, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def _shape_stations(alignment: Alignment, road_width: float) -> np.ndarray:
+    """Stations of the edge shape's vertices: ends of straights, dense on clothoids and arcs."""
+    s_k, k_k = alignment.knots()
+    out = [0.0]
+    for i in range(0, len(s_k), 2):
+        s0, s1 = s_k[i], s_k[i + 1]
+        k_max = max(abs(k_k[i]), abs(k_k[i + 1]))
+        if k_max == 0.0:
+            out.append(s1)
+            continue
+        r_in = 1.0 / k_max - road_width  # the road's inner edge, on either side of the reference line
+        h = min(_MAX_VERTEX_SPACING, math.sqrt(8.0 * CHORD_ERROR_M * r_in))
+        n = max(1, math.ceil((s1 - s0) / h))
+        out += list(np.linspace(s0, s1, n + 1)[1:])
+    return np.array(out)
+
+
+def _line_points(ref: RoadReference, stations: np.ndarray) -> np.ndarray:
+    """Points of a reference line at arbitrary stations (cubic Hermite between its samples)."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    tangent = np.column_stack([np.cos(ref.heading), np.sin(ref.heading)])
+    return CubicHermiteSpline(ref.s, np.column_stack([ref.x, ref.y]), tangent)(stations)
 
 
 def _write_plain_xml(folder: Path, road: RoadConfig) -> tuple[Path, Path]:
     nod = folder / "hw.nod.xml"
     edg = folder / "hw.edg.xml"
+    alignment = road.road_alignment()
+    if is_straight(alignment):  # byte for byte the files of before
+        end, shape = f'x="{road.length_m:.4f}" y="0"', ""
+    else:
+        pts = _line_points(alignment.reference(), _shape_stations(alignment, road.width_m))
+        end = f'x="{pts[-1, 0]:.4f}" y="{pts[-1, 1]:.4f}"'
+        shape = ' shape="' + " ".join(f"{x:.4f},{y:.4f}" for x, y in pts) + '"'
     nod.write_text(
         '<nodes>\n'
         '  <node id="A" x="0" y="0" type="priority"/>\n'
-        f'  <node id="B" x="{road.length_m:.4f}" y="0" type="priority"/>\n'
+        f'  <node id="B" {end} type="priority"/>\n'
         '</nodes>\n'
     )
     edg.write_text(
         '<edges>\n'
         f'  <edge id="{EDGE_ID}" from="A" to="B" numLanes="{road.lanes}" speed="{road.speed_limit_mps:.6f}" '
-        f'width="{road.lane_width_m:.4f}" priority="10"/>\n'
+        f'width="{road.lane_width_m:.4f}" priority="10"{shape}/>\n'
         '</edges>\n'
     )
     return nod, edg
 
 
+def _line_from_shape(shape, name: str) -> RoadReference:
+    """A SUMO polyline as a reference line: positions on it uniformly in arc length, heading and
+    curvature from a smoothing spline through its vertices (module docstring)."""
+    from scipy.interpolate import make_smoothing_spline
+
+    pts = np.asarray(shape, dtype=float)
+    pts = pts[np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]]  # no zero-length chords
+    chords = np.hypot(*np.diff(pts, axis=0).T)
+    if pts.shape[0] < 2:
+        raise SimulationError(f"lane {name} has no length")
+    if pts.shape[0] == 2:  # a straight lane
+        return RoadReference.straight(float(chords[0]), tuple(pts[0]), math.atan2(*(pts[1] - pts[0])[::-1]),
+                                      ds=float(chords[0]) / math.ceil(chords[0] / ROAD_SPACING))
+    # vertices on long chords (straights) so that the spline has data everywhere
+    dense = [pts[:1]]
+    for a, b, c in zip(pts[:-1], pts[1:], chords):
+        m = max(1, math.ceil(c / _MAX_VERTEX_SPACING))
+        dense.append(a + (b - a) * (np.arange(1, m + 1) / m)[:, None])
+    pts = np.concatenate(dense)
+    t = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    spline = make_smoothing_spline(t, pts, lam=_SMOOTHING)
+    n = math.ceil(t[-1] / ROAD_SPACING)
+    s = np.linspace(0.0, t[-1], n + 1)
+    d1, d2 = spline(s, 1), spline(s, 2)
+    heading = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
+    curvature = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.hypot(d1[:, 0], d1[:, 1]) ** 3
+    return RoadReference(s0=0.0, ds=t[-1] / n, x=np.interp(s, t, pts[:, 0]), y=np.interp(s, t, pts[:, 1]),
+                         heading=heading, curvature=curvature, name=name,
+                         params={"source": "SUMO lane shape", "smoothing_m3": _SMOOTHING})
+
+
 def read_network(net_file: Path) -> Network:
-    """Read the lane geometry of a built highway net with sumolib."""
+    """Read the geometry of a built highway net with sumolib.
+
+    Returns
+    -------
+    Network
+        Lane widths, speed, SUMO's length, the node line and every lane's centre line (as
+        :class:`stplan.road.RoadReference`), and each lane's lateral offset from the node line
+        at the road's entry (along its left normal; world y on the straight road).
+    """
     import sumolib
 
     net = sumolib.net.readNet(str(net_file))
     edge = net.getEdge(EDGE_ID)
     lanes = edge.getLanes()
-    centres = []
-    for lane in lanes:
-        shape = lane.getShape()
-        ys = [p[1] for p in shape]
-        if max(ys) - min(ys) > 1e-6:
-            raise SimulationError(f"{net_file}: lane {lane.getID()} is not straight along x")
-        centres.append(float(ys[0]))
+    reference = _line_from_shape(edge.getRawShape(), EDGE_ID)
+    normal = np.array([-math.sin(reference.heading[0]), math.cos(reference.heading[0])])
+    origin = np.array([reference.x[0], reference.y[0]])
+    offsets = [float(np.round((np.asarray(lane.getShape()[0]) - origin) @ normal, 9)) for lane in lanes]
     return Network(
         net_file=Path(net_file),
         edge_id=EDGE_ID,
         length=float(lanes[0].getLength()),
-        lane_centres_y=tuple(centres),
+        lane_centres_y=tuple(offsets),
         lane_widths=tuple(float(lane.getWidth()) for lane in lanes),
         speed_limit=float(lanes[0].getSpeed()),
+        reference=reference,
+        centrelines=tuple(_line_from_shape(lane.getShape(), lane.getID()) for lane in lanes),
     )
 
 
@@ -180,12 +316,13 @@ def build_network(road: RoadConfig, cache: Path | None = None) -> Network:
     Returns
     -------
     Network
-        The net file and the lane geometry read back from it.
+        The net file and the lane geometry read back from it, checked against the road's
+        alignment (:func:`check_network`).
 
     Raises
     ------
     SimulationError
-        netconvert is missing or fails.
+        netconvert is missing or fails, or the net's lanes are not where the alignment puts them.
     """
     netconvert = sumo_binary("netconvert")
     cache = Path(cache) if cache is not None else cache_dir()
@@ -193,18 +330,21 @@ def build_network(road: RoadConfig, cache: Path | None = None) -> Network:
     target = cache / f"highway_{key}"
     net_file = target / "hw.net.xml"
     if net_file.is_file():
-        return read_network(net_file)
+        return check_network(read_network(net_file), road)
     cache.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".highway_{key}.", dir=cache))
     try:
         nod, edg = _write_plain_xml(tmp, road)
         cmd = [netconvert, "-n", str(nod), "-e", str(edg), "-o", str(tmp / "hw.net.xml"),
                "--no-turnarounds", "true", "--precision", "4", "--no-warnings", "true"]
+        if not is_straight(road.road_alignment()):
+            # netconvert otherwise moves a road that curves below y = 0 or x = 0 back to the origin
+            cmd += ["--offset.disable-normalization", "true"]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if proc.returncode != 0 or not (tmp / "hw.net.xml").is_file():
             msg = " ".join((proc.stderr or proc.stdout or "").split())[:300]
             raise SimulationError(f"netconvert failed (exit {proc.returncode}): {msg}")
-        (tmp / "params.json").write_text(json.dumps({"road": road.__dict__, "netconvert": netconvert}, indent=1))
+        (tmp / "params.json").write_text(json.dumps({"road": dataclasses.asdict(road), "netconvert": netconvert}, indent=1))
         try:
             os.replace(tmp, target)
         except OSError:
@@ -214,7 +354,7 @@ def build_network(road: RoadConfig, cache: Path | None = None) -> Network:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    return read_network(net_file)
+    return check_network(read_network(net_file), road)
 
 
 def _without_paths(data: bytes) -> bytes:
@@ -255,7 +395,93 @@ def place_network(road: RoadConfig, root: Path, source: Path | None = None) -> N
 
         atomic_write_bytes(dest, data)
     net = read_network(dest)
-    if net.lanes != road.lanes or abs(net.length - road.length_m) > 0.5:
-        raise InputError(f"{src}: the net has {net.lanes} lanes of {net.length:.1f} m, the scenario's road "
+    length = net.reference.s_end if net.reference is not None else net.length
+    if net.lanes != road.lanes or abs(length - road.length_m) > 0.5:
+        raise InputError(f"{src}: the net has {net.lanes} lanes of {length:.1f} m, the scenario's road "
                               f"{road.lanes} lanes of {road.length_m:.1f} m")
-    return net
+    return check_network(net, road)
+
+
+def _project(line: RoadReference, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Station on ``line`` and lateral offset from it (+ = left) of each point (a few metres off the line).
+
+    Nearest sample first (scipy's k-d tree), then Newton steps on the line's cubic Hermite
+    interpolant; hand-written because the Frenet functions of :mod:`stplan.road` are not
+    shared with the bridge yet.
+    """
+    from scipy.spatial import cKDTree
+
+    _, j = cKDTree(np.column_stack([line.x, line.y])).query(points)
+    s = line.s[j]
+    for _ in range(3):
+        p = _line_points(line, s)
+        theta = np.interp(s, line.s, line.heading)
+        kappa = np.interp(s, line.s, line.curvature)
+        rel = points - p
+        d = -rel[:, 0] * np.sin(theta) + rel[:, 1] * np.cos(theta)
+        s = np.clip(s + (rel[:, 0] * np.cos(theta) + rel[:, 1] * np.sin(theta)) / (1.0 - kappa * d), line.s[0], line.s[-1])
+    p = _line_points(line, s)
+    theta = np.interp(s, line.s, line.heading)
+    return s, -(points[:, 0] - p[:, 0]) * np.sin(theta) + (points[:, 1] - p[:, 1]) * np.cos(theta)
+
+
+def _lane_mismatch(line: RoadReference, generator: RoadReference, offset: float, jumps: np.ndarray) -> str:
+    """Why a read-back lane centre is not the generator's line offset by ``offset``; "" if it is.
+
+    ``jumps``: stations of the generator's curvature jumps, where the smoothing spline rounds
+    the heading over a few metres.
+    """
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    s, d = _project(generator, np.column_stack([line.x, line.y]))
+    worst = int(np.argmax(np.abs(d - offset)))
+    if abs(d[worst] - offset) > POSITION_TOL_M or abs(s[0]) > POSITION_TOL_M or abs(s[-1] - generator.s_end) > POSITION_TOL_M:
+        return (f"lies {abs(d[worst] - offset):.3f} m off the alignment's line offset by {offset:g} m at station "
+                f"{s[worst]:.1f} m, or does not span it (from {s[0]:.3f} to {s[-1]:.3f} m of {generator.s_end:.3f} m)")
+    dtheta = np.abs(line.heading - np.interp(s, generator.s, generator.heading))
+    for jump in jumps:
+        dtheta[np.abs(s - jump) < _JUMP_ZONE] = 0.0
+    if dtheta.max() > HEADING_TOL_RAD:
+        return f"heads {dtheta.max():.2e} rad off the alignment at station {s[np.argmax(dtheta)]:.1f} m"
+    expected = generator.curvature / (1.0 - offset * generator.curvature)  # of the offset line
+    w = int(round(_CURVATURE_WINDOW / generator.ds))
+    hi = np.interp(s, generator.s, maximum_filter1d(expected, 2 * w + 1))
+    lo = np.interp(s, generator.s, minimum_filter1d(expected, 2 * w + 1))
+    dk = np.maximum(line.curvature - hi, lo - line.curvature)
+    dk[(s < _CURVATURE_WINDOW) | (s > generator.s_end - _CURVATURE_WINDOW)] = 0.0
+    for jump in jumps:
+        dk[np.abs(s - jump) < _JUMP_ZONE] = 0.0
+    if dk.max() > CURVATURE_TOL:
+        return f"has a curvature {dk.max():.2e} 1/m off the alignment's at station {s[np.argmax(dk)]:.1f} m"
+    return ""
+
+
+def check_network(net: Network, road: RoadConfig) -> Network:
+    """Check a read-back net against the road it was built from; return it with its alignment.
+
+    Every lane's centre line must lie on the road's alignment offset by the lane's lateral
+    offset (``-(N - i - 1/2) * width``) within :data:`POSITION_TOL_M`, span it from entry to
+    end, and follow its heading within :data:`HEADING_TOL_RAD` and its curvature within
+    :data:`CURVATURE_TOL` (module docstring).
+
+    Raises
+    ------
+    SimulationError
+        One line naming the lane and what is off.
+    """
+    alignment = road.road_alignment()
+    generator = alignment.reference()
+    s_k, k_k = alignment.knots()
+    jumps = s_k[1:-1:2][k_k[1:-1:2] != k_k[2::2]]
+    n, w = road.lanes, road.lane_width_m
+    if net.lanes != n:
+        raise SimulationError(f"{net.net_file}: the net has {net.lanes} lanes, the road {n}")
+    for i, line in enumerate(net.centrelines):
+        offset = -(n - i - 0.5) * w
+        if abs(net.lane_centres_y[i] - offset) > POSITION_TOL_M:
+            raise SimulationError(f"{net.net_file}: lane {i} starts {net.lane_centres_y[i]:g} m from the road's reference "
+                                  f"line, the road puts it at {offset:g} m")
+        why = _lane_mismatch(line, generator, offset, jumps)
+        if why:
+            raise SimulationError(f"{net.net_file}: lane {i} {why} (alignment {alignment.name!r})")
+    return dataclasses.replace(net, alignment=alignment)
