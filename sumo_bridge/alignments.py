@@ -105,7 +105,8 @@ def road_alignment(name: str, length_m: float, segments: Sequence[Segment] = ())
         raise InputError(f"road.alignment = {name!r} is not one of {', '.join([*ALIGNMENTS, CUSTOM])}")
     rest = float(length_m) - base.length
     if rest < -1e-6:
-        raise InputError(f"road.alignment {name!r} is {base.length:g} m long, longer than road.length_m = {length_m:g}")
+        what = "the road.segments add up to" if name == CUSTOM else f"road.alignment {name!r} is"
+        raise InputError(f"{what} {base.length:g} m, longer than road.length_m = {length_m:g}")
     segs = list(base.segments)
     if rest > 1e-6:
         if segs[-1].kind == "straight":

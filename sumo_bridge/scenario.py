@@ -40,7 +40,7 @@ from stplan.limits import MU, OTHER_SPEED, PAYLOAD, TRUCK_SPEED
 from stplan.road import SEGMENT_KINDS, Alignment, Segment
 from stplan.units import kmh_to_mps, t_to_kg
 
-from .alignments import ALIGNMENTS, CUSTOM, STRAIGHT, road_alignment
+from .alignments import ALIGNMENTS, CUSTOM, STRAIGHT, road_alignment, total_turn
 
 __all__ = [
     "PLANNERS",
@@ -138,6 +138,12 @@ class RoadConfig:
     @property
     def width_m(self) -> float:  # width of the carriageway [m]
         return self.lanes * self.lane_width_m
+
+    @property
+    def lane_length_m(self) -> float:
+        """SUMO's length of every lane [m]: the mean of the lanes' own, ``length_m + width_m / 2 * turn``
+        for a total turn to the left [rad] (docs/sumo_notes.md#curved-roads); ``length_m`` on a straight road."""
+        return self.length_m + 0.5 * self.width_m * total_turn(self.road_alignment())
 
     def road_alignment(self) -> Alignment:
         """The alignment from the road's entry to its end (:func:`sumo_bridge.alignments.road_alignment`)."""
@@ -403,8 +409,9 @@ def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/
         raise InputError(
             f"ego.change_direction = {sc.ego.change_direction!r} leaves the road from lane {sc.ego.lane} (road.lanes = {n})"
         )
-    if sc.ego.depart_pos_m >= sc.road.length_m - 100.0:
-        raise InputError(f"ego.depart_pos_m = {sc.ego.depart_pos_m} leaves less than 100 m of road (road.length_m = {sc.road.length_m})")
+    road_end = sc.road.lane_length_m  # positions are SUMO lane positions (= road.length_m on a straight road)
+    if sc.ego.depart_pos_m >= road_end - 100.0:
+        raise InputError(f"ego.depart_pos_m = {sc.ego.depart_pos_m} leaves less than 100 m of road (its lanes are {road_end:g} m long)")
     if sc.ego.speed_kmh > sc.road.speed_limit_kmh:
         raise InputError(f"ego.speed_kmh = {sc.ego.speed_kmh} exceeds road.speed_limit_kmh = {sc.road.speed_limit_kmh}")
     ids = set()
@@ -419,7 +426,7 @@ def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/
             raise InputError(f"{key}.lane = {v.lane} does not exist on a road with road.lanes = {n}")
         pos = sc.ego.depart_pos_m + v.offset_m
         length = v.length_m or (4.5 if v.type == "car" else 16.5)
-        if pos - length < 0.0 or pos > sc.road.length_m:
+        if pos - length < 0.0 or pos > road_end:
             raise InputError(f"{key}.offset_m = {v.offset_m} puts the vehicle off the road (front at {pos:.1f} m)")
         if v.speed_kmh > sc.road.speed_limit_kmh * 1.5:
             raise InputError(f"{key}.speed_kmh = {v.speed_kmh} is far above road.speed_limit_kmh")
@@ -439,9 +446,12 @@ def _check_road(road: RoadConfig) -> None:
         key = f"road.segments[{i}]"
         if seg.length_m <= 0.0:
             raise InputError(f"{key}.length_m must be given (the element's length in m)")
-        if seg.kind == "arc" and seg.radius_m < max(50.0, 2.0 * road.width_m):
-            raise InputError(f"{key}.radius_m = {seg.radius_m:g} is too small for an arc: at least 50 m and twice the "
-                             f"road's width ({2.0 * road.width_m:g} m)" + (" (it must be given)" if seg.radius_m == 0.0 else ""))
+        tightest = max(50.0, 2.0 * road.width_m)
+        if seg.kind == "arc" and seg.radius_m < tightest:
+            raise InputError(f"{key}.radius_m must be given for an arc, at least 50 m and twice the road's width "
+                             f"({tightest:g} m)" if seg.radius_m == 0.0 else
+                             f"{key}.radius_m = {seg.radius_m:g} is too small for an arc: at least 50 m and twice the "
+                             f"road's width ({2.0 * road.width_m:g} m)")
         if seg.kind != "arc" and seg.radius_m != 0.0:
             raise InputError(f"{key}.radius_m is set on a {seg.kind}: only arcs have a radius (a clothoid takes its "
                              "curvatures from its neighbours)")
