@@ -14,6 +14,10 @@ from 400 m to 1000 m, which the truck reaches 7 s after its departure at 100 km/
 after 29 s. The S-curve reverses through one 300 m clothoid (two 150 m halves of the same
 parameter, back to back through the inflection point at 1150 m) into a 600 m right arc from
 1300 m to 1900 m. ``docs/sumo_notes.md#curved-roads`` lists them with their lane lengths.
+The paper's case files (``scenarios/case1.toml`` ...) depart at 300 m, 50 m into the entry
+clothoid (curvature 1/2400 m at the front bumper), and on the straight road change lanes with
+the truck's rear axle between 409 m and 716 m (front bumper from 417 m): inside the arc, so
+``stplan case-studies --set road.alignment=curve_r800`` changes lanes in the curve.
 
 | name | segments (m) | curve |
 |---|---|---|
