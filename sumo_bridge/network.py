@@ -208,14 +208,6 @@ def _shape_stations(alignment: Alignment, road_width: float) -> np.ndarray:
     return np.array(out)
 
 
-def _line_points(ref: RoadReference, stations: np.ndarray) -> np.ndarray:
-    """Points of a reference line at arbitrary stations (cubic Hermite between its samples)."""
-    from scipy.interpolate import CubicHermiteSpline
-
-    tangent = np.column_stack([np.cos(ref.heading), np.sin(ref.heading)])
-    return CubicHermiteSpline(ref.s, np.column_stack([ref.x, ref.y]), tangent)(stations)
-
-
 def _write_plain_xml(folder: Path, road: RoadConfig) -> tuple[Path, Path]:
     nod = folder / "hw.nod.xml"
     edg = folder / "hw.edg.xml"
@@ -223,7 +215,8 @@ def _write_plain_xml(folder: Path, road: RoadConfig) -> tuple[Path, Path]:
     if is_straight(alignment):  # byte for byte the files of before
         end, shape = f'x="{road.length_m:.4f}" y="0"', ""
     else:
-        pts = _line_points(alignment.reference(), _shape_stations(alignment, road.width_m))
+        at = alignment.reference().at(_shape_stations(alignment, road.width_m))
+        pts = np.column_stack([at.x, at.y])
         end = f'x="{pts[-1, 0]:.4f}" y="{pts[-1, 1]:.4f}"'
         shape = ' shape="' + " ".join(f"{x:.4f},{y:.4f}" for x, y in pts) + '"'
     nod.write_text(
@@ -402,29 +395,6 @@ def place_network(road: RoadConfig, root: Path, source: Path | None = None) -> N
     return check_network(net, road)
 
 
-def _project(line: RoadReference, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Station on ``line`` and lateral offset from it (+ = left) of each point (a few metres off the line).
-
-    Nearest sample first (scipy's k-d tree), then Newton steps on the line's cubic Hermite
-    interpolant; hand-written because the Frenet functions of :mod:`stplan.road` are not
-    shared with the bridge yet.
-    """
-    from scipy.spatial import cKDTree
-
-    _, j = cKDTree(np.column_stack([line.x, line.y])).query(points)
-    s = line.s[j]
-    for _ in range(3):
-        p = _line_points(line, s)
-        theta = np.interp(s, line.s, line.heading)
-        kappa = np.interp(s, line.s, line.curvature)
-        rel = points - p
-        d = -rel[:, 0] * np.sin(theta) + rel[:, 1] * np.cos(theta)
-        s = np.clip(s + (rel[:, 0] * np.cos(theta) + rel[:, 1] * np.sin(theta)) / (1.0 - kappa * d), line.s[0], line.s[-1])
-    p = _line_points(line, s)
-    theta = np.interp(s, line.s, line.heading)
-    return s, -(points[:, 0] - p[:, 0]) * np.sin(theta) + (points[:, 1] - p[:, 1]) * np.cos(theta)
-
-
 def _lane_mismatch(line: RoadReference, generator: RoadReference, offset: float, jumps: np.ndarray) -> str:
     """Why a read-back lane centre is not the generator's line offset by ``offset``; "" if it is.
 
@@ -433,7 +403,7 @@ def _lane_mismatch(line: RoadReference, generator: RoadReference, offset: float,
     """
     from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
-    s, d = _project(generator, np.column_stack([line.x, line.y]))
+    s, d = generator.to_frenet(line.x, line.y)
     worst = int(np.argmax(np.abs(d - offset)))
     if abs(d[worst] - offset) > POSITION_TOL_M or abs(s[0]) > POSITION_TOL_M or abs(s[-1] - generator.s_end) > POSITION_TOL_M:
         return (f"lies {abs(d[worst] - offset):.3f} m off the alignment's line offset by {offset:g} m at station "
