@@ -55,8 +55,9 @@ class EgoControl:
         cruise speed is set.
     """
 
-    def __init__(self, api, ego_id: str, lateral_mode: str, step: float, sumo_driven: bool = False):
+    def __init__(self, api, ego_id: str, lateral_mode: str, step: float, sumo_driven: bool = False, frame=None):
         self.api = api
+        self.frame = None if frame is None or frame.straight else frame
         self.ego = ego_id
         self.mode = lateral_mode
         self.step = float(step)
@@ -93,12 +94,28 @@ class EgoControl:
         self._set_speed_mode(SPEED_MODE_OFF)
         self.api.vehicle.setSpeed(self.ego, float(speed))
 
-    def put_pose(self, x_now: float, y_now: float, x_front: float, y_front: float, heading: float) -> None:
+    def put_pose(self, x_now: float, y_now: float, x_front: float, y_front: float, heading: float,
+                 lane: int = 0, world: tuple[float, float] | None = None) -> None:
         """Bring SUMO's ego front bumper to ``(x_front, y_front)`` [m] at the end of the next step.
 
         ``x_now, y_now`` are SUMO's current front-bumper position, ``heading`` the tractor's
-        heading [rad] (used by ``fast`` mode only; sublane SUMO derives its own angle).
+        heading [rad] (used by ``fast`` mode only; sublane SUMO derives its own angle). On a
+        curved road the positions are road-frame (station, offset), ``lane`` is the ego's
+        current lane and ``world`` the target's world position: sublane mode commands the
+        speed in the lane's own positions (SUMO scales each lane's positions to one length,
+        docs/sumo_notes.md#curved-roads) and the lateral move along the lane normal; fast mode
+        moves to the world position.
         """
+        if self.frame is not None:
+            wx, wy = world
+            x_now, x_front = self.frame.lane_position(lane, x_now), self.frame.lane_position(lane, x_front)
+            if self.mode == "fast":
+                y_front = wy
+                self._pose(x_now, y_now, x_front, y_front, heading, wx)
+                return
+        self._pose(x_now, y_now, x_front, y_front, heading, x_front)
+
+    def _pose(self, x_now: float, y_now: float, x_front: float, y_front: float, heading: float, x_world: float) -> None:
         if not (math.isfinite(x_front) and math.isfinite(y_front) and math.isfinite(heading)):
             # never send invalid coordinates: moveToXY with them can crash SUMO (docs/sumo_notes.md#movetoxy)
             from stplan.errors import SimulationError
@@ -111,4 +128,4 @@ class EgoControl:
             v.changeSublane(self.ego, float(y_front - y_now))
         else:
             v.setSpeed(self.ego, max(0.0, (x_front - x_now) / self.step))
-            v.moveToXY(self.ego, "", -1, float(x_front), float(y_front), navigation_angle_deg(heading), 2)
+            v.moveToXY(self.ego, "", -1, float(x_world), float(y_front), navigation_angle_deg(heading), 2)

@@ -46,12 +46,14 @@ from stplan.traffic import (AccelTrend, LaneGeometry, PolicyConfig, PolicyContex
 from stplan.units import rad_to_deg
 
 from .control import EgoControl
+from .cornering import Cornering
 from .demand import EGO_ID, EGO_TYPE, ROUTE_ID, EgoGeometry, scripted_type_id, write_routes
 from .network import Network, place_network
 from .observe import Observer
 from .outputs import sumo_output_args, write_sumo_outputs
 from .paths import replay_path, with_straight_tail
 from .planning import AbortPaths, PathSource, PlanService
+from .roadframe import RoadFrame
 from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import GUI_VIEW, GuiOptions, SumoSession, first_error_line
@@ -169,9 +171,10 @@ class _Run:
         if not self.gui or self.invalid:
             return
         if opts.track_truck:
-            x, y = self.api.vehicle.getPosition(EGO_ID)
+            s, d = self._road_position(EGO_ID)
+            x, y, _ = self.frame.to_world(s + 150.0, d)
             self.api.gui.setZoom(GUI_VIEW, GUI_ZOOM)
-            self.api.gui.setOffset(GUI_VIEW, x + 150.0, y)  # the truck and the road ahead of it
+            self.api.gui.setOffset(GUI_VIEW, x, y)  # the truck and the road ahead of it
             self.api.gui.trackVehicle(GUI_VIEW, EGO_ID)
         if opts.screenshot is not None:
             self.api.gui.screenshot(GUI_VIEW, str(Path(opts.screenshot).absolute()))
@@ -180,7 +183,11 @@ class _Run:
         sc = self.sc
         t0 = _time.perf_counter()
         self.net = net = self._place_inputs()
+        self.frame = RoadFrame(net)
         self.geom = ego_geometry(sc.ego.payload_kg)
+        # the roll model's state at rest while SUMO drives on a curve (steady cornering)
+        self.cornering = None if self.frame.straight else Cornering(sc.ego.payload_kg, sc.ego.mu, sc.ego.speed_mps,
+                                                                     sc.ego.payload_cg_m or None)
         # with a saved state the background demand comes from the state: the run adds the truck's type
         routes = write_routes(self.folder.dir / "routes.rou.xml", sc, net, self.geom, background=self.state is None)
         bridge = sc.planner.name != "sumo"
@@ -221,7 +228,7 @@ class _Run:
         for vid in api.vehicle.getIDList():
             if not vid.startswith("bg"):
                 continue
-            x, y = api.vehicle.getPosition(vid)
+            x, y = self._road_position(vid)
             vlen = api.vehicle.getLength(vid)
             w = api.vehicle.getWidth(vid)
             if y + w / 2 <= lo_y or y - w / 2 >= hi_y:
@@ -231,6 +238,18 @@ class _Run:
                 api.vehicle.remove(vid)
                 removed.append(vid)
         return removed
+
+    def _road_position(self, vid: str) -> tuple[float, float]:
+        """Station and offset of a vehicle's front-bumper centre (world x, y on the straight road)."""
+        v = self.api.vehicle
+        if self.frame.straight:
+            return v.getPosition(vid)
+        return self.frame.of_lane(v.getLaneIndex(vid), v.getLanePosition(vid), v.getLateralLanePosition(vid))
+
+    def _lane_pos(self, lane: int, station: float) -> float:
+        """SUMO lane position on ``lane`` of the cross-section at ``station``: the scenario's positions are
+        stations along the road, so that vehicles it puts side by side are side by side on a curve too."""
+        return self.frame.lane_position(lane, station)
 
     def _add(self, vid: str, typ: str, lane: int, front: float, speed: float) -> str:
         """Insert a vehicle exactly there, now (moveTo forces the insertion; docs/sumo_notes.md#step-ordering).
@@ -252,11 +271,12 @@ class _Run:
         api, sc = self.api, self.sc
         t = api.simulation.getTime()
         removed = self._clear_zone(sc.ego.lane, sc.ego.depart_pos_m, self.geom.length)
-        refused = [self._add(EGO_ID, EGO_TYPE, sc.ego.lane, sc.ego.depart_pos_m, sc.ego.speed_mps)]
+        refused = [self._add(EGO_ID, EGO_TYPE, sc.ego.lane, self._lane_pos(sc.ego.lane, sc.ego.depart_pos_m), sc.ego.speed_mps)]
         for v in sc.vehicles:
             length = v.length_m or (4.5 if v.type == "car" else 16.5)
             front = sc.ego.depart_pos_m + v.offset_m
             removed += self._clear_zone(v.lane, front, length)
+            front = self._lane_pos(v.lane, front)
             typ = scripted_type_id(v.type)
             if v.length_m:
                 typ_len = f"{typ}_{v.id}"
@@ -287,16 +307,17 @@ class _Run:
         for v in sc.vehicles:
             api.vehicle.setLaneChangeMode(v.id, 0)
             api.vehicle.setSpeed(v.id, v.speed_mps)
-        x, y = api.vehicle.getPosition(EGO_ID)
+        x, y = self._road_position(EGO_ID)
         self.x_depart = x
         self.event("ego_inserted", self.t_depart, x=x, y=y, lane=sc.ego.lane, speed=api.vehicle.getSpeed(EGO_ID),
                    sumo_length=self.geom.length, sumo_width=self.geom.width)
         self.policy_cfg = cfg = policy_config(sc)
         self.observer = Observer(api, self.net, EGO_ID, sc.simulation.sensing_range_m, lanes=(sc.ego.lane, sc.target_lane),
-                                 trend=AccelTrend(sc.simulation.step_s, cfg.accel_trend_s, cfg.accel_hard_brake))
+                                 trend=AccelTrend(sc.simulation.step_s, cfg.accel_trend_s, cfg.accel_hard_brake),
+                                 frame=self.frame)
         self.observer.subscribe()
         self.control = EgoControl(api, EGO_ID, sc.simulation.lateral_mode, sc.simulation.step_s,
-                                  sumo_driven=sc.planner.name == "sumo")
+                                  sumo_driven=sc.planner.name == "sumo", frame=self.frame)
         self.control.setup()
         self.control.cruise(sc.ego.speed_mps)
 
@@ -311,7 +332,7 @@ class _Run:
             if vid not in present:
                 return f"SUMO did not insert {vid}"
             got_lane, pos, v = api.vehicle.getLaneIndex(vid), api.vehicle.getLanePosition(vid), api.vehicle.getSpeed(vid)
-            expect = front + speed * step  # one step has passed
+            expect = self._lane_pos(lane, front) + speed * step  # one step has passed
             if got_lane != lane or abs(pos - expect) > POSITION_TOL + abs(v - speed) * step:
                 return f"{vid} is on lane {got_lane} at {pos:.1f} m, the scenario puts it on lane {lane} at {expect:.1f} m"
             if abs(v - speed) > SPEED_TOL:
@@ -348,7 +369,8 @@ class _Run:
         sc, net, cfg = self.sc, self.net, self.policy_cfg
         self.truck = _vehicle("TruckModel")(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu, payload_cg_m=sc.ego.payload_cg_m or None)
         self.plans = PlanService(self.paths, sc.ego.mu, sc.ego.payload_kg, cfg.plan_speed_step, self.truck.driver)
-        self.aborts = AbortPaths(self.truck, LTR_THRESHOLD, TRACKING_LIMIT_M)
+        self.aborts = AbortPaths(self.truck, LTR_THRESHOLD, TRACKING_LIMIT_M,
+                                 road=None if self.frame.straight else net.reference)
         geom = LaneGeometry(net.lane_centres_y[sc.ego.lane], net.lane_centres_y[sc.target_lane],
                             net.lane_widths[sc.ego.lane], self.geom.width, self.geom.length, self.geom.front_to_rear_axle)
         self.event("policy", self.t_depart, **cfg.to_json())
@@ -391,7 +413,7 @@ class _Run:
                 bar.close()
         self.t_end = self.api.simulation.getTime()
         try:
-            self.x_end = self.api.vehicle.getPosition(EGO_ID)[0]
+            self.x_end = self._road_position(EGO_ID)[0]
         except Exception:  # noqa: BLE001 - the ego may have left the simulation
             self.x_end = math.nan
         self.event("end", self.t_end, reason=self.end_reason)
@@ -417,7 +439,8 @@ class _Run:
 
     def _should_end(self, t: float, obs) -> bool:
         sim = self.sc.simulation
-        if obs.x > self.net.length - ROAD_END_MARGIN:
+        road_end = self.net.length if self.frame.straight else self.net.reference.s_end
+        if obs.x > road_end - ROAD_END_MARGIN:
             self.end_reason = "road_end"
         elif math.isfinite(self.t_done) and t - self.t_done >= sim.after_change_s:
             self.end_reason = "after_change"
@@ -434,8 +457,18 @@ class _Run:
         d_fr = self.geom.front_to_rear_axle
         if self.active and self.st is not None:
             st = self.st
-            return TruckNow(st.x, st.y, st.front_x, st.speed, settled=self.model_settled)
+            if self.frame.straight:
+                return TruckNow(st.x, st.y, st.front_x, st.speed, settled=self.model_settled)
+            return TruckNow(st.station, st.offset, self._front_station(st), st.speed, settled=self.model_settled)
         return TruckNow(obs.x - d_fr, obs.y, obs.x, obs.speed, settled=True)
+
+    def _front_station(self, st) -> float:
+        """Road station of the roll model's front bumper (curved road)."""
+        return self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)[0]
+
+    def _station(self, st) -> float:
+        """Road station of the roll model's rear axle (world x on the straight road)."""
+        return st.x if self.frame.straight else st.station
 
     def _bridge_step(self) -> bool:
         api = self.api
@@ -490,9 +523,13 @@ class _Run:
             self.vehicle_status = st.status
             self.end_reason = f"vehicle_{st.status}"
             return False
-        self.control.put_pose(obs.x, obs.y, st.front_x, st.front_y, st.heading)
+        if self.frame.straight:
+            self.control.put_pose(obs.x, obs.y, st.front_x, st.front_y, st.heading)
+        else:
+            s_f, d_f = self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)
+            self.control.put_pose(obs.x, obs.y, s_f, d_f, st.heading, lane=obs.lane, world=(st.front_x, st.front_y))
         man = self.pstate.man
-        if not self.model_settled and man is not None and st.x >= man.x_end and self._settled(st, man.y_goal):
+        if not self.model_settled and man is not None and self._station(st) >= man.x_end and self._settled(st, man.y_goal):
             self.model_settled = True
             self.event("settled", t + dt, manoeuvre=man.kind, after_s=t + dt - man.t_start)
         return True
@@ -500,17 +537,52 @@ class _Run:
     def _begin(self, man, obs) -> None:
         """Hand a new manoeuvre path to the roll model (starting it settled if it was not running)."""
         if not self.active:
-            self.truck.reset(obs.x - self.geom.front_to_rear_axle, obs.y, 0.0, max(man.speed, 1.0))
-        self.truck.set_path(with_straight_tail(man.path))
+            self._reset_truck(obs.x - self.geom.front_to_rear_axle, obs.y, max(man.speed, 1.0))
+        if self.frame.straight:
+            self.truck.set_path(with_straight_tail(man.path))
+        else:  # the path's x are stations along the road, its y offsets from the reference line
+            self.truck.set_path(with_straight_tail(man.path), road=self.net.reference)
+            if man.kind == "lane_change":
+                from stplan.frenet import FrenetPath
+
+                # the world curve's mean |curvature|, road and manoeuvre together (docs/road.md)
+                self.path_world_curvature = float(FrenetPath(self.net.reference, man.path).mean_abs_curvature)
         self.active = True
         self.model_settled = False
         self.st = self.truck.state()
 
+    def _reset_truck(self, s_rear: float, d_rear: float, speed: float) -> None:
+        """Start the roll model at rest at the rear axle's (station, offset): straight running on the
+        straight road, steady cornering on the lane's curvature on a curve (the path starts from it)."""
+        if self.frame.straight:
+            self.truck.reset(s_rear, d_rear, 0.0, speed)
+            return
+        x, y, heading = self.frame.to_world(s_rear, d_rear)
+        self.truck.reset(x, y, heading, speed, curvature=self._lane_curvature(s_rear, d_rear))
+
+    def _lane_curvature(self, s: float, d: float) -> float:
+        """Curvature of the line at offset ``d`` from the reference at station ``s`` [1/m]."""
+        k = self.frame.curvature(s)
+        return k / (1.0 - k * d)
+
     def _settled(self, st, y_goal: float) -> bool:
+        """The roll model is at rest on the goal lane: straight running, or steady cornering on a curve."""
         s = SETTLED
-        return (max(abs(st.ltr_tractor), abs(st.ltr_trailer), abs(st.ltr_total)) < s["ltr"]
-                and abs(st.yaw_rate) < s["yaw"] and abs(st.yaw_rate_trailer) < s["yaw"]
-                and abs(st.steer) < s["steer"] and abs(st.y - y_goal) < s["y"] and abs(st.articulation) < s["steer"])
+        ref = self._steady(st)
+        return (max(abs(st.ltr_tractor - ref["ltr_tractor"]), abs(st.ltr_trailer - ref["ltr_trailer"]),
+                    abs(st.ltr_total - ref["ltr_total"])) < s["ltr"]
+                and abs(st.yaw_rate - ref["yaw_rate"]) < s["yaw"] and abs(st.yaw_rate_trailer - ref["yaw_rate_trailer"]) < s["yaw"]
+                and abs(st.steer - ref["steer"]) < s["steer"] and abs(self._offset(st) - y_goal) < s["y"]
+                and abs(st.articulation - ref["articulation"]) < s["steer"])
+
+    def _offset(self, st) -> float:
+        return st.y if self.frame.straight else st.offset
+
+    def _steady(self, st) -> dict[str, float]:
+        """The roll model's values at rest where the truck is (zero on the straight road)."""
+        if self.frame.straight:
+            return _AT_REST
+        return self.cornering.at(self._lane_curvature(st.station, st.offset), st.speed)
 
     # ------------------------------------------------------------------ the sumo planner
     def _sumo_step(self) -> bool:
@@ -522,10 +594,22 @@ class _Run:
         api.simulationStep()
         self._poll_collisions()
         self._record(t + sc.simulation.step_s, obs, {"policy_mode": "sumo"})
-        ex, ey = api.vehicle.getPosition(EGO_ID)
-        self.sumo_lat.append((t + sc.simulation.step_s, ex, ey, api.vehicle.getAngle(EGO_ID), api.vehicle.getSpeed(EGO_ID)))
+        ex, ey = self._road_position(EGO_ID)
+        self.sumo_lat.append((t + sc.simulation.step_s, ex, ey, self._sumo_angle(ex, ey), api.vehicle.getSpeed(EGO_ID)))
         self._detect_sumo_change(t + sc.simulation.step_s, ex, ey)
         return True
+
+    def _sumo_angle(self, s_front: float, d_front: float) -> float:
+        """SUMO's angle of the ego [deg], relative to the road on a curve.
+
+        SUMO's angle is the direction from the rear bumper to the front bumper; on a curve it is
+        taken relative to the road's heading at the middle of that chord (docs/sumo_notes.md#curved-roads).
+        """
+        ang = self.api.vehicle.getAngle(EGO_ID)
+        if self.frame.straight:
+            return ang
+        road = self.frame.to_world(s_front - 0.5 * self.geom.length, d_front)[2]
+        return (ang + math.degrees(road)) % 360.0
 
     def _detect_sumo_change(self, t: float, x: float, y: float) -> None:
         """The ``sumo`` planner: lane-change start/end from SUMO's lateral motion."""
@@ -556,32 +640,60 @@ class _Run:
         # run-in: straight line before the first sample so the preview has something to see
         pre_x = np.linspace(xr[0] - 60.0, xr[0] - 0.5, 30)
         path = replay_path(np.concatenate([pre_x, xr]), np.concatenate([np.full(30, yr[0]), yr]))
-        truck = _vehicle("TruckModel")(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu, payload_cg_m=sc.ego.payload_cg_m or None)
-        truck.reset(float(xr[0]), float(yr[0]), 0.0, max(float(v[0]), 1.0))
-        truck.set_path(path)
+        self.truck = truck = _vehicle("TruckModel")(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu,
+                                                    payload_cg_m=sc.ego.payload_cg_m or None)
+        self._reset_truck(float(xr[0]), float(yr[0]), max(float(v[0]), 1.0))
+        if self.frame.straight:
+            truck.set_path(path)
+        else:
+            truck.set_path(path, road=self.net.reference)
         self.replay_path = path
+        self.active = True
         for i, row in enumerate(self.rows[:len(t)]):
-            st = truck.advance(sc.simulation.step_s, max(float(v[i]), 1.0))
+            self.st = st = truck.advance(sc.simulation.step_s, max(float(v[i]), 1.0))
             if st.status != "ok":
                 self.vehicle_status = st.status
                 break
-            row.update(_truck_columns(st))
-            row.update(ref_y=float(path.y_at(st.x)), sumo_x=xf[i], sumo_y=yf[i], sumo_angle=ang[i])
+            row.update(self._truck_row(None))
+            row.update(ref_y=float(path.y_at(self._station(st))), sumo_x=xf[i], sumo_y=yf[i], sumo_angle=ang[i])
+        self.active = False
 
     # ------------------------------------------------------------------ rows
+    def _truck_row(self, obs) -> dict[str, Any]:
+        """The truck's columns of a row: the roll model's state while it drives, else its state at rest.
+
+        Positions are in the road frame (station, offset; world x, y on the straight road) with
+        the world position beside them; on a curve "at rest" is steady cornering (sumo_bridge/cornering.py).
+        """
+        if self.active and self.st is not None:
+            st = self.st
+            row = _truck_columns(st)
+            man = self.pstate.man if hasattr(self, "pstate") else None
+            s_r = self._station(st)
+            row["ref_y"] = float(man.path.y_at(s_r)) if man is not None else math.nan
+            if not self.frame.straight:
+                s_f, d_f = self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)
+                s_t, d_t = self.frame.of_world(st.trailer_x, st.trailer_y, hint=st.station - 10.0)
+                row.update(x=st.station, y=st.offset, front_x=s_f, front_y=d_f, trailer_x=s_t, trailer_y=d_t,
+                           heading=st.heading - self.frame.to_world(st.station, st.offset)[2])
+            row.update(world_x=st.x, world_y=st.y, road_curvature=self.frame.curvature(s_r))
+            return row
+        try:
+            ex, ey = self._road_position(EGO_ID)
+            v = self.api.vehicle.getSpeed(EGO_ID)
+        except Exception:  # noqa: BLE001 - the ego is gone (end of the road)
+            ex, ey, v = obs.x, obs.y, obs.speed
+        xr = ex - self.geom.front_to_rear_axle
+        row = _straight_columns(xr, ey, ex, v)
+        wx, wy, _ = self.frame.to_world(xr, ey)
+        row.update(world_x=wx, world_y=wy, road_curvature=self.frame.curvature(xr))
+        if not self.frame.straight:
+            row.update({k: val for k, val in self.cornering.at(self._lane_curvature(xr, ey), v).items() if k in row})
+        return row
+
     def _record(self, t: float, obs, policy: dict) -> None:
         row: dict[str, Any] = {"time": t, "state": policy.get("policy_mode", "")}
-        if self.active and self.st is not None:
-            row.update(_truck_columns(self.st))
-            man = self.pstate.man if hasattr(self, "pstate") else None
-            row["ref_y"] = float(man.path.y_at(self.st.x)) if man is not None else math.nan
-        else:
-            try:
-                ex, ey = self.api.vehicle.getPosition(EGO_ID)
-                v = self.api.vehicle.getSpeed(EGO_ID)
-            except Exception:  # noqa: BLE001 - the ego is gone (end of the road)
-                ex, ey, v = obs.x, obs.y, obs.speed
-            row.update(_straight_columns(ex - self.geom.front_to_rear_axle, ey, ex, v))
+        row.update(self._truck_row(obs))
         row["lane"] = obs.lane
         row["obs_x"], row["obs_y"], row["obs_speed"], row["obs_accel"] = obs.x, obs.y, obs.speed, obs.accel
         for key in ("E_r", "E_ra", "E_steer", "D_safe", "D_sp"):
@@ -602,6 +714,10 @@ class _Run:
         row["drac"] = obs.max_drac
         row["n_neighbours"] = obs.n_vehicles
         self.rows.append(row)
+
+
+_AT_REST = dict.fromkeys(("ltr_tractor", "ltr_trailer", "ltr_total", "yaw_rate", "yaw_rate_trailer", "steer",
+                          "articulation"), 0.0)
 
 
 def _truck_columns(st) -> dict[str, Any]:

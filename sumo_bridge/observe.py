@@ -8,6 +8,8 @@ acceleration), and this module sorts them into lanes itself: a vehicle belongs t
 lane its body overlaps laterally (a straddling vehicle counts in both), so the leader and
 follower of the ORIGIN and TARGET lanes stay well defined during the whole manoeuvre.
 
+Positions are in the road frame (docs/road.md): x the station along the road, y the offset
+from its reference line; on the straight road along +x that is SUMO's world position.
 Gaps are bumper to bumper along the road (x): leader gap = leader rear - ego front,
 follower gap = ego rear - follower front. A vehicle alongside the ego overlaps it
 longitudinally and has a negative gap (it blocks the lane).
@@ -26,6 +28,8 @@ from .network import Network
 __all__ = ["NONE", "Neighbour", "Observation", "Observer", "sort_into_lanes"]  # types re-exported from stplan.traffic
 
 _VARS = [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_SIGNALS, tc.VAR_SPEED_LAT]
+# on a curved road the positions are taken in the road frame from the lane and the lane positions
+_LANE_VARS = [tc.VAR_LANE_INDEX, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT]
 _LANE_OVERLAP = 0.05  # lateral overlap that makes a vehicle occupy a lane [m]
 
 
@@ -134,14 +138,20 @@ class Observer:
     trend
         Turns the measured accelerations into the ones the neighbours are predicted with
         (:class:`~stplan.traffic.prediction.AccelTrend`); default: SUMO's value of the step.
+    frame
+        The road frame (:class:`sumo_bridge.roadframe.RoadFrame`). On a curved road every
+        position (the truck's and its neighbours') is its station and offset along the road,
+        from SUMO's lane, lane position and lateral lane position; on the straight road (or
+        without a frame) SUMO's world position, which is the same thing there.
 
     The neighbours' ``accel`` is the estimate to predict with; SUMO's own value of the step is
     in :attr:`measured_accel` (vehicle id -> m/s^2).
     """
 
     def __init__(self, api, net: Network, ego_id: str, radius: float, lanes: tuple[int, ...] | None = None,
-                 trend: AccelTrend | None = None):
+                 trend: AccelTrend | None = None, frame=None):
         self.api = api
+        self.frame = None if frame is None or frame.straight else frame
         self.trend = trend
         self.measured_accel: dict[str, float] = {}
         self.lanes = lanes
@@ -154,8 +164,9 @@ class Observer:
     def subscribe(self) -> None:
         """Start the context subscription (call once the ego is on the road)."""
         v = self.api.vehicle
-        v.subscribeContext(self.ego_id, tc.CMD_GET_VEHICLE_VARIABLE, self.radius, _VARS)
-        v.subscribe(self.ego_id, [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_LANE_INDEX])
+        extra = _LANE_VARS if self.frame is not None else []
+        v.subscribeContext(self.ego_id, tc.CMD_GET_VEHICLE_VARIABLE, self.radius, _VARS + extra)
+        v.subscribe(self.ego_id, [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_LANE_INDEX] + extra[1:])
         self.ego_length = float(v.getLength(self.ego_id))
         self.ego_width = float(v.getWidth(self.ego_id))
 
@@ -165,6 +176,10 @@ class Observer:
             d = (float(self.api.vehicle.getLength(vid)), float(self.api.vehicle.getWidth(vid)))
             self._dims[vid] = d
         return d
+
+    def _position(self, res) -> tuple[float, float]:
+        """(x, y) of a vehicle in the frame the policy reads: the road frame (world on the straight road)."""
+        return res[tc.VAR_POSITION] if self.frame is None else _road_position(self.frame, res)
 
     def forget(self, ids) -> None:
         """Drop cached dimensions of vehicles that left the simulation."""
@@ -176,7 +191,7 @@ class Observer:
         v = self.api.vehicle
         own = v.getSubscriptionResults(self.ego_id)
         ctx = v.getContextSubscriptionResults(self.ego_id) or {}
-        ex, ey = own[tc.VAR_POSITION]
+        ex, ey = self._position(own)
         measured = {vid: res[tc.VAR_ACCELERATION] for vid, res in ctx.items() if vid != self.ego_id}
         self.measured_accel = measured
         accel = self.trend.update(measured) if self.trend is not None else measured
@@ -185,7 +200,7 @@ class Observer:
             if vid == self.ego_id:
                 continue
             length, width = self._dim(vid)
-            px, py = res[tc.VAR_POSITION]
+            px, py = self._position(res)
             others.append((vid, px, py, length, width, res[tc.VAR_SPEED], accel[vid],
                            res.get(tc.VAR_SIGNALS, 0), res.get(tc.VAR_SPEED_LAT, 0.0)))
         leaders, followers, leaders_a, followers_a, slowest = sort_into_lanes(self.net, ex, self.ego_length, others,
@@ -211,6 +226,11 @@ class Observer:
             min_ttc_role=ttc_role,
             max_drac=drac,
         )
+
+
+def _road_position(frame, res) -> tuple[float, float]:
+    """Station and offset of a vehicle's front-bumper centre from its subscription results."""
+    return frame.of_lane(res[tc.VAR_LANE_INDEX], res[tc.VAR_LANEPOSITION], res[tc.VAR_LANEPOSITION_LAT])
 
 
 def _conflicts(ex: float, ey: float, v: float, length: float, width: float, others) -> tuple[float, float, str, str, float]:

@@ -227,11 +227,14 @@ class AbortPaths:
         Simulated time after the abort path ends [s].
     step : float
         Step of the what-if run [s] (the SUMO step).
+    road : stplan.road.RoadReference, optional
+        The road's reference line on a curved road: the paths are offsets over its stations.
     """
 
     def __init__(self, truck, threshold: float, tracking_limit: float, durations=(3.0, 4.0, 5.0, 6.5),
-                 settle_s: float = 3.0, step: float = 0.05):
+                 settle_s: float = 3.0, step: float = 0.05, road=None):
         self.truck = truck
+        self.road = road  # the road reference on a curved road (paths are offsets over its stations); None: straight
         self.step = float(step)
         self.last: list[dict] = []
         self.threshold = float(threshold)
@@ -242,7 +245,7 @@ class AbortPaths:
 
     def __call__(self, man, truck_now, t: float):
         st = self.truck.state()
-        x0, v = st.x, max(man.speed, 1.0)
+        x0, v = (st.x if self.road is None else st.station), max(man.speed, 1.0)
         y0 = float(man.path.y_at(x0))
         slope = math.tan(float(man.path.heading_at(x0)))
         curv = float(man.path.curvature_at(x0)) * (1.0 + slope * slope) ** 1.5
@@ -265,7 +268,10 @@ class AbortPaths:
         updates its extremes at the end of each call, so one long call would miss the peaks.
         """
         twin = self.truck.copy()
-        twin.set_path(with_straight_tail(back))
+        if self.road is None:
+            twin.set_path(with_straight_tail(back))
+        else:
+            twin.set_path(with_straight_tail(back), road=self.road)
         ltr = xt = 0.0
         status = "ok"
         for _ in range(max(int(math.ceil(horizon / self.step)), 1)):

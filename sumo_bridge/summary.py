@@ -39,9 +39,12 @@ TIMESERIES_COLUMNS: dict[str, str] = {
     "time": "SUMO time [s]",
     "state": "policy state: cruise, approach (holding speed behind a slower leader), follow (SUMO's car following "
              "behind it), changing, aborting, done; sumo for the sumo planner (docs/traffic_policy.md)",
-    "x": "tractor rear-axle (drive-tandem) centre x [m]", "y": "tractor rear-axle centre y [m]",
-    "heading": "tractor heading, 0 = along the road, + = left [rad]",
-    "front_x": "tractor front-bumper centre x [m]", "front_y": "tractor front-bumper centre y [m]",
+    "x": "tractor rear-axle (drive-tandem) centre: station along the road [m] (world x on the straight road; docs/road.md)",
+    "y": "tractor rear-axle centre: lateral offset from the road's reference line, + = left [m] (world y on the straight road)",
+    "heading": "tractor heading relative to the road, 0 = along the road, + = left [rad]",
+    "world_x": "tractor rear-axle centre, world x [m]", "world_y": "tractor rear-axle centre, world y [m]",
+    "road_curvature": "curvature of the road's reference line at the rear axle's station, + = turning left [1/m]",
+    "front_x": "tractor front-bumper centre, station [m]", "front_y": "tractor front-bumper centre, offset [m]",
     "speed": "truck speed [m/s]",
     "steer": "front road-wheel angle [rad]", "steer_wheel_deg": "steering-wheel angle (road-wheel x steering ratio) [deg]",
     "yaw_rate": "tractor yaw rate [rad/s]", "yaw_rate_trailer": "semitrailer yaw rate [rad/s]",
@@ -52,10 +55,10 @@ TIMESERIES_COLUMNS: dict[str, str] = {
     "ltr_total": "LTR of the whole vehicle [-]", "ltr_rear_axle": "LTR of the rearmost trailer axle [-]",
     "ltr_max_abs": "max(|LTR tractor|, |trailer|, |total|), capped at 1 [-]", "wheel_lift": "an axle has lifted [bool]",
     "cross_track": "rear-axle distance to the reference path, + = path to the left [m]",
-    "trailer_x": "trailer-tandem centre x [m]", "trailer_y": "trailer-tandem centre y [m]",
+    "trailer_x": "trailer-tandem centre, station [m]", "trailer_y": "trailer-tandem centre, offset [m]",
     "ref_y": "reference path y at the rear axle's x during a manoeuvre [m] (NaN otherwise)",
     "lane": "SUMO lane index of the ego's front-bumper centre",
-    "obs_x": "SUMO front-bumper x at the start of the step [m]", "obs_y": "SUMO front-bumper y at the start of the step [m]",
+    "obs_x": "SUMO front-bumper station at the start of the step [m]", "obs_y": "SUMO front-bumper offset at the start of the step [m]",
     "obs_speed": "SUMO speed at the start of the step [m/s]", "obs_accel": "SUMO acceleration at the start of the step [m/s^2]",
     "E_r": "FIS1 risk factor [-]", "E_ra": "risk-avoidance factor, eq 5 [-]", "E_steer": "FIS2 decision factor [-]",
     "D_safe": "safety distance, eq 6 [m]", "D_sp": "start distance, eq 7, of the start reading in use [m]",
@@ -110,7 +113,8 @@ SUMMARY_FIELDS: dict[str, str] = {
     "payload_cg_m": "height of the payload's centre of gravity above the ground [m]",
     "ltr_max_window": "ltr_max over the lane-change window [-]", "ltr_rear_axle_max": "largest |LTR| of the rearmost axle [-]",
     "wheel_lift": "an axle lifted (|LTR| >= 0.99) [bool]", "vehicle_status": "roll model: ok | rollover | off_path | jackknife | diverged",
-    "avg_curvature": "mean |curvature| of the planned path, averaged over x [1/m]",
+    "avg_curvature": "mean |curvature| of the planned path, averaged over its stations (x on the straight road) [1/m]; "
+                     "on a curve that of the world curve, road and manoeuvre together (docs/road.md)",
     "avg_steer_deg": "mean |steering-wheel angle| over the lane-change window [deg]",
     "avg_yaw_rate_deg_s": "mean |yaw rate| over the window [deg/s]", "avg_lat_acc_g": "mean |lateral acceleration| over the window [g]",
     "max_cross_track_m": "largest rear-axle distance to the path over the window [m]",
@@ -456,12 +460,21 @@ def _plan(run, start) -> dict[str, Any]:
 
 
 def _path_curvature(run, start, end, executed: bool) -> float:
+    """Mean |curvature| of the planned path over its stations: on a curve that of the world curve,
+    road and manoeuvre together (docs/road.md); the path's own in the road frame on the straight road."""
+    curved = not getattr(getattr(run, "frame", None), "straight", True)
     if run.sc.planner.name == "sumo":
         rp = getattr(run, "replay_path", None)
         if rp is None or not executed:
             return math.nan
         xs = np.linspace(start["rear_x"], end["x"], 400)
+        if curved:
+            from stplan.frenet import FrenetPath
+
+            return float(np.mean(np.abs(FrenetPath(run.net.reference, rp).at(xs).curvature)))
         return float(np.mean(np.abs(rp.curvature_at(xs))))
+    if curved:
+        return float(getattr(run, "path_world_curvature", math.nan)) if start else math.nan
     path = (start or {}).get("path") or {}
     return float(path.get("mean_abs_curvature", math.nan))
 
