@@ -60,8 +60,14 @@ class StabilityBoundary(Protocol):
         mu: float,
         speed: float,
         payload_kg: float,
+        road_curvature: float = 0.0,
     ) -> BoundaryVerdict:
-        """Estimate LTR_max of each candidate at friction ``mu`` [-], ``speed`` [m/s], payload [kg]."""
+        """Estimate LTR_max of each candidate at friction ``mu`` [-], ``speed`` [m/s], payload [kg].
+
+        ``road_curvature`` [1/m] is the signed curvature of the road in the candidates' own
+        frame: + = the road turns left, so a candidate with ``lateral_offset > 0`` (a change to
+        the left) changes to the inside of the curve; 0 = a straight road.
+        """
         ...
 
 
@@ -72,7 +78,7 @@ class UnconstrainedBoundary:
     name: str = "unconstrained"
     threshold: float = LTR_THRESHOLD
 
-    def evaluate(self, paths, ratios, mu, speed, payload_kg) -> BoundaryVerdict:
+    def evaluate(self, paths, ratios, mu, speed, payload_kg, road_curvature: float = 0.0) -> BoundaryVerdict:
         n = len(paths)
         nan = np.full(n, np.nan)
         return BoundaryVerdict(ltr_max=nan, upper=nan.copy(), feasible=np.ones(n, dtype=bool))

@@ -115,8 +115,13 @@ class SurrogateBoundary:
         self._packed = (ratios.copy(), self.model.scaling.transform(X).astype(np.float32), ratio_ok)
         return self._packed
 
-    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
+    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float,
+                 road_curvature: float = 0.0) -> BoundaryVerdict:
         """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q)."""
+        if road_curvature != 0.0:
+            from stplan.errors import InputError
+
+            raise InputError("the shipped surrogate has no road-curvature input yet: use the physics boundary on curves")
         ratios = np.asarray(ratios, dtype=float)
         n = ratios.size
         if len(paths) != n:
