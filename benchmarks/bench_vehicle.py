@@ -126,12 +126,12 @@ def main(argv=None) -> int:
     x0, dx, yy, sl, n = m._path
     aux = np.zeros(K.NX)
     summ = np.zeros(K.NM)
-    K.advance_one(y.copy(), m._ps, m._pa, m.mu, u, m._drv, m._gt, m._frame, x0, dx, yy, sl, n, DT, 10, aux, summ)
+    K.advance_one(y.copy(), m._ps, m._pa, m.mu, u, m._drv, m._gt, m._road.table, x0, dx, yy, sl, n, DT, 10, aux, summ)
     walls = []
     for _ in range(args.repeat):
         yc = y.copy()
         t0 = time.perf_counter()
-        K.advance_one(yc, m._ps, m._pa, m.mu, u, m._drv, m._gt, m._frame, x0, dx, yy, sl, n, DT, 1000, aux, summ)
+        K.advance_one(yc, m._ps, m._pa, m.mu, u, m._drv, m._gt, m._road.table, x0, dx, yy, sl, n, DT, 1000, aux, summ)
         walls.append(time.perf_counter() - t0)
     report["kernel_us_per_substep"] = statistics.median(walls) / 1000 * 1e6
     if not args.no_compile:

@@ -19,7 +19,12 @@ Layout (all float64):
 * scalar parameters ``ps`` (indices ``P_*``) and per-axle parameters ``pa[5, NA]`` (``A_*``),
   packed from :class:`stplan.vehicle.params.VehicleParams` by :func:`stplan.vehicle.dynamics.pack`;
 * auxiliary outputs ``aux`` (``X_*``): unit lateral accelerations, loads, LTRs, tyre forces,
-  driver command, path errors.
+  driver command, path errors;
+* the road a run follows: a table ``road[NR, samples]`` uniform in station (``R_*``: position,
+  tangent, curvature) with its header in the driver vector (``D_RS0`` ...), and the path as
+  offset(station) samples. The driver works in the local road frame at the rear axle
+  (docs/roll_model.md#driver-on-curved-roads); on a straight road (``D_RFLAT``) that frame is
+  the road's own and the arithmetic is that of the former fixed-frame driver, to the bit.
 
 The physics (model version 3):
 
@@ -71,17 +76,30 @@ NP = 26
 (A_X, A_UNIT, A_T, A_N, A_K, A_C, A_HR, A_MU, A_HU, A_KT, A_CC, A_KMU, A_WS, A_FZ0, A_IU, A_E, A_SIG) = range(17)
 NA = 17
 # ----------------------------------------------------------------------------- driver params
-D_TP, D_TAU, D_MAXD, D_MAXR, D_GV0, D_GDV, D_XP, D_LAW, D_DTC, D_NW, D_NG, D_HOLD, D_TCTRL = range(13)
-ND = 13
+(D_TP, D_TAU, D_MAXD, D_MAXR, D_GV0, D_GDV, D_XP, D_LAW, D_DTC, D_NW, D_NG, D_HOLD, D_TCTRL,
+ D_RS0, D_RDS, D_RN, D_RFLAT, D_SR, D_FFT) = range(19)
+ND = 19
 # D_LAW: 0 single-point preview (continuous), 1 LQ preview (command held over each step);
 # D_NG: length of the steady-gain table at the start of ``gtab``; the LQ gains follow it:
-# NKX state gains (order LQ_STATES) then D_NW preview gains. D_HOLD is scratch space: the LQ
-# command of the current step, written by the steppers (each run has its own row); D_TCTRL
-# the period of the LQ controller (the command is updated every round(D_TCTRL / dt) steps, at
-# least every step).
+# NKX state gains (order LQ_STATES), D_NW preview gains, then the NFF curvature feed-forward
+# gains c1 [rad m], c2 [rad m^2]: delta_ff = kappa (c1 + c2 |kappa|). D_HOLD is scratch space: the LQ command of the current step, written by the
+# steppers (each run has its own row); D_TCTRL the period of the LQ controller (the command is
+# updated every round(D_TCTRL / dt) steps, at least every step).
+# The road the path is laid along (its x = station s, its y = offset d): D_RS0, D_RDS, D_RN
+# station of the first sample, spacing and number of samples of the road table; D_RFLAT 1 for
+# a straight road (zero curvature: the local frame is the road's own and one projection step
+# is exact); D_SR scratch space: the rear axle's station at the last evaluation, the start of
+# the next projection; D_FFT how far ahead of the rear axle the feed-forward reads the road
+# curvature [s of travel].
 LQ_STATES = (S_PSI, S_GAM, S_V1, S_R1, S_R2, S_PHI1, S_DPHI1, S_PHI2, S_DPHI2, S_DEL,
              12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26)
 NKX = 25
+NFF = 2
+# ----------------------------------------------------------------------------- road table
+# rows of a road table (NR, samples), uniform in station: position [m], tangent cos/sin [-],
+# signed curvature [1/m] (from stplan.road.RoadReference)
+R_X, R_Y, R_C, R_S, R_K = range(5)
+NR = 5
 # ----------------------------------------------------------------------------- aux outputs
 X_AY1 = 0  # tractor lateral acceleration at its sprung-mass CG (vehicle axes, gravity not included) [m/s^2]
 X_AY2 = 1  # trailer lateral acceleration at its sprung-mass CG [m/s^2]
@@ -99,12 +117,13 @@ X_FHY = 28  # hitch force on the tractor, tractor y [N]
 X_DCMD = 29  # driver road-wheel command [rad]
 X_EP = 30  # preview error [m]
 X_XT = 31  # cross-track error of the tractor rear-axle centre (+ = path to the left) [m]
-X_XL = 32  # rear-axle centre station along the path frame x [m]
+X_XL = 32  # road station of the rear-axle centre [m]
 X_U2 = 33  # trailer forward speed [m/s]
 X_DEL = 34  # road-wheel angle applied [rad]
 X_AYO1 = 35  # tractor lateral acceleration at O_1 (whole-unit CG station, roll-axis height) [m/s^2]
 X_AYO2 = 36  # trailer lateral acceleration at O_2 [m/s^2]
-NX = 37
+X_OFF = 37  # lateral offset of the rear-axle centre from the road reference line (+ = left) [m]
+NX = 38
 
 WK_ROWS = 14  # scratch rows: 0-6 the 7x7 matrix, then slip, Fy, dFz, b, z, axle moments, roll-centre accelerations
 ST_OK, ST_DIVERGED, ST_ROLLOVER, ST_JACKKNIFE, ST_OFFPATH = 0, 1, 2, 3, 4
@@ -483,10 +502,10 @@ def mech_rhs(y, delta, ps, pa, mu, u, dy, aux, wk, piv):
     _outputs(y, ps, pa, u, zz, ay1, ay2, dfz, fy, util, u2, aux)
 
 
-# ----------------------------------------------------------------------------- path and driver
+# ----------------------------------------------------------------------------- road, path and driver
 @njit(cache=True, inline="always")
 def _path_eval(xl, x0, dx, py, pslope, n):
-    """(y, slope) of the path at path-frame station xl: cubic Hermite inside, straight lines outside."""
+    """(offset, slope) of the path at station xl: cubic Hermite inside, straight lines outside."""
     s = (xl - x0) / dx
     if s <= 0.0:
         return py[0] + pslope[0] * (xl - x0), pslope[0]
@@ -509,57 +528,164 @@ def _path_eval(xl, x0, dx, py, pslope, n):
 
 
 @njit(cache=True, inline="always")
-def _lateral_error(px, py_, frame, x0, dx, pyv, psl, n):
-    """Signed normal distance from world point (px, py_) to the path (+ = path to the left); and its path-frame x."""
-    ox = frame[0]
-    oy = frame[1]
-    cf = frame[2]
-    sf = frame[3]
-    dxw = px - ox
-    dyw = py_ - oy
-    xl = cf * dxw + sf * dyw
-    yl = -sf * dxw + cf * dyw
-    yp, sl = _path_eval(xl, x0, dx, pyv, psl, n)
-    return (yp - yl) / math.sqrt(1.0 + sl * sl), xl
+def _road_at(s, road, rs0, rds, rn):
+    """(x, y, cos theta, sin theta, kappa) of the road at station ``s``.
+
+    Position: cubic Hermite between the samples with the sampled headings as tangents (a 0.5-m
+    table of a 600-m arc is exact to ~1e-10 m); tangent and curvature: linear. Beyond the ends
+    the road continues straight along its end tangent.
+    """
+    q = (s - rs0) / rds
+    last = rn - 1
+    if q < 0.0 or q > last:
+        j = 0 if q < 0.0 else last
+        h = s - (rs0 + j * rds)
+        c = road[R_C, j]
+        sn = road[R_S, j]
+        return road[R_X, j] + h * c, road[R_Y, j] + h * sn, c, sn, 0.0
+    k = int(q)
+    if k >= last:
+        k = last - 1
+    t = q - k
+    t2 = t * t
+    t3 = t2 * t
+    h00 = 2 * t3 - 3 * t2 + 1
+    h10 = (t3 - 2 * t2 + t) * rds
+    h01 = -2 * t3 + 3 * t2
+    h11 = (t3 - t2) * rds
+    c0 = road[R_C, k]
+    c1 = road[R_C, k + 1]
+    s0 = road[R_S, k]
+    s1 = road[R_S, k + 1]
+    x = h00 * road[R_X, k] + h10 * c0 + h01 * road[R_X, k + 1] + h11 * c1
+    y = h00 * road[R_Y, k] + h10 * s0 + h01 * road[R_Y, k + 1] + h11 * s1
+    kap = road[R_K, k] + t * (road[R_K, k + 1] - road[R_K, k])
+    return x, y, c0 + t * (c1 - c0), s0 + t * (s1 - s0), kap
+
+
+@njit(cache=True, inline="always")
+def _line_at(s, road, rs0):
+    """(x, y, cos theta, sin theta, 0) of a straight road at station ``s``: its first sample's tangent line."""
+    h = s - rs0
+    c = road[R_C, 0]
+    sn = road[R_S, 0]
+    return road[R_X, 0] + h * c, road[R_Y, 0] + h * sn, c, sn, 0.0
 
 
 @njit(cache=True)
-def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dy, aux, wk, piv):
-    """Full closed-loop derivative: preview driver (docs/roll_model.md#steering-and-driver) + steering lag + vehicle."""
+def road_point(s, flat, road, rs0, rds, rn):
+    """(x, y, cos theta, sin theta, kappa) of the road at station ``s``, for Python callers."""
+    if flat:
+        return _line_at(s, road, rs0)
+    return _road_at(s, road, rs0, rds, rn)
+
+
+@njit(cache=True, inline="always")
+def _road_frame(qx, qy, s, flat, road, rs0, rds, rn):
+    """Local road frame near the foot of world point q: ``(s1, a, b, cx, cy, c, sn, kappa)``.
+
+    ``s1`` is one Newton step from station ``s`` towards the foot of q (on a straight road
+    any station serves: the frame stays at ``s``); ``C = (cx, cy)`` the road point at ``s1``,
+    ``(c, sn)`` its tangent; q = C + a t + b n (n the left normal). The foot of q is at
+    station ``s1 + a / (1 - kappa b)``, exact on a straight road.
+    """
+    if flat:
+        cx, cy, c, sn, kap = _line_at(s, road, rs0)
+        ex = qx - cx
+        ey = qy - cy
+        return s, c * ex + sn * ey, -sn * ex + c * ey, cx, cy, c, sn, kap
+    cx, cy, c, sn, kap = _road_at(s, road, rs0, rds, rn)
+    ex = qx - cx
+    ey = qy - cy
+    s = s + (c * ex + sn * ey) / (1.0 - kap * (-sn * ex + c * ey))
+    cx, cy, c, sn, kap = _road_at(s, road, rs0, rds, rn)
+    ex = qx - cx
+    ey = qy - cy
+    return s, c * ex + sn * ey, -sn * ex + c * ey, cx, cy, c, sn, kap
+
+
+@njit(cache=True)
+def project(qx, qy, s, road, rs0, rds, rn, iters):
+    """Station and offset ``(s, d)`` of world point q on the road: ``iters`` Newton steps from station ``s``."""
+    d = 0.0
+    for _ in range(iters):
+        s1, a, d, _cx, _cy, _c, _sn, kap = _road_frame(qx, qy, s, False, road, rs0, rds, rn)
+        s = s1 + a / (1.0 - kap * d)
+    return s, d
+
+
+@njit(cache=True, inline="always")
+def _path_error(s, b, kap, x0, dx, pyv, psl, n):
+    """Normal distance (+ = path to the left) from the point at offset ``b`` on the road normal at station ``s`` to the path."""
+    dp, sl = _path_eval(s, x0, dx, pyv, psl, n)
+    f1 = 1.0 - kap * dp  # the path's tangent in the road frame is (f1, sl)
+    return (dp - b) * f1 / math.sqrt(f1 * f1 + sl * sl)
+
+
+@njit(cache=True, inline="always")
+def _rear_frame(y, ps, drv, road):
+    """Local road frame at the tractor rear-axle centre (see ``_road_frame``); updates the station hint D_SR."""
+    psi = y[S_PSI]
+    xr = ps[P_XR]
+    rx = y[S_X] + xr * math.cos(psi)
+    ry = y[S_Y] + xr * math.sin(psi)
+    fr = _road_frame(rx, ry, drv[D_SR], drv[D_RFLAT] == 1.0, road, drv[D_RS0], drv[D_RDS], int(drv[D_RN]))
+    drv[D_SR] = fr[0] + fr[1] / (1.0 - fr[7] * fr[2])
+    return fr
+
+
+@njit(cache=True, inline="always")
+def _single_point_error(y, ps, u, drv, road, fr, x0, dx, pyv, psl, n):
+    """Normal distance of the predicted point (D_XP ahead of the rear axle, moved Tp along its velocity) to the path."""
     psi = y[S_PSI]
     cp = math.cos(psi)
     sp = math.sin(psi)
-    xr = ps[P_XR]
-    rx = y[S_X] + xr * cp  # rear-axle centre: the point the path describes
-    ry = y[S_Y] + xr * sp
-    # the predicted point: station D_XP ahead of the rear axle, moved Tp along its velocity
-    xq = xr + drv[D_XP]
+    xq = ps[P_XR] + drv[D_XP]
     vq = y[S_V1] + xq * y[S_R1]
     tp = drv[D_TP]
     px = y[S_X] + xq * cp + tp * (u * cp - vq * sp)
     py_ = y[S_Y] + xq * sp + tp * (u * sp + vq * cp)
-    ep, _xl = _lateral_error(px, py_, frame, x0, dx, pyv, psl, n)
-    xt, xl = _lateral_error(rx, ry, frame, x0, dx, pyv, psl, n)
+    # station guess: the rear-axle frame's station plus the point's abscissa in that frame
+    s = fr[0] + fr[5] * (px - fr[3]) + fr[6] * (py_ - fr[4])
+    fq = _road_frame(px, py_, s, drv[D_RFLAT] == 1.0, road, drv[D_RS0], drv[D_RDS], int(drv[D_RN]))
+    return _path_error(fq[0] + fq[1] / (1.0 - fq[7] * fq[2]), fq[2], fq[7], x0, dx, pyv, psl, n)
+
+
+@njit(cache=True, inline="always")
+def _single_point_command(u, drv, gtab, ep):
+    """delta_cmd = 2 e_p / (G(u) Tp^2), G the steady-state gain a_y/delta at this speed (from the table)."""
+    ng = int(drv[D_NG])
+    s = (u - drv[D_GV0]) / drv[D_GDV]
+    if s <= 0.0:
+        gain = gtab[0]
+    elif s >= ng - 1:
+        gain = gtab[ng - 1]
+    else:
+        k = int(s)
+        gain = gtab[k] + (s - k) * (gtab[k + 1] - gtab[k])
+    tp = drv[D_TP]
+    dcmd = 2.0 * ep / (gain * tp * tp)
+    maxd = drv[D_MAXD]
+    if dcmd > maxd:
+        dcmd = maxd
+    elif dcmd < -maxd:
+        dcmd = -maxd
+    return dcmd
+
+
+@njit(cache=True)
+def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, dy, aux, wk, piv):
+    """Full closed-loop derivative: preview driver (docs/roll_model.md#steering-and-driver) + steering lag + vehicle."""
+    fr = _rear_frame(y, ps, drv, road)
+    sr = drv[D_SR]
+    xt = _path_error(sr, fr[2], fr[7], x0, dx, pyv, psl, n)
     maxd = drv[D_MAXD]
     if drv[D_LAW] == 1.0:
         dcmd = drv[D_HOLD]
         ep = xt
     else:
-        # steady-state gain a_y/delta at this speed, from the table
-        ng = int(drv[D_NG])
-        s = (u - drv[D_GV0]) / drv[D_GDV]
-        if s <= 0.0:
-            gain = gtab[0]
-        elif s >= ng - 1:
-            gain = gtab[ng - 1]
-        else:
-            k = int(s)
-            gain = gtab[k] + (s - k) * (gtab[k + 1] - gtab[k])
-        dcmd = 2.0 * ep / (gain * tp * tp)
-        if dcmd > maxd:
-            dcmd = maxd
-        elif dcmd < -maxd:
-            dcmd = -maxd
+        ep = _single_point_error(y, ps, u, drv, road, fr, x0, dx, pyv, psl, n)
+        dcmd = _single_point_command(u, drv, gtab, ep)
     delta = y[S_DEL]
     rate = (dcmd - delta) / drv[D_TAU]
     maxr = drv[D_MAXR]
@@ -575,38 +701,87 @@ def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dy,
     aux[X_DCMD] = dcmd
     aux[X_EP] = ep
     aux[X_XT] = xt
-    aux[X_XL] = xl
+    aux[X_XL] = sr
+    aux[X_OFF] = fr[2]
+
+
+@njit(cache=True, inline="always")
+def _curved_preview(fr, u, drv, gtab, kw, road, x0, dx, pyv, psl, n):
+    """``sum_i Kw_i (w_i - y_r)`` on a curved road, in the local frame ``fr`` at the rear axle.
+
+    w_i is the local ordinate of the mapped path point P(s) = C(s) + d(s) n(s) whose local
+    abscissa is a_r + i u dt_c (a_r, y_r the rear axle's local coordinates): one Newton step
+    per point from a predictor (the previous point's station plus the step over dxi/ds), with
+    the ordinate corrected to first order; on a 600-m arc the abscissa error after the step is
+    ~1e-10 m.
+    """
+    cx = fr[3]
+    cy = fr[4]
+    c = fr[5]
+    sn = fr[6]
+    yr = fr[2]
+    rs0 = drv[D_RS0]
+    rds = drv[D_RDS]
+    rn = int(drv[D_RN])
+    step = u * drv[D_DTC]
+    s = fr[0] + fr[1]
+    acc = 0.0
+    for i in range(int(drv[D_NW])):
+        qx, qy, qc, qs, qk = _road_at(s, road, rs0, rds, rn)
+        dp, sl = _path_eval(s, x0, dx, pyv, psl, n)
+        f1 = 1.0 - qk * dp
+        tx = qc * f1 - qs * sl  # dP/ds
+        ty = qs * f1 + qc * sl
+        ex = qx - qs * dp - cx
+        ey = qy + qc * dp - cy
+        fp = c * tx + sn * ty
+        dsn = -(c * ex + sn * ey - (fr[1] + i * step)) / fp
+        acc += gtab[kw + i] * (-sn * ex + c * ey + (-sn * tx + c * ty) * dsn - yr)
+        s += dsn + step / fp
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _feedforward_curvature(u, drv, road, x0, dx, pyv, psl, n):
+    """Path curvature kappa / (1 - kappa d) of the road at D_FFT seconds ahead of the rear axle."""
+    s = drv[D_SR] + u * drv[D_FFT]
+    _qx, _qy, _qc, _qs, kap = _road_at(s, road, drv[D_RS0], drv[D_RDS], int(drv[D_RN]))
+    dp, _sl = _path_eval(s, x0, dx, pyv, psl, n)
+    return kap / (1.0 - kap * dp)
 
 
 @njit(cache=True)
-def lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n):
+def lq_command(y, ps, u, drv, gtab, road, x0, dx, pyv, psl, n):
     """LQ optimal-preview steering command (road wheel, rad) at state ``y``.
 
-    ``delta_cmd = -Kx . x - sum_i Kw_i (y_path(x_r + i u dt_c) - y_r)``, in the path frame, with
-    x the LQ_STATES (heading relative to the path frame) and (x_r, y_r) the rear-axle centre.
+    ``delta_cmd = -Kx . x - sum_i Kw_i (w_i - y_r) + kappa (c1 + c2 |kappa|)`` in the local road
+    frame at the rear-axle centre (docs/roll_model.md#driver-on-curved-roads): x the LQ_STATES
+    with the heading relative to the road tangent, w_i the path's ordinates at local abscissae
+    a_r + i u dt_c, (a_r, y_r) the rear axle; on a curved road the last term is the steady
+    curvature feed-forward at the path curvature kappa. On a straight road the frame is the
+    road's own and there is no feed-forward.
     """
-    cf = frame[2]
-    sf = frame[3]
+    fr = _rear_frame(y, ps, drv, road)
     psi = y[S_PSI]
-    xr = ps[P_XR]
-    dxw = y[S_X] + xr * math.cos(psi) - frame[0]
-    dyw = y[S_Y] + xr * math.sin(psi) - frame[1]
-    xl = cf * dxw + sf * dyw
-    yl = -sf * dxw + cf * dyw
+    cp = math.cos(psi)
+    sp = math.sin(psi)
     k0 = int(drv[D_NG])
-    d = 0.0
-    for j in range(NKX):
-        v = y[LQ_STATES[j]]
-        if j == 0:
-            v = psi - math.atan2(sf, cf)
-            v = math.atan2(math.sin(v), math.cos(v))
-        d -= gtab[k0 + j] * v
+    d = -gtab[k0] * math.atan2(sp * fr[5] - cp * fr[6], cp * fr[5] + sp * fr[6])
+    for j in range(1, NKX):
+        d -= gtab[k0 + j] * y[LQ_STATES[j]]
     nw = int(drv[D_NW])
-    step = u * drv[D_DTC]
     kw = k0 + NKX
-    for i in range(nw):
-        yp, _sl = _path_eval(xl + i * step, x0, dx, pyv, psl, n)
-        d -= gtab[kw + i] * (yp - yl)
+    if drv[D_RFLAT] == 1.0:
+        step = u * drv[D_DTC]
+        xl = fr[0] + fr[1]
+        yl = fr[2]
+        for i in range(nw):
+            yp, _sl = _path_eval(xl + i * step, x0, dx, pyv, psl, n)
+            d -= gtab[kw + i] * (yp - yl)
+    else:
+        d -= _curved_preview(fr, u, drv, gtab, kw, road, x0, dx, pyv, psl, n)
+        kap = _feedforward_curvature(u, drv, road, x0, dx, pyv, psl, n)
+        d += kap * (gtab[kw + nw] + gtab[kw + nw + 1] * abs(kap))
     maxd = drv[D_MAXD]
     if d > maxd:
         d = maxd
@@ -629,9 +804,9 @@ def _ol_delta(t, olt0, oldt, olv):
 
 
 @njit(cache=True)
-def _rhs(mode, t, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv, dy, aux, wk, piv):
+def _rhs(mode, t, y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv, dy, aux, wk, piv):
     if mode == 0:
-        closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dy, aux, wk, piv)
+        closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, dy, aux, wk, piv)
     else:
         d = _ol_delta(t, olt0, oldt, olv)
         mech_rhs(y, d, ps, pa, mu, u, dy, aux, wk, piv)
@@ -639,26 +814,26 @@ def _rhs(mode, t, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0,
         aux[X_DCMD] = d
         aux[X_DEL] = d
         aux[X_EP] = 0.0
-        xt, xl = _lateral_error(y[S_X] + ps[P_XR] * math.cos(y[S_PSI]), y[S_Y] + ps[P_XR] * math.sin(y[S_PSI]),
-                                frame, x0, dx, pyv, psl, n)
-        aux[X_XT] = xt
-        aux[X_XL] = xl
+        fr = _rear_frame(y, ps, drv, road)
+        aux[X_XT] = _path_error(drv[D_SR], fr[2], fr[7], x0, dx, pyv, psl, n)
+        aux[X_XL] = drv[D_SR]
+        aux[X_OFF] = fr[2]
 
 
 @njit(cache=True)
-def rk4_step(mode, t, y, dt, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv,
+def rk4_step(mode, t, y, dt, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv,
              k1, k2, k3, k4, ytmp, aux, auxtmp, wk, piv):
     """One classical RK4 step in place; ``k1``/``aux`` must already hold f(t, y) (see ``run_one``)."""
     h2 = 0.5 * dt
     for j in range(NS):
         ytmp[j] = y[j] + h2 * k1[j]
-    _rhs(mode, t + h2, ytmp, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv, k2, auxtmp, wk, piv)
+    _rhs(mode, t + h2, ytmp, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv, k2, auxtmp, wk, piv)
     for j in range(NS):
         ytmp[j] = y[j] + h2 * k2[j]
-    _rhs(mode, t + h2, ytmp, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv, k3, auxtmp, wk, piv)
+    _rhs(mode, t + h2, ytmp, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv, k3, auxtmp, wk, piv)
     for j in range(NS):
         ytmp[j] = y[j] + dt * k3[j]
-    _rhs(mode, t + dt, ytmp, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv, k4, auxtmp, wk, piv)
+    _rhs(mode, t + dt, ytmp, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv, k4, auxtmp, wk, piv)
     for j in range(NS):
         y[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -726,7 +901,7 @@ def _update_summary(summ, y, aux, t):  # noqa: C901 - legacy, see tests/test_cod
 
 
 @njit(cache=True)
-def run_one(mode, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv,
+def run_one(mode, y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv,
             dt, nsteps, rec_every, series, summ):
     """Integrate one run for ``nsteps`` RK4 steps from state ``y`` (modified in place).
 
@@ -753,9 +928,9 @@ def run_one(mode, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0,
     for k in range(nsteps + 1):
         t = k * dt
         if mode == 0 and drv[D_LAW] == 1.0 and k % every == 0:
-            drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n)
+            drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, road, x0, dx, pyv, psl, n)
         # k1 = f(t, y) also gives the outputs at (t, y)
-        _rhs(mode, t, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv, k1, aux, wk, piv)
+        _rhs(mode, t, y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv, k1, aux, wk, piv)
         status = _check(mode, y, aux)
         if status == ST_DIVERGED:
             break
@@ -769,7 +944,7 @@ def run_one(mode, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0,
                     series[r, NS + j] = aux[j]
         if status != ST_OK or k == nsteps:
             break
-        rk4_step(mode, t, y, dt, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv,
+        rk4_step(mode, t, y, dt, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, olt0, oldt, olv,
                  k1, k2, k3, k4, ytmp, aux, auxtmp, wk, piv)
     summ[M_TEND] = t
     summ[M_STEPS] = k
@@ -777,18 +952,21 @@ def run_one(mode, y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0,
 
 
 @njit(cache=True, parallel=True)
-def run_batch(mode, y0, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, olt0, oldt, olv,
+def run_batch(mode, y0, ps, pa, mu, u, drv, gtab, roads, ridx, x0, dx, pyv, psl, n, olt0, oldt, olv,
               dt, nsteps, rec_every, series, summ, status):
-    """``run_one`` for every run (rows of the per-run arrays), in parallel over runs."""
+    """``run_one`` for every run (rows of the per-run arrays), in parallel over runs.
+
+    ``roads`` is a bank of road tables ``(roads, NR, samples)``; run i follows ``roads[ridx[i]]``.
+    """
     nr = y0.shape[0]
     for i in prange(nr):
         y = y0[i].copy()
-        status[i] = run_one(mode, y, ps[i], pa[i], mu[i], u[i], drv[i], gtab[i], frame[i], x0[i], dx[i],
+        status[i] = run_one(mode, y, ps[i], pa[i], mu[i], u[i], drv[i], gtab[i], roads[ridx[i]], x0[i], dx[i],
                             pyv[i], psl[i], n[i], olt0, oldt, olv[i], dt, nsteps, rec_every, series[i], summ[i])
 
 
 @njit(cache=True)
-def advance_one(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dt, nsub, aux, summ):
+def advance_one(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, dt, nsub, aux, summ):
     """``nsub`` closed-loop RK4 substeps of one vehicle (the SUMO loop); ``aux`` holds the final outputs.
 
     Returns the status code after the last substep (the caller stops on a terminal event).
@@ -806,13 +984,13 @@ def advance_one(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, dt, nsu
     every = max(int(round(drv[D_TCTRL] / dt)), 1)
     for isub in range(nsub):
         if drv[D_LAW] == 1.0 and isub % every == 0:
-            drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n)
-        closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, k1, aux, wk, piv)
-        rk4_step(0, 0.0, y, dt, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, 0.0, 1.0, olv,
+            drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, road, x0, dx, pyv, psl, n)
+        closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, k1, aux, wk, piv)
+        rk4_step(0, 0.0, y, dt, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, 0.0, 1.0, olv,
                  k1, k2, k3, k4, ytmp, aux, auxtmp, wk, piv)
     if drv[D_LAW] == 1.0:
-        drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, frame, x0, dx, pyv, psl, n)
-    closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, frame, x0, dx, pyv, psl, n, k1, aux, wk, piv)
+        drv[D_HOLD] = lq_command(y, ps, u, drv, gtab, road, x0, dx, pyv, psl, n)
+    closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, k1, aux, wk, piv)
     status = _check(0, y, aux)
     _update_summary(summ, y, aux, 0.0)
     return status

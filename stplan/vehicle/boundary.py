@@ -11,7 +11,9 @@ run that rolled over, jackknifed or did not follow the path (rear-axle cross-tra
 while the truck slides off its lane). A candidate is feasible iff the run ended "ok" and
 ``ltr_max < threshold`` (0.9). ``upper`` is the estimate itself (the simulation is the
 reference, there is no model error margin to add). Stability is symmetric, so the planner
-passes the canonical (left) paths.
+passes the canonical (left) paths; on a curve it passes the road curvature in their frame
+(``road_curvature``, + = the curve turns the way the candidate changes: a change to the inside),
+and each candidate is driven on that circular road.
 """
 from __future__ import annotations
 
@@ -37,14 +39,21 @@ class PhysicsBoundary:
     name: str = "physics"
     payload_cg_m: float | None = None  # payload CG height above ground [m]; None: the default payload rule
 
-    def simulate(self, paths: Sequence, mu: float, speed: float, payload_kg: float) -> BatchResult:
+    def simulate(self, paths: Sequence, mu: float, speed: float, payload_kg: float, road_curvature: float = 0.0) -> BatchResult:
         """The batch of closed-loop runs behind :meth:`evaluate` (summaries only)."""
         return simulate_lane_changes(list(paths), speed, mu, payload_kg, driver=self.driver, dt=self.dt, keep_series=False,
-                                     payload_cg_m=self.payload_cg_m)
+                                     payload_cg_m=self.payload_cg_m, road_curvature=float(road_curvature))
 
-    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
-        """LTR_max and verdict per candidate at ``mu`` [-], ``speed`` [m/s], ``payload_kg`` [kg]."""
-        res = self.simulate(paths, mu, speed, payload_kg)
+    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float,
+                 road_curvature: float = 0.0) -> BoundaryVerdict:
+        """LTR_max and verdict per candidate at ``mu`` [-], ``speed`` [m/s], ``payload_kg`` [kg].
+
+        ``road_curvature`` [1/m]: each candidate is driven on a circular road of this signed
+        curvature in the candidate's own frame (+ = the road turns left; a candidate with
+        ``lateral_offset > 0`` changes to the left, so with ``road_curvature > 0`` it changes to
+        the inside of the curve); 0 = the straight road. The run starts in steady cornering.
+        """
+        res = self.simulate(paths, mu, speed, payload_kg, road_curvature)
         ltr = np.asarray(res.ltr_max, dtype=float)
         feasible = (ltr < self.threshold) & (res.status == "ok")
         return BoundaryVerdict(ltr_max=ltr, upper=ltr.copy(), feasible=np.asarray(feasible, dtype=bool))

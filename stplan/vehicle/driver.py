@@ -23,6 +23,15 @@ The lane-change paths describe the **tractor rear-axle centre** (drive-tandem ce
     path and command ``delta_cmd = 2 e_p / (G(u) Tp^2)`` with ``G`` the model's steady-state
     a_y/delta (:func:`gain_table`, 0.5 deg steady turns per payload and speed).
 
+On a road (``stplan.road.RoadReference``; a path's x is the station, its y the offset) both
+laws work in the local frame of the road at the rear axle's projection: the heading state is
+relative to the road tangent and the previewed points are the mapped path's local ordinates,
+so relative headings stay small where the linear model holds; the LQ law adds the curvature
+feed-forward ``kappa (c1 + c2 |kappa|)`` (:func:`curvature_feedforward`; ``c2`` per run by
+:mod:`stplan.vehicle.simulate`), read :data:`FEEDFORWARD_LEAD_S` ahead, and acts on the
+deviation from steady cornering. On a straight road nothing changes
+(docs/roll_model.md#driver-on-curved-roads).
+
 Why the LQ law is the default: the single-point law cannot be damped for the whole payload
 range with one setting. Predicting the rear axle itself weaves (it only follows the yaw);
 predicting the CG is well damped empty (0.05 m residual 4 s after a 4-s lane change at
@@ -69,6 +78,8 @@ __all__ = [
     "steady_gain",
     "linear_model",
     "lq_gains",
+    "curvature_feedforward",
+    "FEEDFORWARD_LEAD_S",
     "pack_driver",
     "driver_vector",
 ]
@@ -78,6 +89,9 @@ GAIN_DELTA = math.radians(0.5)  # road-wheel angle of the gain turns [rad]
 GAIN_MU = 1.0  # friction of the gain turns [-]; the initial cornering stiffness does not depend on mu
 LAWS = ("lq_preview", "single_point")
 LQ_PAYLOAD_STEP = 5_000.0  # payload grid of the LQ gains (bilinear interpolation) [kg]
+# the curvature feed-forward reads the road this far ahead of the rear axle [s of travel]
+# (docs/roll_model.md#driver-on-curved-roads)
+FEEDFORWARD_LEAD_S = 0.5
 LQ_SPEED_STEP = 1.0  # speed grid of the LQ gains [m/s]
 
 
@@ -224,18 +238,8 @@ def _lq_node(payload_kg: float, speed: float, steer_lag_s: float, window_s: floa
     return out
 
 
-def lq_gains(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER, geometry: Geometry | None = None,
-             payload_cg_m: float | None = None) -> np.ndarray:
-    """LQ preview gains at (payload, speed): bilinear in the cached node grid (5 t x 1 m/s).
-
-    With ``payload_cg_m`` every payload node carries its payload at that CG height.
-
-    The gains of a driver are those of its internal model; interpolating them between nearby
-    payloads and speeds is what a driver adapting to the vehicle does, and keeps a batch over
-    many payloads and speeds from solving one Riccati equation per run.
-    """
-    geo = geometry or Geometry()
-    key = (driver.steer_lag_s, driver.preview_window_s, driver.preview_step_s, driver.steer_weight, geo)
+def _bilinear(node, payload_kg: float, speed: float, payload_cg_m: float | None):
+    """Bilinear interpolation of ``node(payload, speed, cg_key)`` in the (5 t x 1 m/s) grid."""
     mp = min(max(float(payload_kg), 0.0), 40_000.0)
     u = min(max(float(speed), GAIN_SPEEDS[0]), GAIN_SPEEDS[-1])
     p0 = math.floor(mp / LQ_PAYLOAD_STEP) * LQ_PAYLOAD_STEP
@@ -249,8 +253,58 @@ def lq_gains(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRI
         for uu, w2 in ((u0, 1.0 - wu), (u0 + LQ_SPEED_STEP, wu)):
             if w2 == 0.0:
                 continue
-            out = out + w1 * w2 * _lq_node(pp, uu, *key, _cg_key(pp, payload_cg_m))
-    return np.asarray(out, dtype=float)
+            out = out + w1 * w2 * node(pp, uu, _cg_key(pp, payload_cg_m))
+    return out
+
+
+@functools.lru_cache(maxsize=2048)
+def _ff_node(payload_kg: float, speed: float, steer_lag_s: float, window_s: float, step_s: float, weight: float,
+             geometry: Geometry, payload_cg_m: float | None = None) -> float:
+    """Curvature feed-forward gain [rad per 1/m] at one (payload, speed) node (see :func:`curvature_feedforward`)."""
+    params = make_params(payload_kg, geometry, _cg_key(payload_kg, payload_cg_m))
+    a, b = linear_model(params, speed, steer_lag_s)
+    cols = list(K.LQ_STATES[1:])
+    x = np.linalg.solve(a[2:, 2:], -b[2:])  # steady state per rad of delta_cmd (gamma .. zeta, delta = 1)
+    u = float(speed)
+    per_kappa = u / x[cols.index(K.S_R1)]  # steady turn: r1 = u kappa
+    x = x * per_kappa
+    # heading of the tractor relative to the path tangent at the rear axle: y_r' = u psi + v1 + x_r r1 = 0
+    psi = -(x[cols.index(K.S_V1)] + params.x_rear * x[cols.index(K.S_R1)]) / u
+    k = _lq_node(payload_kg, speed, steer_lag_s, window_s, step_s, weight, geometry, payload_cg_m)
+    xi = np.arange(k.size - K.NKX) * u * step_s  # preview abscissae; the path's ordinates there: kappa xi^2 / 2
+    return float(per_kappa + k[0] * psi + k[1:K.NKX] @ x + k[K.NKX:] @ (0.5 * xi * xi))
+
+
+def curvature_feedforward(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER,
+                          geometry: Geometry | None = None, payload_cg_m: float | None = None) -> float:
+    """Curvature feed-forward gain ``c_ff`` of the LQ driver [rad per 1/m of path curvature].
+
+    The LQ cost penalises ``delta_cmd^2``, so on a constant curve of curvature kappa the LQ law
+    alone settles with an offset. With ``delta_cmd = LQ(x, w) + c_ff kappa`` the steady turn
+    that tracks the curve exactly (in the driver's linear model: the states ``x_ss kappa``, the
+    previewed path ``w_i = kappa xi_i^2 / 2`` in the local frame, the steer ``delta_ss kappa``)
+    is an equilibrium: ``c_ff = delta_ss + Kx . x_ss + sum_i Kw_i xi_i^2 / 2``. The LQ law then
+    acts on the deviation from it; on a straight road nothing changes. Interpolated like
+    :func:`lq_gains`.
+    """
+    geo = geometry or Geometry()
+    key = (driver.steer_lag_s, driver.preview_window_s, driver.preview_step_s, driver.steer_weight, geo)
+    return float(_bilinear(lambda pp, uu, cg: _ff_node(pp, uu, *key, cg), payload_kg, speed, payload_cg_m))
+
+
+def lq_gains(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER, geometry: Geometry | None = None,
+             payload_cg_m: float | None = None) -> np.ndarray:
+    """LQ preview gains at (payload, speed): bilinear in the cached node grid (5 t x 1 m/s).
+
+    With ``payload_cg_m`` every payload node carries its payload at that CG height.
+
+    The gains of a driver are those of its internal model; interpolating them between nearby
+    payloads and speeds is what a driver adapting to the vehicle does, and keeps a batch over
+    many payloads and speeds from solving one Riccati equation per run.
+    """
+    geo = geometry or Geometry()
+    key = (driver.steer_lag_s, driver.preview_window_s, driver.preview_step_s, driver.steer_weight, geo)
+    return np.asarray(_bilinear(lambda pp, uu, cg: _lq_node(pp, uu, *key, cg), payload_kg, speed, payload_cg_m), dtype=float)
 
 
 def pack_driver(driver: DriverConfig) -> np.ndarray:
@@ -268,13 +322,21 @@ def pack_driver(driver: DriverConfig) -> np.ndarray:
     d[K.D_NW] = driver.n_preview
     d[K.D_NG] = GAIN_SPEEDS.size
     d[K.D_TCTRL] = driver.control_period_s
+    d[K.D_FFT] = FEEDFORWARD_LEAD_S
+    # the road: the x axis (D_RS0, D_RDS, D_RN, D_RFLAT); the simulation fills in the run's road
+    d[K.D_RDS] = 1.0
+    d[K.D_RN] = 2.0
+    d[K.D_RFLAT] = 1.0
     return d
 
 
 def driver_vector(payload_kg: float, speed: float, driver: DriverConfig = DEFAULT_DRIVER,
                   payload_cg_m: float | None = None) -> np.ndarray:
-    """The kernel's per-run gain vector: steady-gain table, then (lq_preview) the LQ gains at ``speed``."""
+    """The kernel's per-run gain vector: steady-gain table, then (lq_preview) the LQ gains and the curvature
+    feed-forward gains ``(c1, c2)`` at ``speed`` (``c2`` = 0 here: the simulation sets it per run, see
+    :func:`stplan.vehicle.simulate`)."""
     if driver.law != "lq_preview":
         # the single-point law needs the steady gain (44 steady turns per new payload, cached)
-        return np.concatenate([np.asarray(gain_table(payload_kg, payload_cg_m=payload_cg_m)), np.zeros(K.NKX + driver.n_preview)])
-    return np.concatenate([np.zeros(GAIN_SPEEDS.size), lq_gains(payload_kg, speed, driver, payload_cg_m=payload_cg_m)])
+        return np.concatenate([np.asarray(gain_table(payload_kg, payload_cg_m=payload_cg_m)), np.zeros(K.NKX + driver.n_preview + K.NFF)])
+    return np.concatenate([np.zeros(GAIN_SPEEDS.size), lq_gains(payload_kg, speed, driver, payload_cg_m=payload_cg_m),
+                           [curvature_feedforward(payload_kg, speed, driver, payload_cg_m=payload_cg_m), 0.0]])

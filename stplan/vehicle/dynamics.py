@@ -7,7 +7,9 @@ The equations (``docs/roll_model.md``, "Kinematics and slip" to "LTR and flags")
   kernels take;
 * :func:`derivatives` evaluates the right-hand side at one state (tests, debugging);
 * :func:`steady_turn` solves the steady turn at a constant road-wheel angle (used for the
-  driver's gain and for checks).
+  driver's gain and for checks);
+* :func:`steady_cornering` solves the steady turn whose rear-axle centre follows a circle of
+  given curvature (the start of a run on a curved road).
 
 Model in one paragraph: constant forward speed u of the tractor; 10 mechanical DOF (tractor
 lateral velocity and yaw rate, trailer yaw rate through the articulation angle, roll of both
@@ -31,7 +33,7 @@ from stplan.errors import SimulationError
 from stplan.vehicle import _kernels as K
 from stplan.vehicle.params import AXLE_NAMES, VehicleParams
 
-__all__ = ["STATE_NAMES", "pack", "derivatives", "steady_turn", "aux_dict"]
+__all__ = ["STATE_NAMES", "pack", "derivatives", "steady_turn", "steady_cornering", "aux_dict"]
 
 _AXLES = AXLE_NAMES
 STATE_NAMES = (("x", "y", "psi", "gamma", "v1", "r1", "r2", "phi1", "dphi1", "phi2", "dphi2", "delta")
@@ -178,4 +180,36 @@ def steady_turn(params: VehicleParams, delta: float, speed: float, mu: float = 1
     out = {"v1": sol[0], "r": sol[1], "gamma": sol[2], "phi1": sol[3], "phi2": sol[4], "phi_u": sol[5:10].copy(),
            "ay": u * sol[1], "x": sol}
     out.update(aux_dict(aux))
+    return out
+
+
+def steady_cornering(params: VehicleParams, curvature: float, speed: float, mu: float = 1.0) -> dict:
+    """Steady turn in which the tractor rear-axle centre runs on a circle of signed ``curvature`` [1/m].
+
+    Solves for the road-wheel angle as well: the unknowns of :func:`steady_turn` plus ``delta``,
+    with ``r = kappa V_r`` (``V_r`` the rear-axle centre's speed). Returns the dict of
+    :func:`steady_turn` plus ``delta`` [rad] and ``beta_rear`` [rad], the direction of the
+    rear-axle centre's velocity relative to the tractor heading (the tractor heads
+    ``-beta_rear`` off the circle's tangent). Raises :class:`SimulationError` where no steady
+    turn exists (past the rollover or friction limit).
+    """
+    ps, pa = pack(params)
+    u = float(speed)
+    kappa = float(curvature)
+    xr = params.x_rear
+    wb = params.x_axle[0] - params.x_rear
+    d0 = kappa * (wb + 0.0045 * u * u)  # the guess of _steady_guess, inverted
+
+    def f(z):
+        res = K.steady_residual(np.asarray(z[:15], dtype=float), float(z[15]), ps, pa, float(mu), u)[0]
+        vr = z[0] + xr * z[1]
+        return np.append(res, z[1] - kappa * np.hypot(u, vr))
+
+    guess = np.append(_steady_guess(params, d0, u), d0)
+    sol, info, ier, msg = fsolve(f, guess, full_output=True, xtol=1e-12)
+    if ier != 1 or not np.all(np.abs(f(sol)) < 1e-7):
+        raise SimulationError(f"no steady turn found at curvature {kappa:.4g} 1/m, u={u:.3g} m/s: {msg}")
+    out = steady_turn(params, float(sol[15]), u, mu, guess=sol[:15])
+    out["delta"] = float(sol[15])
+    out["beta_rear"] = float(np.arctan2(out["v1"] + xr * out["r"], u))
     return out

@@ -19,6 +19,14 @@ to reproduce these numbers (the SUMO bridge) should place the path start ``lead_
 ahead of the rear axle. The run lasts until the rear axle has passed the path's end and
 :data:`SETTLE_S` (4 s) more, unless ``t_end`` is given.
 
+Curved roads (``road=`` / ``road_curvature=``): a path's x is the station along the road's
+reference line and its y the lateral offset from it. The run starts ``lead_in(speed)`` of
+station before the path, settled in steady cornering at the path's curvature there (an
+exact equilibrium of the closed loop with the driver's curvature feed-forward; a start from
+straight running would add a transient the path did not cause, larger than the change's own
+load transfer on a highway curve). The road tables the kernels read are built here
+(:class:`_Road`); docs/roll_model.md#driver-on-curved-roads.
+
 Terminal events end a run and are reported in ``status`` (never propagated as NaN):
 ``"rollover"`` (|LTR_total| >= 0.99 or trailer roll > 0.25 rad), ``"jackknife"`` (|gamma| > 30
 deg), ``"diverged"`` (non-finite state, or the rear axle more than 3 m off the path: loss of
@@ -27,6 +35,7 @@ end ``"ok"`` has ``ltr_max = 1``.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -34,10 +43,11 @@ from typing import Sequence
 import numpy as np
 
 from stplan.boundary import TRACKING_LIMIT_M
-from stplan.errors import InputError
+from stplan.errors import InputError, SimulationError
+from stplan.road import ROAD_SPACING, RoadReference
 from stplan.vehicle import _kernels as K
 from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, driver_vector, pack_driver
-from stplan.vehicle.dynamics import pack
+from stplan.vehicle.dynamics import pack, steady_cornering
 from stplan.vehicle.params import AXLE_NAMES, VehicleParams, make_params
 
 __all__ = [
@@ -52,12 +62,15 @@ __all__ = [
     "TruckState",
     "pack_path",
     "lead_in",
+    "MAX_ROAD_CURVATURE",
 ]
 
 DT = 0.005  # integration step [s]
 START_GAP_M = 10.0  # extra straight run-in before the preview point reaches the path [m]
 SETTLE_S = 4.0  # time simulated after the rear axle passes the path's end [s]
 PATH_SPACING = 0.25  # resampling spacing of paths given with non-uniform x [m]
+MAX_ROAD_CURVATURE = 1.0 / 50.0  # tightest road curvature accepted (R = 50 m, as stplan.road) [1/m]
+ROAD_MARGIN_M = 20.0  # road built before the start and after the end of what a run sees [m]
 STATUS_NAMES = {K.ST_OK: "ok", K.ST_DIVERGED: "diverged", K.ST_ROLLOVER: "rollover",
                 K.ST_JACKKNIFE: "jackknife", K.ST_OFFPATH: "diverged"}
 REASONS = {K.ST_OK: "", K.ST_DIVERGED: "non-finite state", K.ST_ROLLOVER: "rollover",
@@ -74,7 +87,7 @@ _CH = {
     "ltr_tractor": K.NS + K.X_LTR1, "ltr_trailer": K.NS + K.X_LTR2, "ltr_total": K.NS + K.X_LTRT,
     "ltr_no_steer": K.NS + K.X_LTRNS, "utilisation": K.NS + K.X_UTIL,
     "hitch_fx": K.NS + K.X_FHX, "hitch_fy": K.NS + K.X_FHY, "preview_error": K.NS + K.X_EP,
-    "cross_track": K.NS + K.X_XT, "station": K.NS + K.X_XL, "speed_trailer": K.NS + K.X_U2,
+    "cross_track": K.NS + K.X_XT, "station": K.NS + K.X_XL, "offset": K.NS + K.X_OFF, "speed_trailer": K.NS + K.X_U2,
 }
 for _i, _n in enumerate(AXLE_NAMES):
     _CH[f"roll_axle_{_n}"] = K.S_PHIU + _i
@@ -99,8 +112,130 @@ def pack_path(path, spacing: float = PATH_SPACING) -> tuple[float, float, np.nda
 
 
 def lead_in(speed: float, driver: DriverConfig = DEFAULT_DRIVER) -> float:
-    """Straight run-in of :func:`simulate_lane_changes`: rear axle to path start at t = 0 [m]."""
+    """Run-in of :func:`simulate_lane_changes`: rear axle to path start at t = 0 [m] (of station on a road)."""
     return float(speed) * driver.preview_time_s + START_GAP_M
+
+
+# ============================================================================ roads
+@dataclass(frozen=True, eq=False)
+class _Road:
+    """A road as the kernels read it: the table ``(NR, samples)`` uniform in station, and its header."""
+
+    table: np.ndarray  # rows K.R_X, R_Y (position [m]), R_C, R_S (tangent), R_K (curvature [1/m])
+    s0: float  # station of the first sample [m]
+    ds: float  # sample spacing [m]
+    flat: bool  # zero curvature everywhere
+
+    @property
+    def n(self) -> int:
+        return int(self.table.shape[1])
+
+    @property
+    def s_end(self) -> float:
+        return self.s0 + self.ds * (self.n - 1)
+
+    def into(self, drv: np.ndarray, station: float) -> None:
+        """Write the header and the station hint of a run into its driver vector."""
+        drv[K.D_RS0], drv[K.D_RDS], drv[K.D_RN] = self.s0, self.ds, float(self.n)
+        drv[K.D_RFLAT] = 1.0 if self.flat else 0.0
+        drv[K.D_SR] = station
+
+    def pose(self, s: float, d: float) -> tuple[float, float, float, float]:
+        """World ``(x, y)`` of the Frenet point ``(s, d)``, the road heading and curvature at ``s``."""
+        cx, cy, c, sn, kap = K.road_point(float(s), self.flat, self.table, self.s0, self.ds, self.n)
+        return cx - d * sn, cy + d * c, math.atan2(sn, c), kap
+
+    def station_of(self, x: float, y: float) -> tuple[float, float]:
+        """Station and offset of a world point (nearest sample, then Newton steps)."""
+        i = int(np.argmin(np.hypot(self.table[K.R_X] - x, self.table[K.R_Y] - y)))
+        return K.project(float(x), float(y), self.s0 + i * self.ds, self.table, self.s0, self.ds, self.n, 6)
+
+
+def _straight_road(origin: tuple[float, float] = (0.0, 0.0), heading: float = 0.0) -> _Road:
+    """The straight line through ``origin`` (station 0) along ``heading``: two samples, straight beyond."""
+    c, sn = math.cos(heading), math.sin(heading)
+    table = np.array([[origin[0], origin[0] + c], [origin[1], origin[1] + sn], [c, c], [sn, sn], [0.0, 0.0]])
+    return _Road(table, 0.0, 1.0, True)
+
+
+def _reference_road(road: RoadReference) -> _Road:
+    """The kernels' table of a :class:`stplan.road.RoadReference`."""
+    if not isinstance(road, RoadReference):
+        raise InputError(f"road must be a stplan.road.RoadReference, got {type(road).__name__}")
+    s0, ds, x, y, heading = road.packed()
+    table = np.ascontiguousarray(np.stack([x, y, np.cos(heading), np.sin(heading), np.asarray(road.curvature, float)]))
+    return _Road(table, float(s0), float(ds), bool(road.is_straight))
+
+
+def _arc_road(curvature: float, s_from: float, s_to: float, origin: tuple[float, float] = (0.0, 0.0),
+              heading: float = 0.0, ds: float = ROAD_SPACING) -> _Road:
+    """The circle of signed ``curvature`` through ``origin`` along ``heading`` at station 0, from ``s_from`` to ``s_to``.
+
+    Written in closed form (not integrated): a mirrored curvature gives the exactly mirrored line.
+    """
+    n = int(math.ceil((s_to - s_from) / ds)) + 1
+    s = s_from + ds * np.arange(n)
+    th = curvature * s
+    xl, yl = np.sin(th) / curvature, (1.0 - np.cos(th)) / curvature
+    c, sn = math.cos(heading), math.sin(heading)
+    table = np.stack([origin[0] + c * xl - sn * yl, origin[1] + sn * xl + c * yl, np.cos(th + heading),
+                      np.sin(th + heading), np.full(n, float(curvature))])
+    return _Road(np.ascontiguousarray(table), float(s_from), float(ds), False)
+
+
+def _check_curvature(kappa: np.ndarray) -> None:
+    if np.any(np.abs(kappa) > MAX_ROAD_CURVATURE):
+        raise InputError(f"road_curvature must be within +-{MAX_ROAD_CURVATURE:g} 1/m (radius >= "
+                         f"{1 / MAX_ROAD_CURVATURE:g} m), got {np.abs(kappa).max():g} 1/m")
+
+
+def _run_roads(road, road_curvature, n: int, s_lo: np.ndarray, s_hi: np.ndarray, x_end: np.ndarray):
+    """The roads of a batch and each run's index into them.
+
+    ``s_lo`` / ``s_hi``: the stations each run's rear axle starts at / its preview can reach;
+    ``x_end``: where each path ends (a given road must reach it).
+    """
+    if road is not None and road_curvature is not None:
+        raise InputError("give either road or road_curvature, not both")
+    if road is None:
+        kappa = _broadcast("road_curvature", 0.0 if road_curvature is None else road_curvature, n)
+        _check_curvature(kappa)
+        values, ridx = np.unique(kappa, return_inverse=True)
+        lo, hi = float(s_lo.min()) - ROAD_MARGIN_M, float(s_hi.max()) + ROAD_MARGIN_M
+        roads = [_straight_road() if k == 0.0 else _arc_road(float(k), lo, hi) for k in values]
+        return roads, ridx.astype(np.int64)
+    given = [road] * n if isinstance(road, RoadReference) else list(road)
+    if len(given) != n:
+        raise InputError(f"road: one RoadReference or one per run ({n}), got {len(given)}")
+    ids, roads, ridx = {}, [], np.empty(n, dtype=np.int64)
+    for i, r in enumerate(given):
+        if id(r) not in ids:
+            ids[id(r)] = len(roads)
+            roads.append(_reference_road(r))
+        ridx[i] = ids[id(r)]
+        rt = roads[ridx[i]]
+        if s_lo[i] < rt.s0 - 1e-9 or x_end[i] > rt.s_end + 1e-9:
+            raise InputError(f"run {i}: the road (stations {rt.s0:g}-{rt.s_end:g} m) must cover the run-in and the path "
+                             f"(stations {s_lo[i]:g}-{x_end[i]:g} m)")
+    return roads, ridx
+
+
+@functools.lru_cache(maxsize=1024)
+def _cornering(payload_kg: float, payload_cg_m: float | None, speed: float, mu: float, curvature: float) -> np.ndarray:
+    """The state vector (pose zero) of steady cornering on a path of ``curvature``, and beta_rear last."""
+    p = make_params(payload_kg, payload_cg_m=payload_cg_m)
+    try:
+        st = steady_cornering(p, curvature, speed, mu)
+    except SimulationError as exc:
+        raise InputError(f"no steady cornering at the start ({exc}): the truck cannot hold this curve at this speed") from exc
+    y = np.zeros(K.NS + 1)
+    y[K.S_V1], y[K.S_R1], y[K.S_R2], y[K.S_GAM] = st["v1"], st["r"], st["r"], st["gamma"]
+    y[K.S_PHI1], y[K.S_PHI2], y[K.S_DEL] = st["phi1"], st["phi2"], st["delta"]
+    y[K.S_PHIU:K.S_PHIU + K.NAX] = st["phi_u"]
+    y[K.S_ZETA:K.S_ZETA + K.NAX] = st["x"][10:15]
+    y[K.NS] = st["beta_rear"]
+    y.setflags(write=False)
+    return y
 
 
 def _broadcast(name, value, n):
@@ -259,7 +394,7 @@ def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfi
             if closed_loop:
                 gcache[gkey] = driver_vector(key, float(u), driver, payload_cg_m=payload_cg_m)
             else:  # open loop: no driver gains needed
-                gcache[gkey] = np.zeros(int(pack_driver(driver)[K.D_NG]) + K.NKX + driver.n_preview)
+                gcache[gkey] = np.zeros(int(pack_driver(driver)[K.D_NG]) + K.NKX + driver.n_preview + K.NFF)
         g = gcache[gkey]
         ps[i], pa[i] = a, b
         if gt is None:
@@ -268,11 +403,26 @@ def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfi
     return ps, pa, gt, cache[float(payloads[0])][0]
 
 
-def _run(mode, y0, payload, speed, mu, driver, frames, paths_packed, olt0, oldt, olv, dt, nsteps, record_every, keep_series,
-         payload_cg_m=None):
+def _road_bank(roads: list[_Road], ridx: np.ndarray, hints: np.ndarray, drv: np.ndarray) -> np.ndarray:
+    """The roads as one ``(roads, NR, samples)`` array; each run's road header and station hint into ``drv``."""
+    bank = np.zeros((len(roads), K.NR, max(r.n for r in roads)))
+    for j, r in enumerate(roads):
+        bank[j, :, : r.n] = r.table
+    for i in range(drv.shape[0]):
+        roads[int(ridx[i])].into(drv[i], float(hints[i]))
+    return bank
+
+
+def _run(mode, y0, payload, speed, mu, driver, roads, paths_packed, olt0, oldt, olv, dt, nsteps, record_every, keep_series,
+         payload_cg_m=None, c2=None):
+    """Pack and run a batch; ``roads = (list of _Road, road index per run, rear-axle start station per run)``,
+    ``c2`` the feed-forward's second gain per run (see :func:`_feedforward_c2`)."""
     n = y0.shape[0]
     ps, pa, gt, p0 = _params_arrays(payload, speed, driver, closed_loop=(mode == 0), payload_cg_m=payload_cg_m)
+    if c2 is not None:
+        gt[:, -1] = c2
     drv = np.tile(pack_driver(driver), (n, 1))
+    bank = _road_bank(roads[0], roads[1], roads[2], drv)
     npts = np.array([pp[2].size for pp in paths_packed], dtype=np.int64)
     kmax = int(npts.max())
     pyv = np.empty((n, kmax))
@@ -289,7 +439,7 @@ def _run(mode, y0, payload, speed, mu, driver, frames, paths_packed, olt0, oldt,
     series = np.full((n, nrec, K.NS + K.NX), np.nan)
     summ = np.zeros((n, K.NM))
     status = np.zeros(n, dtype=np.int64)
-    K.run_batch(mode, np.ascontiguousarray(y0), ps, pa, mu, speed, drv, gt, frames, x0, dxs, pyv, psl, npts,
+    K.run_batch(mode, np.ascontiguousarray(y0), ps, pa, mu, speed, drv, gt, bank, roads[1], x0, dxs, pyv, psl, npts,
                 olt0, oldt, olv, dt, nsteps, record_every if keep_series else 0, series, summ, status)
     st = np.array([STATUS_NAMES[int(s)] for s in status], dtype=object)
     rs = np.array([REASONS[int(s)] for s in status], dtype=object)
@@ -312,12 +462,84 @@ def _run(mode, y0, payload, speed, mu, driver, frames, paths_packed, olt0, oldt,
     )
 
 
-def _initial_state(params: VehicleParams, x_rear: float, y_rear: float, heading: float) -> np.ndarray:
-    y = np.zeros(K.NS)
+@functools.lru_cache(maxsize=1024)
+def _feedforward_c2(payload_kg: float, payload_cg_m: float | None, speed: float, mu: float, curvature: float,
+                    driver: DriverConfig) -> float:
+    """The driver's second curvature feed-forward gain ``c2`` [rad m^2] for a curve of ``|curvature|``.
+
+    ``c1`` (:func:`stplan.vehicle.driver.curvature_feedforward`) makes steady tracking of a curve
+    an equilibrium of the driver's *linear* model. The model is not linear at 0.1-0.2 g: with
+    ``c1`` alone a 40-t truck on a 600-m arc at 100 km/h settles 0.8 cm off, and a run started in
+    steady cornering sees a 0.007-rad step in the command. ``c2`` is chosen so that the nonlinear
+    steady cornering at this curvature (rear axle on the path) is exactly an equilibrium:
+    ``delta_ss = LQ(steady state) + kappa (c1 + c2 |kappa|)``; by symmetry the correction is odd
+    in kappa, and it grows about as ``kappa |kappa|``.
+    """
+    if driver.law != "lq_preview" or curvature == 0.0:
+        return 0.0
+    kappa = abs(float(curvature))
+    p = make_params(payload_kg, payload_cg_m=payload_cg_m)
+    steady = _cornering(payload_kg, payload_cg_m, speed, mu, kappa)
+    road = _arc_road(kappa, -10.0, speed * driver.preview_window_s + ROAD_MARGIN_M)
+    drv = pack_driver(driver)
+    road.into(drv, 0.0)
+    gt = driver_vector(payload_kg, speed, driver, payload_cg_m=payload_cg_m).copy()
+    c1 = float(gt[-K.NFF])
+    gt[-K.NFF:] = 0.0
+    y = _initial_state(p, 0.0, 0.0, -float(steady[K.NS]), steady)
+    lq = K.lq_command(y, pack(p)[0], float(speed), drv, gt, road.table, 0.0, 1.0, np.zeros(2), np.zeros(2), 2)
+    return ((float(steady[K.S_DEL]) - lq) / kappa - c1) / kappa
+
+
+def _initial_state(params: VehicleParams, x_rear: float, y_rear: float, heading: float, steady=None) -> np.ndarray:
+    """State with the rear-axle centre at (x_rear, y_rear), tractor ``heading``; straight running, or ``steady``
+    (the vehicle states of :func:`_cornering`)."""
+    y = np.zeros(K.NS) if steady is None else np.array(steady[:K.NS])
     y[K.S_X] = x_rear - params.x_rear * math.cos(heading)
     y[K.S_Y] = y_rear - params.x_rear * math.sin(heading)
     y[K.S_PSI] = heading
     return y
+
+
+def _start_on_road(params: VehicleParams, road: _Road, s: float, d: float, h0: float, speed: float, mu: float,
+                   payload_cg_m: float | None) -> np.ndarray:
+    """Initial state: rear-axle centre at Frenet point (s, d), moving at relative heading ``h0``, settled.
+
+    On a curve the run starts in steady cornering at the path's curvature there (not from straight
+    running, which would add a transient the path did not cause): the rear axle moves along the
+    path's tangent, the tractor heads ``beta_rear`` off it.
+    """
+    x, y, theta, kap = road.pose(s, d)
+    if kap == 0.0:
+        return _initial_state(params, x, y, theta + h0)
+    steady = _cornering(float(params.payload_kg), payload_cg_m, float(speed), float(mu), kap / (1.0 - kap * d))
+    return _initial_state(params, x, y, theta + h0 - steady[K.NS], steady)
+
+
+def _reference_curvature(road: _Road, s: float, d: float) -> float:
+    """The curvature the feed-forward's ``c2`` is fitted at: the path's at the start, else the road's largest."""
+    kap = road.pose(s, d)[3]
+    return abs(kap / (1.0 - kap * d)) if kap != 0.0 else float(np.abs(road.table[K.R_K]).max())
+
+
+def _starts(paths_start, roads, ridx, payload, speed, mu, driver, payload_cg_m):
+    """Initial states, feed-forward ``c2`` and "a steady turn exists" per run (``paths_start`` = (s, d, h0))."""
+    s_start, d_start, h0 = paths_start
+    n = s_start.size
+    y0, c2, ok = np.empty((n, K.NS)), np.zeros(n), np.ones(n, dtype=bool)
+    for i in range(n):
+        p = make_params(float(payload[i]), payload_cg_m=payload_cg_m)
+        road = roads[ridx[i]]
+        try:
+            y0[i] = _start_on_road(p, road, s_start[i], d_start[i], h0[i], speed[i], mu[i], payload_cg_m)
+            if not road.flat:
+                c2[i] = _feedforward_c2(float(payload[i]), payload_cg_m, float(speed[i]), float(mu[i]),
+                                        _reference_curvature(road, s_start[i], d_start[i]), driver)
+        except InputError:  # no steady turn on this curve at this speed: the run fails
+            ok[i] = False
+            x, y, theta, _ = road.pose(s_start[i], d_start[i])
+            y0[i] = _initial_state(p, x, y, theta + h0[i])
+    return y0, c2, ok
 
 
 def simulate_lane_changes(
@@ -331,13 +553,17 @@ def simulate_lane_changes(
     record_every: int = 2,
     keep_series: bool = True,
     payload_cg_m: float | None = None,
+    road: RoadReference | Sequence[RoadReference] | None = None,
+    road_curvature=None,
 ) -> BatchResult:
     """Closed-loop runs of the preview driver along each path at constant speed, all at once.
 
     Parameters
     ----------
     paths : sequence of ReferencePath
-        Paths of the tractor rear-axle centre (canonical frame, x increasing).
+        Paths of the tractor rear-axle centre: ``x`` increasing. On a road, ``x`` is the
+        station along its reference line and ``y`` the lateral offset from it (+ = left);
+        without one, the road is the x axis, where ``(x, y)`` are world coordinates.
     speed : float or array_like
         Forward speed [m/s], one value or one per run.
     mu : float or array_like
@@ -357,10 +583,24 @@ def simulate_lane_changes(
     payload_cg_m : float, optional
         Payload CG height above the ground [m] for every run (see
         :func:`stplan.vehicle.params.make_params`); None: the default payload rule.
+    road : RoadReference or sequence of RoadReference, optional
+        The road the paths are laid along (one, or one per run). It must cover the run-in
+        and the path; beyond its end it continues straight along its last tangent.
+    road_curvature : float or array_like, optional
+        Shortcut for a circular road of this signed curvature [1/m] (+ = turning left; one
+        value or one per run) through the origin heading +x at station 0, covering the whole
+        run. None or 0: the straight road (the x axis). Not with ``road``.
 
     Returns
     -------
     BatchResult
+        ``station`` / ``offset`` are the rear axle's Frenet coordinates on the road;
+        ``cross_track`` its normal distance to the path.
+
+    Notes
+    -----
+    On a curve a run starts in steady cornering at the path's curvature at the start of the
+    run-in (docs/roll_model.md#driver-on-curved-roads).
     """
     paths = list(paths)
     n = len(paths)
@@ -373,25 +613,28 @@ def simulate_lane_changes(
     if not (0.0 < dt <= 0.02):
         raise InputError(f"dt must be within (0, 0.02] s, got {dt}")
     record_every = max(int(record_every), 1)
-    y0 = np.empty((n, K.NS))
-    packed = []
-    durations = np.empty(n)
-    for i, path in enumerate(paths):
-        p = make_params(float(payload[i]), payload_cg_m=payload_cg_m)
-        lead = lead_in(speed[i], driver)
-        x_start, y_start = float(path.x[0]), float(path.y[0])
-        h0 = float(path.heading[0])
-        y0[i] = _initial_state(p, x_start - lead * math.cos(h0), y_start - lead * math.sin(h0), h0)
-        packed.append(pack_path(path))
-        durations[i] = (lead + float(path.x[-1] - path.x[0])) / speed[i] + SETTLE_S
+    lead = np.array([lead_in(u, driver) for u in speed])
+    h0 = np.array([float(p.heading[0]) for p in paths])
+    s_start = np.array([float(p.x[0]) for p in paths]) - lead * np.cos(h0)
+    d_start = np.array([float(p.y[0]) for p in paths]) - lead * np.sin(h0)
+    x_end = np.array([float(p.x[-1]) for p in paths])
+    durations = (lead + x_end - np.array([float(p.x[0]) for p in paths])) / speed + SETTLE_S
     if t_end is None:
         t_end = float(durations.max())
     nsteps = int(math.ceil(t_end / dt - 1e-9))
-    frames = np.tile(np.array([0.0, 0.0, 1.0, 0.0]), (n, 1))
+    # what the rear axle and its preview can reach (5 % for a run on the outside of a curve)
+    s_reach = s_start + speed * (1.05 * nsteps * dt + driver.preview_window_s)
+    roads, ridx = _run_roads(road, road_curvature, n, s_start, s_reach, x_end)
+    y0, c2, ok = _starts((s_start, d_start, h0), roads, ridx, payload, speed, mu, driver, payload_cg_m)
     olv = np.zeros((n, 1))
-    res = _run(0, y0, payload, speed, mu, driver, frames, packed, 0.0, 1.0, olv, dt, nsteps, record_every, keep_series,
-               payload_cg_m)
-    res.meta.update({"x_start": np.array([float(p.x[0]) for p in paths]), "x_end": np.array([float(p.x[-1]) for p in paths])})
+    res = _run(0, y0, payload, speed, mu, driver, (roads, ridx, s_start), [pack_path(p) for p in paths], 0.0, 1.0, olv, dt,
+               nsteps, record_every, keep_series, payload_cg_m, c2)
+    if not ok.all():
+        res.status[~ok] = "diverged"
+        res.reason[~ok] = "no steady turn on this curve at this speed (past the rollover or friction limit)"
+    res.meta.update({"x_start": np.array([float(p.x[0]) for p in paths]), "x_end": x_end,
+                     "road": "x axis" if road is None and road_curvature is None else ("arc" if road is None else "given"),
+                     "road_curvature": None if road_curvature is None else _broadcast("road_curvature", road_curvature, n)})
     return res
 
 
@@ -438,9 +681,9 @@ def simulate_open_loop(
     p = make_params(float(payload[0]), payload_cg_m=payload_cg_m)
     y0[:, K.S_X] = -p.x_rear
     line = (0.0, 1.0, np.zeros(2), np.zeros(2))
-    frames = np.tile(np.array([0.0, 0.0, 1.0, 0.0]), (n, 1))
     nsteps = int(math.ceil(t_end / dt - 1e-9))
-    return _run(1, y0, payload, speed, mu, DEFAULT_DRIVER, frames, [line] * n, 0.0, float(delta_dt), dv,
+    roads = ([_straight_road()], np.zeros(n, dtype=np.int64), np.zeros(n))
+    return _run(1, y0, payload, speed, mu, DEFAULT_DRIVER, roads, [line] * n, 0.0, float(delta_dt), dv,
                 dt, nsteps, max(int(record_every), 1), keep_series, payload_cg_m)
 
 
@@ -479,6 +722,8 @@ class TruckState:
     saturated: bool  # some tyre side at >= 95 % of its friction now
     cross_track: float  # rear-axle centre to path, + = path to the left [m]
     status: str  # "ok", "rollover", "jackknife", "diverged"
+    station: float = math.nan  # road station of the rear-axle centre [m]
+    offset: float = math.nan  # its lateral offset from the road reference line, + = left [m]
 
     @property
     def ltr_rear_axle(self) -> float:
@@ -530,48 +775,88 @@ class TruckModel:
         self._t = 0.0
         self._u = 20.0
         self._status = K.ST_OK
-        self._frame = np.array([0.0, 0.0, 1.0, 0.0])
+        self._road = _straight_road()
+        self._c2 = 0.0
         self._path = (0.0, 1.0, np.zeros(2), np.zeros(2), 2)
         self.reset(0.0, 0.0, 0.0, 20.0)
 
-    def reset(self, x: float, y: float, heading: float, speed: float) -> TruckState:
-        """Settle the vehicle straight at rear-axle centre (x, y) [m], ``heading`` [rad], ``speed`` [m/s]."""
+    def reset(self, x: float, y: float, heading: float, speed: float, curvature: float = 0.0) -> TruckState:
+        """Settle the vehicle at rear-axle centre (x, y) [m], ``heading`` [rad], ``speed`` [m/s].
+
+        ``curvature`` [1/m]: 0 settles it in straight running along ``heading`` (the tractor
+        heading); otherwise in steady cornering with the rear-axle centre on a circle of that
+        signed curvature (+ = turning left) whose tangent at (x, y) is ``heading`` (the
+        direction of travel, e.g. the lane's; the tractor itself heads ``beta_rear`` of
+        :func:`stplan.vehicle.dynamics.steady_cornering` off it, as :attr:`TruckState.heading`
+        then reports). Until a path is set the driver holds the line through the reset pose:
+        that straight line, or that circle.
+        """
         if not speed > 0.5:
             raise InputError(f"TruckModel needs a forward speed > 0.5 m/s, got {speed}")
-        self._y = _initial_state(self.params, float(x), float(y), float(heading))
+        kappa = float(curvature)
+        _check_curvature(np.array([kappa]))
         self._u = float(speed)
         self._update_gains()
+        if kappa == 0.0:
+            self._y = _initial_state(self.params, float(x), float(y), float(heading))
+            road = _straight_road((float(x), float(y)), float(heading))
+        else:
+            steady = _cornering(float(self.params.payload_kg), self.payload_cg_m, self._u, self.mu, kappa)
+            self._y = _initial_state(self.params, float(x), float(y), float(heading) - steady[K.NS], steady)
+            # one turn of the circle (at most 5 km), straight beyond
+            road = _arc_road(kappa, -100.0, min(2 * math.pi / abs(kappa), 5_000.0), (float(x), float(y)), float(heading))
         self._t = 0.0
         self._status = K.ST_OK
         self._summ[:] = 0.0
-        # hold the straight line through the reset pose until a path is set
-        self._frame = np.array([float(x), float(y), math.cos(heading), math.sin(heading)])
         self._path = (0.0, 1.0, np.zeros(2), np.zeros(2), 2)
-        self._refresh()
+        self._set_road(road, 0.0, kappa)
         return self.state()
 
-    def set_path(self, path, origin: tuple[float, float] = (0.0, 0.0), heading: float = 0.0) -> None:
+    def set_path(self, path, origin: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
+                 road: RoadReference | None = None) -> None:
         """Follow ``path`` (a ReferencePath of the rear-axle centre).
 
-        By default the path is in world coordinates (x increasing along the road). ``origin`` and
-        ``heading`` place a path given in its own frame: world = origin + R(heading) * path.
+        Without ``road`` the path is in world coordinates (x increasing along the road) by
+        default; ``origin`` and ``heading`` place a path given in its own frame: world =
+        origin + R(heading) * path, a straight road. With ``road`` (a
+        :class:`stplan.road.RoadReference`) the path's x are stations along it and its y
+        lateral offsets from it (+ = left); beyond its ends the road continues straight.
         """
+        if road is None:
+            r = _straight_road((float(origin[0]), float(origin[1])), float(heading))
+        else:
+            if tuple(origin) != (0.0, 0.0) or heading != 0.0:
+                raise InputError("set_path: origin and heading place a path on a straight road; with road= the path's "
+                                 "x are stations along the road")
+            r = _reference_road(road)
         x0, dx, yy, sl = pack_path(path)
         self._path = (x0, dx, np.ascontiguousarray(yy), np.ascontiguousarray(sl), int(yy.size))
-        self._frame = np.array([float(origin[0]), float(origin[1]), math.cos(heading), math.sin(heading)])
+        s = self.state()
+        station, _ = r.station_of(s.x, s.y)
+        self._set_road(r, station, 0.0 if r.flat else float(np.abs(r.table[K.R_K]).max()))
+
+    def _set_road(self, road: _Road, station: float, kappa_ref: float) -> None:
+        # the feed-forward's c2 is fitted once per road at its reference curvature (not at every speed change)
+        self._road = road
+        road.into(self._drv, station)
+        self._c2 = _feedforward_c2(float(self.params.payload_kg), self.payload_cg_m, self._u, self.mu, abs(kappa_ref),
+                                   self.driver)
+        self._gt[-1] = self._c2
         self._refresh()
 
     def _update_gains(self):
         # the LQ gains depend on speed: follow it (interpolated in the cached gain grid)
         if self.driver.law == "lq_preview" and abs(self._u - self._gt_speed) > 1e-3:
             self._gt = driver_vector(self.params.payload_kg, self._u, self.driver, payload_cg_m=self.payload_cg_m)
+            self._gt[-1] = self._c2
             self._gt_speed = self._u
 
     def _refresh(self):
         x0, dx, yy, sl, n = self._path
         if self.driver.law == "lq_preview":
-            self._drv[K.D_HOLD] = K.lq_command(self._y, self._ps, self._u, self._drv, self._gt, self._frame, x0, dx, yy, sl, n)
-        K.closed_loop_rhs(self._y, self._ps, self._pa, self.mu, self._u, self._drv, self._gt, self._frame,
+            self._drv[K.D_HOLD] = K.lq_command(self._y, self._ps, self._u, self._drv, self._gt, self._road.table, x0, dx, yy,
+                                               sl, n)
+        K.closed_loop_rhs(self._y, self._ps, self._pa, self.mu, self._u, self._drv, self._gt, self._road.table,
                           x0, dx, yy, sl, n, np.zeros(K.NS), self._aux, np.zeros((K.WK_ROWS, 7)),
                           np.zeros(7, dtype=np.int64))
 
@@ -587,7 +872,7 @@ class TruckModel:
         nsub = max(int(round(dt / self.substep)), 1)
         x0, dx, yy, sl, n = self._path
         self._status = int(K.advance_one(self._y, self._ps, self._pa, self.mu, self._u, self._drv, self._gt,
-                                         self._frame, x0, dx, yy, sl, n, self.substep, nsub, self._aux, self._summ))
+                                         self._road.table, x0, dx, yy, sl, n, self.substep, nsub, self._aux, self._summ))
         self._t += nsub * self.substep
         return self.state()
 
@@ -613,7 +898,7 @@ class TruckModel:
             ay_tractor=a[K.X_AY1], ay_trailer=a[K.X_AY2], roll_tractor=y[K.S_PHI1], roll_trailer=y[K.S_PHI2],
             ltr_tractor=a[K.X_LTR1], ltr_trailer=a[K.X_LTR2], ltr_total=a[K.X_LTRT], ltr_axle=ltr_axle,
             wheel_lift=bool(max(abs(v) for v in ltr_axle) >= K.LIFT_LTR), saturated=bool(a[K.X_UTIL] >= K.SAT_UTIL),
-            cross_track=a[K.X_XT], status=STATUS_NAMES[self._status],
+            cross_track=a[K.X_XT], status=STATUS_NAMES[self._status], station=a[K.X_XL], offset=a[K.X_OFF],
         )
 
     @property

@@ -170,9 +170,10 @@ def test_non_finite_state_is_reported_not_propagated():
     series = np.full((2, 11, K.NS + K.NX), np.nan)
     summ = np.zeros((2, K.NM))
     status = np.zeros(2, dtype=np.int64)
+    x_axis = np.array([[0.0, 1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])  # the road table of the x axis
     K.run_batch(1, y0, np.tile(ps, (2, 1)), np.tile(pa, (2, 1, 1)), np.full(2, 0.9), np.full(2, 20.0),
                 np.tile(pack_driver(DEFAULT_DRIVER), (2, 1)), np.tile(gain_table(0.0), (2, 1)),
-                np.tile([0.0, 0.0, 1.0, 0.0], (2, 1)), np.zeros(2), np.ones(2), np.zeros((2, 2)), np.zeros((2, 2)),
+                x_axis[None], np.zeros(2, dtype=np.int64), np.zeros(2), np.ones(2), np.zeros((2, 2)), np.zeros((2, 2)),
                 np.full(2, 2, dtype=np.int64), 0.0, 1.0, np.zeros((2, 2)), 0.005, 100, 10, series, summ, status)
     assert list(status) == [K.ST_OK, K.ST_DIVERGED]
     assert np.all(np.isfinite(summ[1, [K.M_LTR1, K.M_LTR2, K.M_LTRT]]))
