@@ -294,9 +294,11 @@ class Planner:
         lateral_offset : float, optional
             Signed lateral offset of the target lane centre [m] (+ = left). Default: the
             cluster's (one lane to the left).
-        road_curvature : float
+        road_curvature : float or sequence of float
             Signed curvature of the road at the change [1/m] (+ = the road turns left);
-            0 = straight (docs/road.md). The cost is the same on every road (it is taken
+            0 = straight (docs/road.md). Several values (the range of curvature the change
+            will cover, e.g. on a clothoid) make a candidate feasible only where it is
+            feasible at every one of them. The cost is the same on every road (it is taken
             along the lane, in the road frame); the roll boundary sees the curve.
 
         Returns
@@ -328,7 +330,7 @@ class Planner:
             chosen=chosen,
             weights=self.weights,
             paths=paths,
-            road_curvature=float(road_curvature),
+            road_curvature=_signed_max(road_curvature),
         )
 
     def _verdict(self, mu: float, speed: float, payload_kg: float, lateral_offset: float, road_curvature: float) -> BoundaryVerdict:
@@ -340,12 +342,11 @@ class Planner:
         straight road the boundary is called without the keyword (any boundary works there).
         """
         args = (self.paths, self.ratios, float(mu), float(speed), float(payload_kg))
-        kappa = float(road_curvature)
-        if not math.isfinite(kappa):
-            raise InputError(f"road curvature must be a finite number, got {road_curvature!r} 1/m")
-        if kappa == 0.0:
-            return self.boundary.evaluate(*args)
-        return self.boundary.evaluate(*args, road_curvature=math.copysign(1.0, lateral_offset) * kappa)
+        kappas = sorted({_curvature(k) for k in np.atleast_1d(np.asarray(road_curvature, dtype=float)).tolist()})
+        sign = math.copysign(1.0, lateral_offset)
+        verdicts = [self.boundary.evaluate(*args) if k == 0.0 else self.boundary.evaluate(*args, road_curvature=sign * k)
+                    for k in kappas]
+        return verdicts[0] if len(verdicts) == 1 else _worst(verdicts)
 
     def plan_speed(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None,
                    road_curvature: float = 0.0, search: SpeedSearch | None = None) -> Plan:
@@ -389,6 +390,28 @@ class Planner:
             else:
                 above = mid
         return replace(found, speed_choice=SpeedChoice(float(speed), float(found.speed), "slow_down", tuple(tried)))
+
+
+def _signed_max(road_curvature) -> float:
+    """The curvature of largest magnitude (with its sign) of one value or several."""
+    ks = np.atleast_1d(np.asarray(road_curvature, dtype=float))
+    return float(ks[np.argmax(np.abs(ks))])
+
+
+def _curvature(k: float) -> float:
+    if not math.isfinite(k):
+        raise InputError(f"road curvature must be a finite number, got {k!r} 1/m")
+    return float(k)
+
+
+def _worst(verdicts: list[BoundaryVerdict]) -> BoundaryVerdict:
+    """One verdict over several road curvatures: feasible only where every one is, the largest estimates."""
+    ltr = np.max([np.asarray(v.ltr_max, dtype=float) for v in verdicts], axis=0)
+    upper = np.max([np.asarray(v.upper, dtype=float) for v in verdicts], axis=0)
+    feasible = np.logical_and.reduce([np.asarray(v.feasible, dtype=bool) for v in verdicts])
+    probs = [v.failure_probability for v in verdicts if v.failure_probability is not None]
+    p = None if not probs else np.max([np.asarray(q, dtype=float) for q in probs], axis=0)
+    return BoundaryVerdict(ltr_max=ltr, upper=upper, feasible=feasible, failure_probability=p)
 
 
 def _descending(speed: float, search: SpeedSearch) -> list[float]:

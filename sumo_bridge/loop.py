@@ -74,7 +74,13 @@ END_YAW_TOL = math.radians(0.3)  # ... and |yaw rate| below this [rad/s]
 SETTLED = dict(ltr=2e-3, yaw=math.radians(0.02), steer=math.radians(0.01), y=0.01)  # model settled
 GUI_ZOOM = 500.0  # sumo-gui zoom that shows about 500 m of road around the truck [%]
 POSITION_TOL = 1.0  # inserted vehicles within this of where the scenario puts them [m]
+CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 SPEED_TOL = 1.0  # ... and of their speed [m/s]
+
+
+def lead_in(speed: float, driver) -> float:
+    """The roll boundary's run-in ahead of the rear axle (stplan.vehicle.lead_in)."""
+    return _vehicle("lead_in")(speed, driver)
 
 
 def _vehicle(name: str):
@@ -193,7 +199,7 @@ class _Run:
         bridge = sc.planner.name != "sumo"
         if bridge:
             offset = net.lane_centres_y[sc.target_lane] - net.lane_centres_y[sc.ego.lane]
-            self.paths = PathSource(sc.planner, offset, sc.ego.payload_cg_m or None)
+            self.paths = PathSource(sc.planner, offset, sc.ego.payload_cg_m or None, curved=not self.frame.straight)
         self._write_sumocfg(net, routes)
         self.wall["setup_s"] = _time.perf_counter() - t0 - self.wall["warmup_s"]
         self.log = self.folder.dir / "sumo.log"
@@ -477,7 +483,10 @@ class _Run:
         if self._should_end(t, obs):
             return False
         self._watch_braking(t, obs)
-        res = policy_step(self.pstate, StepInput(t, obs, self._truck_now(obs)), self.ctx)
+        now = self._truck_now(obs)
+        if not self.frame.straight:
+            self.plans.road_curvature = self._curvature_ahead(now)
+        res = policy_step(self.pstate, StepInput(t, obs, now), self.ctx)
         self.pstate = res.state
         for kind, data in res.events:
             checked = self.aborts.checked
@@ -493,6 +502,19 @@ class _Run:
         self._poll_collisions()
         self._record(t + self.sc.simulation.step_s, obs, res.record)
         return True
+
+    def _curvature_ahead(self, now: TruckNow) -> tuple[float, ...]:
+        """The road's curvature range over the stretch a change started now would cover.
+
+        From the path's start (the run-in ahead of the rear axle) over the longest candidate
+        plus the settling after it; a curvature that changes there (a clothoid) is judged at
+        both ends of its range.
+        """
+        v = max(now.speed, 1.0)
+        lo = now.x_rear + lead_in(v, self.truck.driver)
+        hi = lo + CHANGE_REACH_M + v * self.sc.simulation.after_change_s
+        k_lo, k_hi = self.frame.curvature_range(lo, hi)
+        return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
 
     def _watch_braking(self, t: float, obs) -> None:
         """Log SUMO's own braking of the truck beyond the service deceleration (an emergency), with its cause."""

@@ -44,6 +44,17 @@ def surrogate_available(path: str) -> bool:
         return False
 
 
+def surrogate_knows_curvature(path: str) -> bool:
+    """Whether the surrogate (the named one, or the shipped one) has road curvature among its inputs."""
+    try:
+        from stplan.stability import load_surrogate
+
+        model = load_surrogate(path or None)
+    except Exception:  # noqa: BLE001 - not loadable means "no" here; the boundary reports it when used
+        return False
+    return "road_curvature" in tuple(getattr(model, "features", ()) or model.meta.get("features", ()))
+
+
 def _surrogate_record(model, path) -> dict:
     """What identifies the surrogate a run used (its versions.json ``artefacts.surrogate``)."""
     meta, training = model.meta, model.meta.get("training", {})
@@ -63,8 +74,9 @@ class PathSource:
         Signed offset of the target-lane centre from the origin-lane centre [m].
     """
 
-    def __init__(self, planner, lateral_offset: float, payload_cg_m: float | None = None):
+    def __init__(self, planner, lateral_offset: float, payload_cg_m: float | None = None, curved: bool = False):
         self.cfg = planner
+        self.curved = bool(curved)  # the road curves: the boundary must know the road's curvature
         self.payload_cg_m = payload_cg_m  # None: the default payload rule
         self.name = planner.name
         self.offset = float(lateral_offset)
@@ -93,6 +105,7 @@ class PathSource:
                 # valid for that cluster (or for a surrogate the scenario names explicitly)
                 # (and it knows only the default payload CG)
                 usable = (cfg.surrogate or not cfg.cluster) and self.payload_cg_m is None
+                usable = usable and (not self.curved or surrogate_knows_curvature(cfg.surrogate))
                 boundary = "surrogate" if usable and surrogate_available(cfg.surrogate) else "physics"
         self.planner = Planner(cluster=cluster, boundary=self._make_boundary(boundary, auto=cfg.boundary == "auto"))
         base = float(cluster.lateral_offset)
@@ -137,14 +150,20 @@ class PathSource:
         except ImportError as exc:
             raise SimulationError(f"planner {self.name!r}: the {boundary} boundary is not available ({exc})") from None
 
-    def candidates(self, mu: float, speed: float, payload_kg: float) -> tuple[list[PathOption], dict]:
-        """Feasible options (canonical frame, cheapest first) and the plan's record for the events."""
+    def candidates(self, mu: float, speed: float, payload_kg: float,
+                   road_curvature: tuple[float, ...] = (0.0,)) -> tuple[list[PathOption], dict]:
+        """Feasible options (canonical frame, cheapest first) and the plan's record for the events.
+
+        ``road_curvature``: the road's curvatures over the stretch the change covers [1/m]; a
+        candidate is feasible only where it is at each of them (the range's ends suffice: LTR
+        is monotonic in the curve's lateral acceleration).
+        """
         if self.planner is None:
             from stplan import baselines
 
             path = getattr(baselines, f"{self.name}_path")(speed=speed, lateral_offset=self.offset)
             return [PathOption.of(0, path, 0.0)], {"boundary": "none", "path": path.summary()}
-        plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=self._use)
+        plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=self._use, road_curvature=road_curvature)
         info = plan.to_dict()
         paths = plan.paths
         if not math.isclose(self._scale, 1.0, rel_tol=1e-6):
@@ -157,11 +176,13 @@ class PathSource:
         feasible.sort(key=lambda c: c.cost["total"])
         return [PathOption.of(c.index, paths[c.index], c.cost["total"]) for c in feasible], info
 
-    def feasible_speed(self, mu: float, speed: float, payload_kg: float) -> tuple[float, str]:
+    def feasible_speed(self, mu: float, speed: float, payload_kg: float,
+                       road_curvature: tuple[float, ...] = (0.0,)) -> tuple[float, str]:
         """(highest speed below ``speed`` with a feasible candidate [m/s] or nan, why) (stplan planners only)."""
         if self.planner is None:
             return math.nan, ""
-        choice = self.planner.plan_speed(mu, speed, payload_kg, lateral_offset=self._use).speed_choice
+        choice = self.planner.plan_speed(mu, speed, payload_kg, lateral_offset=self._use,
+                                         road_curvature=road_curvature).speed_choice
         return (math.nan if choice.speed is None else float(choice.speed)), choice.describe()
 
 
@@ -170,9 +191,12 @@ class PlanService:
 
     def __init__(self, source: PathSource, mu: float, payload_kg: float, step: float, driver):
         self.source, self.mu, self.payload_kg = source, float(mu), float(payload_kg)
+        #: the road's curvatures over the stretch a change starting now would cover [1/m] (the
+        #: caller updates it as the truck moves; plans are cached per speed and curvature)
+        self.road_curvature: tuple[float, ...] = (0.0,)
         self.step = float(step)
         self.driver = driver
-        self._cache: dict[float, tuple[list[PathOption], dict, str]] = {}
+        self._cache: dict[tuple, tuple[list[PathOption], dict, str, float]] = {}
         self.calls = 0
         self.compute_s = 0.0
 
@@ -183,27 +207,28 @@ class PlanService:
         from stplan.vehicle import lead_in
 
         v_plan = round(self.planned_speed(speed), 6)
-        hit = self._cache.get(v_plan)
+        kappa = tuple(round(k, 5) for k in self.road_curvature)  # 1e-5 1/m: R = 800 m +- 0.6 m
+        hit = self._cache.get((v_plan, kappa))
         if hit is None:
             t0 = _time.perf_counter()
-            options, info = self.source.candidates(self.mu, v_plan, self.payload_kg)
+            options, info = self.source.candidates(self.mu, v_plan, self.payload_kg, kappa)
             reason, slow_to = "", math.nan
             if not options:
-                slow_to, why = self._slow_to(v_plan)
+                slow_to, why = self._slow_to(v_plan, kappa)
                 reason = f"no candidate inside the roll-stability boundary ({why})" if why else \
                     "no candidate inside the roll-stability boundary"
             dt = _time.perf_counter() - t0
             info = {**info, "compute_s": dt, "speed": v_plan}
             hit = (options, info, reason, slow_to)
-            self._cache[v_plan] = hit
+            self._cache[(v_plan, kappa)] = hit
             self.calls += 1
             self.compute_s += dt
         options, info, reason, slow_to = hit
         return PlanResult(v_plan, lead_in(speed, self.driver), tuple(options), reason, info, slow_to)
 
-    def _slow_to(self, v_plan: float) -> tuple[float, str]:
+    def _slow_to(self, v_plan: float, kappa: tuple[float, ...]) -> tuple[float, str]:
         """The speed to slow to for a feasible change, on the plan grid (rounded down), and why."""
-        v, why = self.source.feasible_speed(self.mu, v_plan, self.payload_kg)
+        v, why = self.source.feasible_speed(self.mu, v_plan, self.payload_kg, kappa)
         if not math.isfinite(v) or self.step <= 0:
             return v, why
         # plans are made at the speed rounded up to the grid: slow to a grid speed at or below v
