@@ -9,7 +9,12 @@ per-step figure; so is the writing of the run folder. Each repeat runs plain SUM
 co-simulation back to back and takes their ratio; the median ratio over the repeats is
 reported (goals: <= 1.2x sublane, <= 1.6x fast).
 
-Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 5]``.
+With ``--alignment NAME`` (a shipped curved alignment, e.g. ``s_curve_r800``) it measures
+instead the co-simulation on that curved road against the same co-simulation on the
+straight road (paired repeats; goal <= 1.2x): what the road frame, the steady-cornering rows
+and the curvature hand-over cost per step (the planning calls excluded, as above).
+
+Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 5] [--alignment s_curve_r800]``.
 Figures measured on a shared 2-core machine are pessimistic.
 """
 from __future__ import annotations
@@ -71,14 +76,49 @@ def cosim(sc, tmp: Path, name: str) -> tuple[float, dict]:
     return per_step, s
 
 
+def curved_vs_straight(args) -> int:
+    """Per-step cost of the co-simulation on a curved alignment against the straight road."""
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="bench_cosim_") as tmpd:
+        tmp = Path(tmpd)
+        for mode in ("sublane", "fast"):
+            base = {"traffic.flow_veh_h_lane": args.flow, "simulation.lateral_mode": mode,
+                    "simulation.duration_s": args.steps * 0.05, "simulation.after_change_s": 3600.0}
+            straight = load_scenario(args.scenario, base)
+            curved = load_scenario(args.scenario, {**base, "road.alignment": args.alignment})
+            ratios, per = [], {"straight": [], "curved": []}
+            for r in range(args.repeat):
+                a, _ = cosim(straight, tmp, f"straight_{mode}_{r}")
+                b, summary = cosim(curved, tmp, f"curved_{mode}_{r}")
+                per["straight"].append(a)
+                per["curved"].append(b)
+                ratios.append(b / a)
+            results[mode] = {"straight_ms_per_step": 1e3 * statistics.median(per["straight"]),
+                             "curved_ms_per_step": 1e3 * statistics.median(per["curved"]),
+                             "ratio": statistics.median(ratios), "ratios": ratios, "goal": 1.2,
+                             "boundary_curved": summary.get("boundary"), "outcome_curved": summary.get("outcome")}
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return 0
+    print(f"co-simulation on {args.alignment} vs the straight road, {Path(args.scenario).name}, {args.flow:.0f} veh/h/lane, "
+          f"{args.steps} steps (median of {args.repeat} paired repeats; planning calls excluded)")
+    for mode, r in results.items():
+        print(f"  {mode:8s} straight {r['straight_ms_per_step']:.3f} ms/step  curved {r['curved_ms_per_step']:.3f} ms/step  "
+              f"ratio {r['ratio']:.2f}x (goal <= {r['goal']}x)  [{r['boundary_curved']}, {r['outcome_curved']}]")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "case1.toml"))
     ap.add_argument("--flow", type=float, default=1500.0, help="background flow [veh/h/lane]")
     ap.add_argument("--steps", type=int, default=1200, help="steps after the warm-up")
     ap.add_argument("--repeat", type=int, default=5, help="repetitions (their median is reported)")
+    ap.add_argument("--alignment", default=None, help="measure this curved alignment against the straight road")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.alignment:
+        return curved_vs_straight(args)
     results = {}
     with tempfile.TemporaryDirectory(prefix="bench_cosim_") as tmpd:
         tmp = Path(tmpd)

@@ -29,6 +29,7 @@ import math
 __all__ = ["EgoControl", "navigation_angle_deg"]
 
 SPEED_MODE_DEFAULT = 31  # all checks on (safe speed, max accel/decel, right of way, red light)
+CURVE_SPEED_CORRECTION = 0.05  # largest correction of SUMO's position error per step on a curve [m/s]
 SPEED_MODE_OFF = 32  # all checks off; bit 5 = disregard right of way inside junctions
 
 
@@ -58,6 +59,7 @@ class EgoControl:
     def __init__(self, api, ego_id: str, lateral_mode: str, step: float, sumo_driven: bool = False, frame=None):
         self.api = api
         self.frame = None if frame is None or frame.straight else frame
+        self._last_target: float | None = None  # curved road: the previous step's target station
         self.ego = ego_id
         self.mode = lateral_mode
         self.step = float(step)
@@ -86,12 +88,14 @@ class EgoControl:
         if self.sumo_driven:
             return
         self._set_speed_mode(SPEED_MODE_DEFAULT)
+        self._last_target = None
         self.api.vehicle.setSpeed(self.ego, float(speed))
 
     def hold(self, speed: float) -> None:
         """Keep ``speed`` [m/s] exactly for the next step, SUMO's checks off (the paper's
         constant-speed approach; the policy bounds it by eq 6's safety distance)."""
         self._set_speed_mode(SPEED_MODE_OFF)
+        self._last_target = None
         self.api.vehicle.setSpeed(self.ego, float(speed))
 
     def put_pose(self, x_now: float, y_now: float, x_front: float, y_front: float, heading: float,
@@ -107,13 +111,40 @@ class EgoControl:
         moves to the world position.
         """
         if self.frame is not None:
-            wx, wy = world
-            x_now, x_front = self.frame.lane_position(lane, x_now), self.frame.lane_position(lane, x_front)
-            if self.mode == "fast":
-                y_front = wy
-                self._pose(x_now, y_now, x_front, y_front, heading, wx)
-                return
+            self._curved_pose(x_now, y_now, x_front, y_front, heading, lane, world)
+            return
         self._pose(x_now, y_now, x_front, y_front, heading, x_front)
+
+    def _curved_pose(self, s_now: float, d_now: float, s_front: float, d_front: float, heading: float, lane: int,
+                     world: tuple[float, float]) -> None:
+        """put_pose on a curve: the speed follows the model's own advance, SUMO's offset is corrected gently.
+
+        When the ego's front crosses into another lane SUMO keeps its lane position, which on a
+        curve puts it up to ~1 m further along the road (docs/sumo_notes.md#curved-roads).
+        Commanding that back within one step would show SUMO's followers a truck at a third of
+        its speed for one step (and the record a deceleration of hundreds of m/s^2). The speed
+        is therefore the model's advance per step plus a correction of SUMO's lag limited to
+        :data:`CURVE_SPEED_CORRECTION` (0.05 m/s: about 2 m/s^2 for one step in SUMO's speed),
+        so the jump decays at 0.05 m/s: SUMO's image of the truck is then up to that much
+        ahead of the roll model's until SUMO drives the truck again after the change (the
+        policy reads SUMO's position: conservative towards the leader, ~1 m optimistic towards
+        the follower).
+        """
+        lp = self.frame.lane_position
+        p_now, p_target = lp(lane, s_now), lp(lane, s_front)
+        prev = self._last_target
+        self._last_target = s_front
+        if prev is not None:
+            # the model's advance plus SUMO's lag behind the last target, corrected by at most
+            # CURVE_SPEED_CORRECTION: a lane switch's jump decays over seconds instead of one step
+            advance = lp(lane, s_front) - lp(lane, prev)
+            lag = lp(lane, prev) - p_now
+            limit = CURVE_SPEED_CORRECTION * self.step
+            p_target = p_now + advance + min(max(lag, -limit), limit)
+        if self.mode == "fast":
+            self._pose(p_now, d_now, p_target, world[1], heading, world[0])
+        else:
+            self._pose(p_now, d_now, p_target, d_front, heading, p_target)
 
     def _pose(self, x_now: float, y_now: float, x_front: float, y_front: float, heading: float, x_world: float) -> None:
         if not (math.isfinite(x_front) and math.isfinite(y_front) and math.isfinite(heading)):

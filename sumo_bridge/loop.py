@@ -579,8 +579,14 @@ class _Run:
         if self.frame.straight:
             self.truck.reset(s_rear, d_rear, 0.0, speed)
             return
-        x, y, heading = self.frame.to_world(s_rear, d_rear)
-        self.truck.reset(x, y, heading, speed, curvature=self._lane_curvature(s_rear, d_rear))
+        # steady cornering heads the tractor a little into the curve: place the rear axle so that the
+        # model's front bumper is where SUMO's is (two corrections: < 1 mm), or SUMO would be commanded a
+        # speed step to close the gap on the first step
+        s_front = s_rear + self.geom.front_to_rear_axle
+        for _ in range(3):
+            x, y, heading = self.frame.to_world(s_rear, d_rear)
+            st = self.truck.reset(x, y, heading, speed, curvature=self._lane_curvature(s_rear, d_rear))
+            s_rear += s_front - self._front_station(st)
 
     def _lane_curvature(self, s: float, d: float) -> float:
         """Curvature of the line at offset ``d`` from the reference at station ``s`` [1/m]."""
