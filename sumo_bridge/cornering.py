@@ -10,10 +10,9 @@ model's steady-cornering values at the lane's curvature and the truck's speed
 the curve itself costs, and a manoeuvre's end is judged against steady cornering rather
 than straight running.
 
-The steady values depend on the lateral acceleration ``a_y = v^2 kappa`` almost alone (the
-tyre slips scale with it, the load transfer follows it), so they are solved once per run on
-a grid of lateral accelerations at the set speed and interpolated; the yaw rates are exact
-(``v kappa``). Slowly changing curvature (clothoids of 150 m, 5 s at 100 km/h) is
+The steady values are solved on a grid of lateral accelerations ``a_y = v^2 kappa`` per whole
+metre per second of speed, when a speed is first met, and interpolated in both; the yaw
+rates are exact (``v kappa``). Slowly changing curvature (clothoids of 150 m, 5 s at 100 km/h) is
 quasi-steady for the model, whose roll and yaw modes settle within about a second.
 """
 from __future__ import annotations
@@ -31,7 +30,7 @@ _KEYS = ("ltr_tractor", "ltr_trailer", "ltr_total", "ltr_rear_axle", "steer", "a
          "roll_trailer", "lat_acc", "lat_acc_trailer")
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=256)
 def _table(payload_kg: float, mu: float, speed: float, payload_cg_m: float | None) -> tuple[np.ndarray, dict]:
     from stplan.errors import SimulationError
     from stplan.vehicle.dynamics import steady_cornering
@@ -59,27 +58,39 @@ def _table(payload_kg: float, mu: float, speed: float, payload_cg_m: float | Non
 
 
 class Cornering:
-    """Steady-cornering values of one truck (payload, friction, set speed) on any curvature.
+    """Steady-cornering values of one truck (payload, friction) on any curvature and speed.
+
+    The values are tabulated over lateral acceleration per whole metre per second of speed,
+    lazily (29 steady turns the first time a speed is met), and interpolated in both: the
+    steering and articulation angles have a kinematic part that follows the curvature, not
+    the lateral acceleration, so one speed's table does not serve another.
 
     Parameters
     ----------
-    payload_kg, mu, speed
-        The truck [kg], the friction [-], the speed the table is solved at [m/s].
+    payload_kg, mu
+        The truck [kg] and the friction [-].
     payload_cg_m
         Payload CG height [m] (None: the default rule).
     steering_ratio
         Steering-wheel / road-wheel angle [-].
     """
 
-    def __init__(self, payload_kg: float, mu: float, speed: float, payload_cg_m: float | None = None,
-                 steering_ratio: float = 25.0):
-        self.grid, self.cols = _table(float(payload_kg), float(mu), round(float(speed), 3), payload_cg_m)
+    def __init__(self, payload_kg: float, mu: float, payload_cg_m: float | None = None, steering_ratio: float = 25.0):
+        self.key = (float(payload_kg), float(mu), payload_cg_m)
         self.ratio = float(steering_ratio)
+
+    def _row(self, speed: float, a: float) -> dict[str, float]:
+        grid, cols = _table(self.key[0], self.key[1], float(speed), self.key[2])
+        return {k: float(np.interp(a, grid, v)) for k, v in cols.items()}
 
     def at(self, curvature: float, speed: float) -> dict[str, float]:
         """The steady values at the rear axle's path ``curvature`` [1/m] and ``speed`` [m/s]."""
         a = speed * speed * curvature
-        out = {k: float(np.interp(a, self.grid, v)) for k, v in self.cols.items()}
+        lo = max(math.floor(speed), 1.0)
+        w = min(max(speed - lo, 0.0), 1.0)
+        r0 = self._row(lo, lo * lo * curvature)
+        r1 = self._row(lo + 1.0, (lo + 1.0) ** 2 * curvature) if w > 0.0 else r0
+        out = {k: (1.0 - w) * r0[k] + w * r1[k] for k in r0}
         if abs(a) > A_Y_MAX or any(math.isnan(v) for v in out.values()):
             out = {k: math.copysign(1.0, a) if k.startswith("ltr") else math.nan for k in _KEYS}
         out["yaw_rate"] = out["yaw_rate_trailer"] = speed * curvature

@@ -72,6 +72,9 @@ MAX_OVERRUN_S = 30.0
 END_LATERAL_TOL = 0.10  # settled after the manoeuvre: rear axle within this of the goal centre line [m]
 END_YAW_TOL = math.radians(0.3)  # ... and |yaw rate| below this [rad/s]
 SETTLED = dict(ltr=2e-3, yaw=math.radians(0.02), steer=math.radians(0.01), y=0.01)  # model settled
+# ... on a curve, against steady cornering: the curvature of a clothoid changes faster than the model's
+# roll and yaw modes follow exactly (0.01-0.02 of LTR behind quasi-steady at 100 km/h on the shipped ones)
+SETTLED_CURVE = dict(ltr=0.02, yaw=math.radians(0.2), steer=math.radians(0.1), y=0.02)
 GUI_ZOOM = 500.0  # sumo-gui zoom that shows about 500 m of road around the truck [%]
 POSITION_TOL = 1.0  # inserted vehicles within this of where the scenario puts them [m]
 CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
@@ -192,8 +195,7 @@ class _Run:
         self.frame = RoadFrame(net)
         self.geom = ego_geometry(sc.ego.payload_kg)
         # the roll model's state at rest while SUMO drives on a curve (steady cornering)
-        self.cornering = None if self.frame.straight else Cornering(sc.ego.payload_kg, sc.ego.mu, sc.ego.speed_mps,
-                                                                     sc.ego.payload_cg_m or None)
+        self.cornering = None if self.frame.straight else Cornering(sc.ego.payload_kg, sc.ego.mu, sc.ego.payload_cg_m or None)
         # with a saved state the background demand comes from the state: the run adds the truck's type
         routes = write_routes(self.folder.dir / "routes.rou.xml", sc, net, self.geom, background=self.state is None)
         bridge = sc.planner.name != "sumo"
@@ -595,7 +597,7 @@ class _Run:
 
     def _settled(self, st, y_goal: float) -> bool:
         """The roll model is at rest on the goal lane: straight running, or steady cornering on a curve."""
-        s = SETTLED
+        s = SETTLED if self.frame.straight else SETTLED_CURVE
         ref = self._steady(st)
         return (max(abs(st.ltr_tractor - ref["ltr_tractor"]), abs(st.ltr_trailer - ref["ltr_trailer"]),
                     abs(st.ltr_total - ref["ltr_total"])) < s["ltr"]
