@@ -12,6 +12,8 @@ How it is measured:
 * batched: ``simulate_lane_changes`` over ``--runs`` (200) closed-loop 10-s runs of cluster-like
   B-spline lane changes at 100 km/h, 20 t, mu 0.6 (summaries only, then with 10-ms series);
   median (and best) of ``--repeat``. The batch is a numba ``prange`` loop over runs (all cores).
+  The same runs on a curved road (``road_curvature`` = 1/1500 m, summaries): the driver's
+  projection onto the road and its mapped preview points cost extra there only.
 * single: ``TruckModel.advance(0.05)`` (10 substeps of 5 ms, state object included) in a loop,
   and the bare kernel ``advance_one``; microseconds per substep, median (and best) of ``--repeat``.
 
@@ -102,6 +104,14 @@ def main(argv=None) -> int:
         # CPU time summed over the threads: what one free core does, whatever the load
         report["batched_runs_per_cpu_s" + suffix] = args.runs / statistics.median(cpus)
 
+    walls = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        res = simulate_lane_changes(paths, u, 0.6, 20_000.0, t_end=10.0, keep_series=False, road_curvature=1 / 1500)
+        walls.append(time.perf_counter() - t0)
+    report["batched_runs_per_s_curve"] = args.runs / statistics.median(walls)
+    report["curve_runs_ok"] = int((res.status == "ok").sum())
+
     m = TruckModel(payload_kg=20_000.0, mu=0.6)
     m.reset(-40.0, 0.0, 0.0, u)
     m.set_path(paths[0])
@@ -146,6 +156,8 @@ def main(argv=None) -> int:
           f"{report['threads']} threads; goal >= 100")
     print(f"  per CPU-second (load-independent, one core): {report['batched_runs_per_cpu_s']:.0f} runs "
           f"(summaries), {report['batched_runs_per_cpu_s_with_series']:.0f} runs (series)")
+    print(f"  on a 1500-m arc: {report['batched_runs_per_s_curve']:.0f} runs/s (summaries; {report['curve_runs_ok']} of "
+          f"{args.runs} runs ok)")
     print(f"single vehicle (median): {report['single_us_per_substep']:.1f} us per 5-ms substep via TruckModel.advance "
           f"(best {report['single_us_per_substep_best']:.1f}), "
           f"{report['kernel_us_per_substep']:.1f} us bare kernel ({report['single_cpu_us_per_substep']:.1f} us CPU); goal <= 50")

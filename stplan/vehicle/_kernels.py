@@ -527,7 +527,7 @@ def _path_eval(xl, x0, dx, py, pslope, n):
     return yy, sl
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _road_at(s, road, rs0, rds, rn):
     """(x, y, cos theta, sin theta, kappa) of the road at station ``s``.
 
@@ -563,7 +563,7 @@ def _road_at(s, road, rs0, rds, rn):
     return x, y, c0 + t * (c1 - c0), s0 + t * (s1 - s0), kap
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _line_at(s, road, rs0):
     """(x, y, cos theta, sin theta, 0) of a straight road at station ``s``: its first sample's tangent line."""
     h = s - rs0
@@ -580,7 +580,7 @@ def road_point(s, flat, road, rs0, rds, rn):
     return _road_at(s, road, rs0, rds, rn)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _road_frame(qx, qy, s, flat, road, rs0, rds, rn):
     """Local road frame near the foot of world point q: ``(s1, a, b, cx, cy, c, sn, kappa)``.
 
@@ -614,7 +614,7 @@ def project(qx, qy, s, road, rs0, rds, rn, iters):
     return s, d
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _path_error(s, b, kap, x0, dx, pyv, psl, n):
     """Normal distance (+ = path to the left) from the point at offset ``b`` on the road normal at station ``s`` to the path."""
     dp, sl = _path_eval(s, x0, dx, pyv, psl, n)
@@ -622,7 +622,7 @@ def _path_error(s, b, kap, x0, dx, pyv, psl, n):
     return (dp - b) * f1 / math.sqrt(f1 * f1 + sl * sl)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rear_frame(y, ps, drv, road):
     """Local road frame at the tractor rear-axle centre (see ``_road_frame``); updates the station hint D_SR."""
     psi = y[S_PSI]
@@ -634,7 +634,7 @@ def _rear_frame(y, ps, drv, road):
     return fr
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _single_point_error(y, ps, u, drv, road, fr, x0, dx, pyv, psl, n):
     """Normal distance of the predicted point (D_XP ahead of the rear axle, moved Tp along its velocity) to the path."""
     psi = y[S_PSI]
@@ -651,7 +651,7 @@ def _single_point_error(y, ps, u, drv, road, fr, x0, dx, pyv, psl, n):
     return _path_error(fq[0] + fq[1] / (1.0 - fq[7] * fq[2]), fq[2], fq[7], x0, dx, pyv, psl, n)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _single_point_command(u, drv, gtab, ep):
     """delta_cmd = 2 e_p / (G(u) Tp^2), G the steady-state gain a_y/delta at this speed (from the table)."""
     ng = int(drv[D_NG])
@@ -705,7 +705,7 @@ def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, dy, 
     aux[X_OFF] = fr[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _curved_preview(fr, u, drv, gtab, kw, road, x0, dx, pyv, psl, n):
     """``sum_i Kw_i (w_i - y_r)`` on a curved road, in the local frame ``fr`` at the rear axle.
 
@@ -741,7 +741,7 @@ def _curved_preview(fr, u, drv, gtab, kw, road, x0, dx, pyv, psl, n):
     return acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _feedforward_curvature(u, drv, road, x0, dx, pyv, psl, n):
     """Path curvature kappa / (1 - kappa d) of the road at D_FFT seconds ahead of the rear axle."""
     s = drv[D_SR] + u * drv[D_FFT]

@@ -221,13 +221,14 @@ def _run_roads(road, road_curvature, n: int, s_lo: np.ndarray, s_hi: np.ndarray,
 
 
 @functools.lru_cache(maxsize=1024)
-def _cornering(payload_kg: float, payload_cg_m: float | None, speed: float, mu: float, curvature: float) -> np.ndarray:
-    """The state vector (pose zero) of steady cornering on a path of ``curvature``, and beta_rear last."""
+def _cornering(payload_kg: float, payload_cg_m: float | None, speed: float, mu: float, curvature: float) -> np.ndarray | None:
+    """The state vector (pose zero) of steady cornering on a path of ``curvature``, and beta_rear last;
+    None where there is no steady turn (past the rollover or friction limit)."""
     p = make_params(payload_kg, payload_cg_m=payload_cg_m)
     try:
         st = steady_cornering(p, curvature, speed, mu)
-    except SimulationError as exc:
-        raise InputError(f"no steady cornering at the start ({exc}): the truck cannot hold this curve at this speed") from exc
+    except SimulationError:
+        return None
     y = np.zeros(K.NS + 1)
     y[K.S_V1], y[K.S_R1], y[K.S_R2], y[K.S_GAM] = st["v1"], st["r"], st["r"], st["gamma"]
     y[K.S_PHI1], y[K.S_PHI2], y[K.S_DEL] = st["phi1"], st["phi2"], st["delta"]
@@ -480,6 +481,8 @@ def _feedforward_c2(payload_kg: float, payload_cg_m: float | None, speed: float,
     kappa = abs(float(curvature))
     p = make_params(payload_kg, payload_cg_m=payload_cg_m)
     steady = _cornering(payload_kg, payload_cg_m, speed, mu, kappa)
+    if steady is None:  # no steady turn at this curvature: c1 alone (the run shows what happens)
+        return 0.0
     road = _arc_road(kappa, -10.0, speed * driver.preview_window_s + ROAD_MARGIN_M)
     drv = pack_driver(driver)
     road.into(drv, 0.0)
@@ -502,18 +505,18 @@ def _initial_state(params: VehicleParams, x_rear: float, y_rear: float, heading:
 
 
 def _start_on_road(params: VehicleParams, road: _Road, s: float, d: float, h0: float, speed: float, mu: float,
-                   payload_cg_m: float | None) -> np.ndarray:
+                   payload_cg_m: float | None) -> np.ndarray | None:
     """Initial state: rear-axle centre at Frenet point (s, d), moving at relative heading ``h0``, settled.
 
     On a curve the run starts in steady cornering at the path's curvature there (not from straight
     running, which would add a transient the path did not cause): the rear axle moves along the
-    path's tangent, the tractor heads ``beta_rear`` off it.
+    path's tangent, the tractor heads ``beta_rear`` off it. None where no steady turn exists.
     """
     x, y, theta, kap = road.pose(s, d)
     if kap == 0.0:
         return _initial_state(params, x, y, theta + h0)
     steady = _cornering(float(params.payload_kg), payload_cg_m, float(speed), float(mu), kap / (1.0 - kap * d))
-    return _initial_state(params, x, y, theta + h0 - steady[K.NS], steady)
+    return None if steady is None else _initial_state(params, x, y, theta + h0 - steady[K.NS], steady)
 
 
 def _reference_curvature(road: _Road, s: float, d: float) -> float:
@@ -530,15 +533,15 @@ def _starts(paths_start, roads, ridx, payload, speed, mu, driver, payload_cg_m):
     for i in range(n):
         p = make_params(float(payload[i]), payload_cg_m=payload_cg_m)
         road = roads[ridx[i]]
-        try:
-            y0[i] = _start_on_road(p, road, s_start[i], d_start[i], h0[i], speed[i], mu[i], payload_cg_m)
-            if not road.flat:
-                c2[i] = _feedforward_c2(float(payload[i]), payload_cg_m, float(speed[i]), float(mu[i]),
-                                        _reference_curvature(road, s_start[i], d_start[i]), driver)
-        except InputError:  # no steady turn on this curve at this speed: the run fails
+        y = _start_on_road(p, road, s_start[i], d_start[i], h0[i], speed[i], mu[i], payload_cg_m)
+        if y is None:  # no steady turn on this curve at this speed: the run fails (simulated from a placeholder)
             ok[i] = False
-            x, y, theta, _ = road.pose(s_start[i], d_start[i])
-            y0[i] = _initial_state(p, x, y, theta + h0[i])
+            x, yy, theta, _ = road.pose(s_start[i], d_start[i])
+            y = _initial_state(p, x, yy, theta + h0[i])
+        y0[i] = y
+        if ok[i] and not road.flat:
+            c2[i] = _feedforward_c2(float(payload[i]), payload_cg_m, float(speed[i]), float(mu[i]),
+                                    _reference_curvature(road, s_start[i], d_start[i]), driver)
     return y0, c2, ok
 
 
@@ -795,16 +798,20 @@ class TruckModel:
             raise InputError(f"TruckModel needs a forward speed > 0.5 m/s, got {speed}")
         kappa = float(curvature)
         _check_curvature(np.array([kappa]))
-        self._u = float(speed)
-        self._update_gains()
         if kappa == 0.0:
-            self._y = _initial_state(self.params, float(x), float(y), float(heading))
+            y0 = _initial_state(self.params, float(x), float(y), float(heading))
             road = _straight_road((float(x), float(y)), float(heading))
         else:
-            steady = _cornering(float(self.params.payload_kg), self.payload_cg_m, self._u, self.mu, kappa)
-            self._y = _initial_state(self.params, float(x), float(y), float(heading) - steady[K.NS], steady)
+            steady = _cornering(float(self.params.payload_kg), self.payload_cg_m, float(speed), self.mu, kappa)
+            if steady is None:
+                raise InputError(f"TruckModel.reset: no steady turn at curvature {kappa:g} 1/m and {speed:g} m/s "
+                                 f"(past the rollover or friction limit)")
+            y0 = _initial_state(self.params, float(x), float(y), float(heading) - steady[K.NS], steady)
             # one turn of the circle (at most 5 km), straight beyond
             road = _arc_road(kappa, -100.0, min(2 * math.pi / abs(kappa), 5_000.0), (float(x), float(y)), float(heading))
+        self._y = y0
+        self._u = float(speed)
+        self._update_gains()
         self._t = 0.0
         self._status = K.ST_OK
         self._summ[:] = 0.0

@@ -215,6 +215,8 @@ def test_bad_road_inputs_are_rejected():
     m = TruckModel()
     with pytest.raises(InputError, match="stations"):
         m.set_path(path, origin=(5.0, 0.0), road=RoadReference.arc(1e-3, 500.0, s0=-60.0))
+    with pytest.raises(InputError, match="no steady turn"):
+        m.reset(0.0, 0.0, 0.0, U100, curvature=1 / 60)  # 1.3 g
 
 
 # ----------------------------------------------------------------------------- the SUMO-loop model
