@@ -532,8 +532,8 @@ def _road_at(s, road, rs0, rds, rn):
     """(x, y, cos theta, sin theta, kappa) of the road at station ``s``.
 
     Position: cubic Hermite between the samples with the sampled headings as tangents (a 0.5-m
-    table of a 600-m arc is exact to ~1e-10 m); tangent and curvature: linear. Beyond the ends
-    the road continues straight along its end tangent.
+    table of a 600-m arc is exact to ~1e-10 m); tangent: linear, renormalised; curvature:
+    linear. Beyond the ends the road continues straight along its end tangent.
     """
     q = (s - rs0) / rds
     last = rn - 1
@@ -560,7 +560,12 @@ def _road_at(s, road, rs0, rds, rn):
     x = h00 * road[R_X, k] + h10 * c0 + h01 * road[R_X, k + 1] + h11 * c1
     y = h00 * road[R_Y, k] + h10 * s0 + h01 * road[R_Y, k + 1] + h11 * s1
     kap = road[R_K, k] + t * (road[R_K, k + 1] - road[R_K, k])
-    return x, y, c0 + t * (c1 - c0), s0 + t * (s1 - s0), kap
+    c = c0 + t * (c1 - c0)
+    sn = s0 + t * (s1 - s0)
+    # back to unit length (the chord of two unit vectors is up to (kappa ds)^2 / 8 short: 1e-6 m
+    # at a 3.75-m offset on R = 300 m); one Newton step of 1/sqrt, exact to ~1e-13
+    f = 1.5 - 0.5 * (c * c + sn * sn)
+    return x, y, c * f, sn * f, kap
 
 
 @njit(cache=True)

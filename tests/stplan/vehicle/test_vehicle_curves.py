@@ -264,3 +264,46 @@ def test_truck_model_reset_in_steady_cornering_holds_the_circle():
     # ``heading`` is the circle's tangent at the reset pose; the tractor heads beta_rear off it
     assert s.heading == pytest.approx(0.3 - st["beta_rear"] - U100 * 5.0 / 600, abs=1e-3)
     assert s.station == pytest.approx(U100 * 5.0, rel=1e-3)
+
+
+def test_previewed_points_are_the_mapped_paths_local_ordinates():
+    """The kernel's preview on a curve against a direct solution: the mapped path P(s) = C(s) + d(s) n(s) on an
+    R = 300 m arc, the rear axle 0.2 m off it and 0.03 rad off its heading; every preview point to 1e-8 m."""
+    from scipy.optimize import brentq
+
+    from stplan.vehicle import _kernels as K
+    from stplan.vehicle.driver import pack_driver
+
+    kappa, u = 1 / 300, 25.0
+    path = _cosine(100.0, x0=10.0)
+    road = S._arc_road(kappa, -50.0, 250.0)
+
+    def mapped(s):
+        d = float(path.y_at(s))
+        return np.array([math.sin(kappa * s) / kappa - d * math.sin(kappa * s),
+                         (1 - math.cos(kappa * s)) / kappa + d * math.cos(kappa * s)])
+
+    p = make_params(0.0)
+    ps = S.pack(p)[0]
+    s_r = 30.0
+    th = kappa * s_r
+    rear = mapped(s_r) + 0.2 * np.array([-math.sin(th), math.cos(th)])
+    psi = th + math.atan(float(np.tan(path.heading_at(s_r)))) + 0.03
+    y = S._initial_state(p, rear[0], rear[1], psi)
+    drv = pack_driver(S.DEFAULT_DRIVER)
+    road.into(drv, s_r - 0.3)  # a stale station hint, as after one step
+    fr = K._rear_frame(y, ps, drv, road.table)
+    x0, dx, pyv, psl = S.pack_path(path)
+    c, sn, origin = fr[5], fr[6], np.array([fr[3], fr[4]])
+    step = u * drv[K.D_DTC]
+    nw = int(drv[K.D_NW])
+    gt = np.zeros(K.NKX + nw + K.NFF)
+    for i in (0, 1, 10, 30, 60):
+        gt[:] = 0.0
+        gt[K.NKX + i] = 1.0
+        w = K._curved_preview(fr, u, drv, gt, K.NKX, road.table, x0, dx, pyv, psl, pyv.size)
+        xi = fr[1] + i * step
+        s = brentq(lambda q: float(np.dot(mapped(q) - origin, [c, sn])) - xi, s_r - 5, s_r + 100, xtol=1e-12)
+        expected = float(np.dot(mapped(s) - origin, [-sn, c])) - fr[2]
+        assert w == pytest.approx(expected, abs=1e-8), i
+    assert drv[K.D_SR] == pytest.approx(s_r, abs=1e-6)  # the projection found the rear axle's station
