@@ -568,7 +568,7 @@ def _road_at(s, road, rs0, rds, rn):
     return x, y, c * f, sn * f, kap
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _line_at(s, road, rs0):
     """(x, y, cos theta, sin theta, 0) of a straight road at station ``s``: its first sample's tangent line."""
     h = s - rs0
@@ -585,7 +585,7 @@ def road_point(s, flat, road, rs0, rds, rn):
     return _road_at(s, road, rs0, rds, rn)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _road_frame(qx, qy, s, flat, road, rs0, rds, rn):
     """Local road frame near the foot of world point q: ``(s1, a, b, cx, cy, c, sn, kappa)``.
 
@@ -619,7 +619,7 @@ def project(qx, qy, s, road, rs0, rds, rn, iters):
     return s, d
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _path_error(s, b, kap, x0, dx, pyv, psl, n):
     """Normal distance (+ = path to the left) from the point at offset ``b`` on the road normal at station ``s`` to the path."""
     dp, sl = _path_eval(s, x0, dx, pyv, psl, n)
@@ -627,7 +627,7 @@ def _path_error(s, b, kap, x0, dx, pyv, psl, n):
     return (dp - b) * f1 / math.sqrt(f1 * f1 + sl * sl)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rear_frame(y, ps, drv, road):
     """Local road frame at the tractor rear-axle centre (see ``_road_frame``); updates the station hint D_SR."""
     psi = y[S_PSI]
