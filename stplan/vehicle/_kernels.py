@@ -527,13 +527,13 @@ def _path_eval(xl, x0, dx, py, pslope, n):
     return yy, sl
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _road_at(s, road, rs0, rds, rn):
     """(x, y, cos theta, sin theta, kappa) of the road at station ``s``.
 
     Position: cubic Hermite between the samples with the sampled headings as tangents (a 0.5-m
-    table of a 600-m arc is exact to ~1e-10 m); tangent and curvature: linear. Beyond the ends
-    the road continues straight along its end tangent.
+    table of a 600-m arc is exact to ~1e-10 m); tangent: linear, renormalised; curvature:
+    linear. Beyond the ends the road continues straight along its end tangent.
     """
     q = (s - rs0) / rds
     last = rn - 1
@@ -560,7 +560,12 @@ def _road_at(s, road, rs0, rds, rn):
     x = h00 * road[R_X, k] + h10 * c0 + h01 * road[R_X, k + 1] + h11 * c1
     y = h00 * road[R_Y, k] + h10 * s0 + h01 * road[R_Y, k + 1] + h11 * s1
     kap = road[R_K, k] + t * (road[R_K, k + 1] - road[R_K, k])
-    return x, y, c0 + t * (c1 - c0), s0 + t * (s1 - s0), kap
+    c = c0 + t * (c1 - c0)
+    sn = s0 + t * (s1 - s0)
+    # back to unit length (the chord of two unit vectors is up to (kappa ds)^2 / 8 short: 1e-6 m
+    # at a 3.75-m offset on R = 300 m); one Newton step of 1/sqrt, exact to ~1e-13
+    f = 1.5 - 0.5 * (c * c + sn * sn)
+    return x, y, c * f, sn * f, kap
 
 
 @njit(cache=True, inline="always")
@@ -634,7 +639,7 @@ def _rear_frame(y, ps, drv, road):
     return fr
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _single_point_error(y, ps, u, drv, road, fr, x0, dx, pyv, psl, n):
     """Normal distance of the predicted point (D_XP ahead of the rear axle, moved Tp along its velocity) to the path."""
     psi = y[S_PSI]
@@ -651,7 +656,7 @@ def _single_point_error(y, ps, u, drv, road, fr, x0, dx, pyv, psl, n):
     return _path_error(fq[0] + fq[1] / (1.0 - fq[7] * fq[2]), fq[2], fq[7], x0, dx, pyv, psl, n)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _single_point_command(u, drv, gtab, ep):
     """delta_cmd = 2 e_p / (G(u) Tp^2), G the steady-state gain a_y/delta at this speed (from the table)."""
     ng = int(drv[D_NG])
@@ -705,7 +710,7 @@ def closed_loop_rhs(y, ps, pa, mu, u, drv, gtab, road, x0, dx, pyv, psl, n, dy, 
     aux[X_OFF] = fr[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _curved_preview(fr, u, drv, gtab, kw, road, x0, dx, pyv, psl, n):
     """``sum_i Kw_i (w_i - y_r)`` on a curved road, in the local frame ``fr`` at the rear axle.
 
@@ -741,7 +746,7 @@ def _curved_preview(fr, u, drv, gtab, kw, road, x0, dx, pyv, psl, n):
     return acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _feedforward_curvature(u, drv, road, x0, dx, pyv, psl, n):
     """Path curvature kappa / (1 - kappa d) of the road at D_FFT seconds ahead of the rear axle."""
     s = drv[D_SR] + u * drv[D_FFT]
