@@ -106,3 +106,22 @@ def test_bad_road_curvature_is_an_input_error(cluster, kappa):
 def test_speed_search_config_is_checked():
     with pytest.raises(InputError, match="step_mps"):
         SpeedSearch(step_mps=0.0)
+
+
+def test_cli_plans_on_a_curve_at_the_highest_feasible_speed(capsys):
+    """stplan plan on R = 600 m with the physics boundary: 40 t at 100 km/h is outside, a lower speed inside."""
+    import json
+
+    from stplan.cli import main
+
+    args = ["plan", "--mu", "0.9", "--load", "40", "--speed", "100", "--boundary", "physics", "--curve-radius", "600",
+            "--direction", "right", "--json"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    choice = out["speed_choice"]
+    assert choice["reason"] == "slow_down" and 60 / 3.6 < choice["speed_mps"] < 100 / 3.6
+    assert out["conditions"]["road_curvature_1_m"] == pytest.approx(1 / 600)
+    assert out["chosen"] is not None and out["conditions"]["speed_mps"] == pytest.approx(choice["speed_mps"])
+    assert main(args + ["--fixed-speed"]) == 0
+    fixed = json.loads(capsys.readouterr().out)
+    assert fixed["chosen"] is None and fixed["speed_choice"] is None
