@@ -80,8 +80,12 @@ class Cornering:
         self.ratio = float(steering_ratio)
 
     def _row(self, speed: float, a: float) -> dict[str, float]:
+        """Linear interpolation in the speed's table (plain floats: this runs every SUMO step on a curve)."""
         grid, cols = _table(self.key[0], self.key[1], float(speed), self.key[2])
-        return {k: float(np.interp(a, grid, v)) for k, v in cols.items()}
+        u = min(max((a - grid[0]) / (grid[1] - grid[0]), 0.0), _N - 1.0)
+        k = min(int(u), _N - 2)
+        w = u - k
+        return {name: (1.0 - w) * float(v[k]) + w * float(v[k + 1]) for name, v in cols.items()}
 
     def at(self, curvature: float, speed: float) -> dict[str, float]:
         """The steady values at the rear axle's path ``curvature`` [1/m] and ``speed`` [m/s]."""

@@ -472,7 +472,16 @@ class _Run:
 
     def _front_station(self, st) -> float:
         """Road station of the roll model's front bumper (curved road)."""
-        return self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)[0]
+        return self._front_road(st)[0]
+
+    def _front_road(self, st) -> tuple[float, float]:
+        """(station, offset) of the roll model's front bumper (curved road), once per model state."""
+        cached = getattr(self, "_front_cache", None)
+        if cached is not None and cached[0] is st:
+            return cached[1]
+        sd = self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)
+        self._front_cache = (st, sd)
+        return sd
 
     def _station(self, st) -> float:
         """Road station of the roll model's rear axle (world x on the straight road)."""
@@ -550,7 +559,7 @@ class _Run:
         if self.frame.straight:
             self.control.put_pose(obs.x, obs.y, st.front_x, st.front_y, st.heading)
         else:
-            s_f, d_f = self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)
+            s_f, d_f = self._front_road(st)
             self.control.put_pose(obs.x, obs.y, s_f, d_f, st.heading, lane=obs.lane, world=(st.front_x, st.front_y))
         man = self.pstate.man
         if not self.model_settled and man is not None and self._station(st) >= man.x_end and self._settled(st, man.y_goal):
@@ -702,7 +711,7 @@ class _Run:
             s_r = self._station(st)
             row["ref_y"] = float(man.path.y_at(s_r)) if man is not None else math.nan
             if not self.frame.straight:
-                s_f, d_f = self.frame.of_world(st.front_x, st.front_y, hint=st.station + self.geom.front_to_rear_axle)
+                s_f, d_f = self._front_road(st)
                 s_t, d_t = self.frame.of_world(st.trailer_x, st.trailer_y, hint=st.station - 10.0)
                 row.update(x=st.station, y=st.offset, front_x=s_f, front_y=d_f, trailer_x=s_t, trailer_y=d_t,
                            heading=st.heading - self.frame.to_world(st.station, st.offset)[2])

@@ -63,6 +63,7 @@ class RoadFrame:
         self.straight = net.is_straight
         self.reference = net.reference
         self.offsets = tuple(float(d) for d in net.lane_centres_y)
+        self._ranges: dict[tuple[int, int], tuple[float, float]] = {}
         if self.straight:
             return
         ref = net.reference
@@ -126,6 +127,13 @@ class RoadFrame:
         """(smallest, largest) road curvature over stations ``[s0, s1]`` [1/m]."""
         if self.straight:
             return 0.0, 0.0
+        key = (round(s0), round(s1))  # metres: the range changes slowly as the truck moves
+        hit = self._ranges.get(key)
+        if hit is None:
+            hit = self._ranges[key] = self._range(float(key[0]), float(key[1]))
+        return hit
+
+    def _range(self, s0: float, s1: float) -> tuple[float, float]:
         ref = self.reference
         k = np.asarray(ref.curvature)
         i0 = max(int((s0 - ref.s0) / ref.ds), 0)
