@@ -518,13 +518,17 @@ class _Run:
         """The road's curvature range over the stretch a change started now would cover.
 
         From the path's start (the run-in ahead of the rear axle) over the longest candidate
-        plus the settling after it; a curvature that changes there (a clothoid) is judged at
-        both ends of its range.
+        plus the settling after it, of the origin lane's centre line; a curvature that changes
+        there (a clothoid) is judged at both ends of its range.
         """
         v = max(now.speed, 1.0)
         lo = now.x_rear + lead_in(v, self.truck.driver)
         hi = lo + CHANGE_REACH_M + v * self.sc.simulation.after_change_s
         k_lo, k_hi = self.frame.curvature_range(lo, hi)
+        # the boundary lays the candidate on an arc from the origin lane's centre: that line's curvature
+        # (the reference line is the road's left edge; a lane's centre is tighter in a right-hand curve)
+        d = self.net.lane_centres_y[self.sc.ego.lane]
+        k_lo, k_hi = k_lo / (1.0 - k_lo * d), k_hi / (1.0 - k_hi * d)
         return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
 
     def _watch_braking(self, t: float, obs) -> None:
