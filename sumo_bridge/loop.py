@@ -201,7 +201,8 @@ class _Run:
         bridge = sc.planner.name != "sumo"
         if bridge:
             offset = net.lane_centres_y[sc.target_lane] - net.lane_centres_y[sc.ego.lane]
-            self.paths = PathSource(sc.planner, offset, sc.ego.payload_cg_m or None, curved=not self.frame.straight)
+            self.paths = PathSource(sc.planner, offset, sc.ego.payload_cg_m or None, curved=not self.frame.straight,
+                                    origin_offset=net.lane_centres_y[sc.ego.lane])
         self._write_sumocfg(net, routes)
         self.wall["setup_s"] = _time.perf_counter() - t0 - self.wall["warmup_s"]
         self.log = self.folder.dir / "sumo.log"

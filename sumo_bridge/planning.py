@@ -17,6 +17,8 @@ None of this imports SUMO.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 import time as _time
 import warnings
 from pathlib import Path
@@ -64,6 +66,18 @@ def _surrogate_record(model, path) -> dict:
             "q": model.q, "failure_threshold": model.failure_threshold, "threshold": model.threshold}
 
 
+def _stretched(path, factor: float):
+    """``path`` stretched along x by ``factor`` about x = 0 (exact derivatives; itself when factor is 1)."""
+    if factor == 1.0:
+        return path
+    from stplan.path import ReferencePath
+
+    slope = np.tan(np.asarray(path.heading, dtype=float))
+    d2 = np.asarray(path.curvature, dtype=float) * (1.0 + slope * slope) ** 1.5
+    return ReferencePath.from_function(np.asarray(path.x) * factor, np.asarray(path.y), slope / factor, d2 / factor ** 2,
+                                       name=path.name, params={**path.params, "station_stretch": factor})
+
+
 class PathSource:
     """The scenario planner's candidates at one speed.
 
@@ -74,9 +88,11 @@ class PathSource:
         Signed offset of the target-lane centre from the origin-lane centre [m].
     """
 
-    def __init__(self, planner, lateral_offset: float, payload_cg_m: float | None = None, curved: bool = False):
+    def __init__(self, planner, lateral_offset: float, payload_cg_m: float | None = None, curved: bool = False,
+                 origin_offset: float = 0.0):
         self.cfg = planner
         self.curved = bool(curved)  # the road curves: the boundary must know the road's curvature
+        self.origin_offset = float(origin_offset)  # origin lane centre's offset from the reference line [m]
         self.payload_cg_m = payload_cg_m  # None: the default payload rule
         self.name = planner.name
         self.offset = float(lateral_offset)
@@ -162,6 +178,7 @@ class PathSource:
             from stplan import baselines
 
             path = getattr(baselines, f"{self.name}_path")(speed=speed, lateral_offset=self.offset)
+            path = _stretched(path, self._stretch(road_curvature))  # its length along the origin lane, as stplan's
             return [PathOption.of(0, path, 0.0)], {"boundary": "none", "path": path.summary()}
         plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=self._use, road_curvature=road_curvature)
         info = plan.to_dict()
@@ -174,7 +191,20 @@ class PathSource:
                                                 params={**p.params, "lateral_scale": self._scale}) for p in paths)
         feasible = [c for c in plan.candidates if c.feasible]
         feasible.sort(key=lambda c: c.cost["total"])
-        return [PathOption.of(c.index, paths[c.index], c.cost["total"]) for c in feasible], info
+        stretch = self._stretch(road_curvature)
+        return [PathOption.of(c.index, _stretched(paths[c.index], stretch), c.cost["total"]) for c in feasible], info
+
+    def _stretch(self, road_curvature) -> float:
+        """Stations of the road's reference line per metre along the origin lane's centre.
+
+        The boundary judged each candidate on an arc of the origin lane centre's curvature
+        kappa, its x the arc length along that line; the bridge lays paths over the stations
+        of the road's reference line (its left edge, ``origin_offset`` to the left of the lane
+        centre), which run ``1 + kappa * origin_offset`` times as fast in a curve. Stretching
+        the path by that keeps the driven path the judged one (1.2 % on R = 800 m from lane 0).
+        """
+        k = [float(v) for v in np.atleast_1d(road_curvature)]
+        return 1.0 + (sum(k) / len(k)) * self.origin_offset if k else 1.0
 
     def feasible_speed(self, mu: float, speed: float, payload_kg: float,
                        road_curvature: tuple[float, ...] = (0.0,)) -> tuple[float, str]:
