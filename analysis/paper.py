@@ -10,7 +10,8 @@ angle: docs/paper_readings.md#r10-table-metrics), yaw rate deg/s, lateral accele
 """
 from __future__ import annotations
 
-__all__ = ["CASES", "METRICS", "COMPANIONS", "PAPER_TABLES", "metric_rows", "paper_steering_reduction_pct"]
+__all__ = ["CASES", "METRICS", "COMPANIONS", "PAPER_TABLES", "metric_rows", "reference_columns", "paper_steering_reduction_pct",
+           "CURVED_CURVATURE_LABEL"]
 
 # table 4: case -> (mu, payload [t], speed [km/h], figure)
 CASES: dict[int, dict] = {
@@ -43,16 +44,35 @@ COMPANIONS: dict[str, tuple[str, str]] = {
 }
 
 
-def metric_rows(extra: dict[str, str] | None = None) -> list[tuple[str, str, str | None]]:
-    """Rows of a table 5-8: ``(summary key, label, key of the paper's value or None)``, companions after their row."""
+# on a curve the path's average curvature is the world curve's, road and manoeuvre together
+# (docs/road.md#what-along-s-means); the u-average stays the B-spline's own (the manoeuvre)
+CURVED_CURVATURE_LABEL = "Average curvature of the path, station average of the world curve (road + manoeuvre) [1/m]"
+
+
+def metric_rows(extra: dict[str, str] | None = None, curved: bool = False) -> list[tuple[str, str, str | None]]:
+    """Rows of a table 5-8: ``(summary key, label, key of the paper's value or None)``, companions after their row.
+
+    ``curved``: the table of a curved road (the average curvature is labelled as the world curve's).
+    """
     rows = []
     for key, label in METRICS.items():
-        rows.append((key, label, key))
+        rows.append((key, CURVED_CURVATURE_LABEL if curved and key == "avg_curvature" else label, key))
         if key in COMPANIONS:
             ckey, clabel = COMPANIONS[key]
             rows.append((ckey, clabel, key if key == "ltr_max" else None))
     rows.extend((k, v, None) for k, v in (extra or {}).items())
     return rows
+
+
+def reference_columns(curved: bool = False) -> tuple[str, str]:
+    """Names of the two columns with the paper's values (ours, Sigmoid).
+
+    On a curved road they say what they are: the paper's values for the straight road
+    (TruckSim), a reference, not the same experiment.
+    """
+    if curved:
+        return "paper, straight road (TruckSim): ours", "paper, straight road (TruckSim): Sigmoid"
+    return "paper: ours", "paper: Sigmoid"
 
 
 # tables 5-8: case -> metric -> (our method, Sigmoid method)
