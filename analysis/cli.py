@@ -100,20 +100,23 @@ def batch(sweep_file, out, workers, scheduler, resume, retry_failed, retries, ov
 @click.command("case-studies")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Results folder.")
 @click.option("--planners", default=None, help="Comma-separated planners [default: stplan,sigmoid,quintic,sumo,stplan-unconstrained].")
-@click.option("--cases", default=None, help="Comma-separated case numbers [default: 1,2,3,4].")
+@click.option("--cases", default=None, help="Comma-separated cases: numbers (N = caseN.toml) or scenario names [default: the paper's 1,2,3,4, or every scenario of --scenarios].")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Worker processes [default: CPU count].")
 @click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address: run on that cluster.")
-@click.option("--scenarios", "scenario_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Folder with case1..4.toml [default: the shipped scenarios/].")
+@click.option("--scenarios", "scenario_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Folder of the case scenarios, e.g. scenarios/curves [default: the shipped scenarios/ with case1..4.toml].")
 @click.option("--resume", is_flag=True, help="Continue the case studies in --out.")
 @click.option("--retry-failed", is_flag=True, help="With --resume: rerun the runs whose simulation failed (their folders move to runs/.stale/).")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Extra scenario override for every run (repeatable), e.g. simulation.lateral_mode=fast.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Extra scenario override for every run (repeatable), e.g. road.alignment=curve_r800 or simulation.lateral_mode=fast.")
 @overwrite_option
 @no_progress_option
 def case_studies(out, planners, cases, workers, scheduler, scenario_dir, resume, retry_failed, sets, overwrite, no_progress):
-    """Run the paper's four case studies with every planner; tables 5-8 and figures 12-15.
+    """Run the paper's four case studies (or another scenario set) with every planner; tables 5-8 and figures 12-15.
 
-    Writes OUT/tables/caseN.csv|md (our measured metrics per planner, the paper's values in
-    extra columns), OUT/tables/steering_reduction.csv|md and OUT/figures/caseN.png|svg.
+    Writes per case OUT/tables/<case>.csv|md (our measured metrics per planner; for the
+    paper's cases the paper's values in extra columns), OUT/tables/<case>_empty_road.csv|md
+    (the same on an empty road at exactly the case's conditions), OUT/figures/<case>.png|svg,
+    and OUT/tables/steering_reduction.csv|md; when the road curves (--set
+    road.alignment=curve_r800, or --scenarios scenarios/curves) also OUT/tables/curve_choice.csv|md.
     Exit codes as for `stplan batch`.
     """
     if workers is not None and scheduler is not None:
@@ -121,10 +124,7 @@ def case_studies(out, planners, cases, workers, scheduler, scenario_dir, resume,
     from analysis.casestudies import DEFAULT_PLANNERS, run_case_studies
 
     planners = _csv_list(planners, "--planners") or list(DEFAULT_PLANNERS)
-    try:
-        case_list = [int(c) for c in (_csv_list(cases, "--cases") or ["1", "2", "3", "4"])]
-    except ValueError:
-        raise click.BadParameter("--cases takes numbers, e.g. 1,3") from None
+    case_list = _csv_list(cases, "--cases")
     res = run_case_studies(
         out, planners=planners, cases=case_list, workers=workers, scenario_dir=scenario_dir, resume=resume,
         extra=_parse_sets(sets), progress=not no_progress, scheduler=scheduler, overwrite=overwrite,

@@ -120,40 +120,53 @@ def _failures(blocks, wide: pd.DataFrame) -> None:
 
 
 def _case_section(blocks, d: Path, manifest: dict, files: Path) -> None:
-    from analysis.casestudies import write_case_outputs
+    from analysis.casestudies import case_infos, case_tables, case_title, write_case_outputs
     from analysis.tables import read_wide
 
     wide = read_wide(d)
     blocks.append(_Block("h2", text=f"Case studies ({d.name})"))
     blocks.append(_Block("p", text=_status_block(manifest)))
     blocks.append(_Block("p", text=(
-        "Paper section 6, table 4 conditions. Metrics over the lane-change window (docs/paper_readings.md, R10): average |curvature| "
-        "of the planned path (x-average; the B-spline's u-average, the PSO fitness term, below it), maximum LTR "
+        "Paper section 6, table 4 conditions (or the conditions of each scenario of the set). Metrics over the lane-change "
+        "window (docs/paper_readings.md, R10): average |curvature| "
+        "of the planned path (x-average; on a curve the world curve's, road and manoeuvre together; the B-spline's "
+        "u-average, the PSO fitness term, below it), maximum LTR "
         "(largest of tractor, trailer and whole vehicle, the figure the 0.9 boundary keeps; the whole vehicle's, "
         "paper eq 17, below it), average |steering-wheel angle|, average |yaw rate|, average |lateral "
-        "acceleration|. Measured here with the embedded roll model and one fixed driver for every planner; the paper's "
-        "own values (MATLAB + TruckSim) are in the last two columns for reference, not as targets.")))
+        "acceleration|. Measured here with the embedded roll model and one fixed driver for every planner; for the paper's "
+        "cases the paper's own values (MATLAB + TruckSim, straight road) are in the last two columns for reference, not as "
+        "targets.")))
     _, red = write_case_outputs(d, wide, figures="missing")
-    from analysis import paper
-    from analysis.casestudies import case_tables
-
-    tables = case_tables(wide)
-    for case, t in tables.items():
-        c = paper.CASES[case]
-        blocks.append(_Block("h3", text=f"Case study {case}: mu = {c['mu']}, payload {c['payload_t']:g} t, {c['speed_kmh']:g} km/h (paper table {c['table']})"))
-        blocks.append(_Block("table", table=t))
-        exact = d / "tables" / f"case{case}_empty_road.csv"
+    infos = case_infos(wide, d)
+    tables = case_tables(wide, infos)
+    for info in infos:
+        if info.key not in tables:
+            continue
+        blocks.append(_Block("h3", text=case_title(info, "table")))
+        blocks.append(_Block("table", table=tables[info.key]))
+        exact = d / "tables" / f"{info.stem}_empty_road.csv"
         if exact.is_file():
             blocks.append(_Block("p", text=(
-                "The same planners on an empty road at exactly the table-4 conditions (the paper's TruckSim comparison; "
-                "in traffic the truck may have slowed down behind the leader first, see the start speed above):")))
+                "The same planners on an empty road at exactly the case's conditions (the paper's TruckSim comparison; "
+                "in traffic the truck may have slowed down behind the leader first, see the start speed above"
+                + ("; on the curve, along the road itself" if info.curved else "") + "):")))
             blocks.append(_Block("table", table=pd.read_csv(exact)))
-        png = d / "figures" / f"case{case}.png"
+        png = d / "figures" / f"{info.stem}.png"
         if png.is_file():
-            blocks.append(_Block("figure", text=f"Case study {case}, cf. paper figure {c['figure']}: all planners overlaid.", figure=png))
+            blocks.append(_Block("figure", text=f"{case_title(info, 'figure')}: all planners overlaid.", figure=png))
+    choice = d / "tables" / "curve_choice.csv"
+    if choice.is_file() and any(i.curved for i in infos):
+        blocks.append(_Block("h3", text="What the curve changes in the plan"))
+        blocks.append(_Block("p", text=(
+            "Per case on a curve: the plan the planner makes for the straight road at the start speed, and the plan it makes "
+            "knowing the road's curvature (its path, and its speed when nothing is feasible at the start speed), both driven "
+            "on the curve by the roll model on an empty road.")))
+        from analysis.curves import curve_choice_by_case
+
+        blocks.append(_Block("table", table=curve_choice_by_case(pd.read_csv(choice))))
     if red is not None:
         blocks.append(_Block("h3", text="Steering effort: reduction of the average steering-wheel angle by stplan [%]"))
-        blocks.append(_Block("p", text="100 (baseline - stplan) / baseline; positive = stplan steers less. The paper claims 15-25 % against the Sigmoid method (its own tables give 21.2, 14.9, 18.1 and 56.7 %)."))
+        blocks.append(_Block("p", text="100 (baseline - stplan) / baseline; positive = stplan steers less. The paper claims 15-25 % against the Sigmoid method on the straight road (its own tables give 21.2, 14.9, 18.1 and 56.7 %)."))
         blocks.append(_Block("table", table=red))
     _failures(blocks, wide)
 
