@@ -5,7 +5,9 @@
 - :mod:`analysis.metrics`     per-run metrics from a run folder
 - :mod:`analysis.tables`      tidy long / wide tables, density summaries, Markdown
 - :mod:`analysis.figures`     paper-style figures 12-15, density curves, LTR distributions
-- :mod:`analysis.casestudies` the paper's case studies 1-4 with every planner (tables 5-8)
+- :mod:`analysis.casestudies` case studies with every planner: the paper's 1-4 (tables 5-8), any scenario set
+- :mod:`analysis.exact`       the same metrics on an empty road at exactly a case's conditions (on its curve, too)
+- :mod:`analysis.curves`      case conditions on curved roads, the curve-choice table
 - :mod:`analysis.report`      report.md and a self-contained report.html
 - :mod:`analysis.paper`       the paper's own values
 

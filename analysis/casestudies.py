@@ -25,7 +25,7 @@ Titles come from each scenario's own conditions (friction, payload, speed, road,
 the change); a paper case (``caseN`` at its table-4 conditions) keeps the paper's table and
 figure numbers. In traffic the truck may have to slow down behind the leader before a
 roll-feasible path clears it, so each SUMO table also gives the speed at the start of the
-change (and on a curve where it started and how curved its lane was there).
+change (and on a curve where it started and the radius of its lane there).
 
 Each scenario keeps its own seed (``seed_from_scenario``), so a case-study run is the same
 run as ``stplan simulate <scenario> --planner P``.
@@ -61,11 +61,12 @@ EXTRA_ROWS = {
     "wheel_lift": "Wheel lift (1 = yes)",
     "collisions": "Collisions of the truck",
 }
-# and on a curved road: where the change happened and what the truck did for it
+# and on a curved road: where the change happened and what the truck did for it (the radius
+# signed: + = the change goes to the inside of the curve)
 CURVE_ROWS = {
     "speed_reduction_to_kmh": "Speed the truck slowed to for a roll-feasible change [km/h] (blank: none)",
     "lane_change_start_rear_x_m": "Rear axle at the start of the change, station along the road [m]",
-    "change_start_lane_curvature": "Start lane's curvature there, + = towards the inside of the curve [1/m]",
+    "change_start_lane_radius_m": "Start lane's radius there [m] (+ = the change goes to the inside, - = to the outside)",
 }
 PAPER_SET = tuple(f"case{c}" for c in sorted(paper.CASES))
 
@@ -174,12 +175,18 @@ def _value(sel: pd.DataFrame, key: str) -> float:
 
 
 def _with_curve_columns(g: pd.DataFrame, info: CaseInfo) -> pd.DataFrame:
-    """The rows of a curved case with the start lane's curvature at each change's start."""
+    """The rows of a curved case with the start lane's signed radius at each change's start."""
     from analysis.curves import lane_curvature
+
+    def radius(station: float) -> float:
+        if pd.isna(station):
+            return math.nan
+        k = lane_curvature(info.conditions, station)
+        return 1.0 / k if k else math.inf
 
     g = g.copy()
     s = g["lane_change_start_rear_x_m"] if "lane_change_start_rear_x_m" in g.columns else pd.Series(math.nan, index=g.index)
-    g["change_start_lane_curvature"] = [lane_curvature(info.conditions, v) if pd.notna(v) else math.nan for v in s]
+    g["change_start_lane_radius_m"] = [radius(v) for v in s]
     return g
 
 

@@ -235,11 +235,12 @@ def curve_choice_row(cond: CaseConditions, straight_planner, curve_planner) -> d
                 "ltr": float(res.ltr_max[i]), "lift": bool(res.wheel_lift[i]), "status": str(res.status[i])}
 
     a, b = driven(straight), driven(aware)
+    k0 = lane_curvature(cond, s0)
     choice = aware.speed_choice
     return {
         "case": cond.label, "road": road_text(cond), "change": f"{cond.change_direction}, to the {change_side(cond, s0)}",
         "mu": cond.mu, "payload_t": cond.payload_t, "start_speed_kmh": cond.speed_kmh,
-        "path_start_station_m": s0, "lane_radius_m": 1.0 / abs(lane_curvature(cond, s0)) if lane_curvature(cond, s0) else math.inf,
+        "path_start_station_m": s0, "lane_radius_m": 1.0 / k0 if k0 else math.inf,
         "straight_boundary": straight.boundary, "straight_index": a["index"], "straight_ratio": a["ratio"],
         "straight_ltr_predicted_straight_road": a["predicted"], "straight_ltr_max_on_curve": a["ltr"],
         "straight_ge_0_9_on_curve": None if a["index"] is None else bool(a["ltr"] >= LTR_THRESHOLD or a["lift"]),
@@ -259,7 +260,7 @@ CHOICE_LABELS = {
     "payload_t": "Payload [t]",
     "start_speed_kmh": "Start speed [km/h]",
     "path_start_station_m": "Path start, station along the road [m]",
-    "lane_radius_m": "Radius of the start lane there [m]",
+    "lane_radius_m": "Radius of the start lane there [m] (+ = the change goes to the inside, - = to the outside)",
     "straight_boundary": "Straight-road plan: boundary",
     "straight_index": "Straight-road plan: candidate",
     "straight_ratio": "Straight-road plan: weight ratio w2/w1",

@@ -46,7 +46,7 @@ EXTRA = {
 CURVE_EXTRA = {
     "change_speed_kmh": "Speed of the change [km/h] (stplan: the speed it chose)",
     "path_start_m": "Path start, station along the road's reference line [m]",
-    "lane_radius_m": "Radius of the start lane there [m]",
+    "lane_radius_m": "Radius of the start lane there [m] (+ = the change goes to the inside, - = to the outside)",
 }
 
 
@@ -177,7 +177,7 @@ def exact_table(cond, boundary: str | None = None, paper_case: int | None = None
         if curved:
             k = lane_curvature(cond, s0)
             metrics[n].update(avg_curvature=float(FrenetPath(cond.reference(), paths[n]).mean_abs_curvature),
-                              change_speed_kmh=speeds[n] * 3.6, path_start_m=s0, lane_radius_m=1.0 / abs(k) if k else math.inf)
+                              change_speed_kmh=speeds[n] * 3.6, path_start_m=s0, lane_radius_m=1.0 / k if k else math.inf)
     extra = {**EXTRA, **CURVE_EXTRA} if curved else EXTRA
     return _table(metrics, paths, notes, extra, paper_case, curved)
 
