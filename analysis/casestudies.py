@@ -332,9 +332,9 @@ def write_case_outputs(out: Path, wide: pd.DataFrame | None = None, figures: str
     written += _write_exact(out, [i for i in infos if i.key in tables])
     red = steering_reduction(tables, infos) if tables else None
     if red is not None and not red.empty:
-        claim = "paper claims 15-25 % on the straight road" if any(i.curved for i in infos) else "paper claims 15-25 %"
-        write_table(red, out / "tables" / "steering_reduction",
-                    title=f"Reduction of the average steering-wheel angle by stplan [%] ({claim})")
+        claim = "" if not any(i.paper for i in infos) else (
+            " (paper claims 15-25 % on the straight road)" if any(i.curved for i in infos) else " (paper claims 15-25 %)")
+        write_table(red, out / "tables" / "steering_reduction", title=f"Reduction of the average steering-wheel angle by stplan [%]{claim}")
         written.append(out / "tables" / "steering_reduction.md")
     else:
         red = None
