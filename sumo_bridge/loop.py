@@ -53,7 +53,7 @@ from .observe import Observer
 from .outputs import sumo_output_args, write_sumo_outputs
 from .paths import replay_path, with_straight_tail
 from .planning import AbortPaths, PathSource, PlanService
-from .roadframe import RoadFrame
+from .roadframe import RoadFrame, lane_curvature
 from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import GUI_VIEW, GuiOptions, SumoSession, first_error_line
@@ -79,6 +79,18 @@ GUI_ZOOM = 500.0  # sumo-gui zoom that shows about 500 m of road around the truc
 POSITION_TOL = 1.0  # inserted vehicles within this of where the scenario puts them [m]
 CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 SPEED_TOL = 1.0  # ... and of their speed [m/s]
+
+
+def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
+    """The curvatures the planner judges a change at: the origin lane centre's over the stretch.
+
+    ``reference_range``: (smallest, largest) curvature of the road's reference line there. The
+    boundary lays each candidate on an arc from the origin lane's centre, so it is that line's
+    curvature (the reference line is the road's left edge: a lane's centre is tighter than it in a
+    right-hand curve); both ends of a range that changes (a clothoid).
+    """
+    k_lo, k_hi = (lane_curvature(k, origin_offset) for k in reference_range)
+    return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
 
 
 def lead_in(speed: float, driver) -> float:
@@ -525,12 +537,7 @@ class _Run:
         v = max(now.speed, 1.0)
         lo = now.x_rear + lead_in(v, self.truck.driver)
         hi = lo + CHANGE_REACH_M + v * self.sc.simulation.after_change_s
-        k_lo, k_hi = self.frame.curvature_range(lo, hi)
-        # the boundary lays the candidate on an arc from the origin lane's centre: that line's curvature
-        # (the reference line is the road's left edge; a lane's centre is tighter in a right-hand curve)
-        d = self.net.lane_centres_y[self.sc.ego.lane]
-        k_lo, k_hi = k_lo / (1.0 - k_lo * d), k_hi / (1.0 - k_hi * d)
-        return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
+        return change_curvatures(self.frame.curvature_range(lo, hi), self.net.lane_centres_y[self.sc.ego.lane])
 
     def _watch_braking(self, t: float, obs) -> None:
         """Log SUMO's own braking of the truck beyond the service deceleration (an emergency), with its cause."""
@@ -606,8 +613,7 @@ class _Run:
 
     def _lane_curvature(self, s: float, d: float) -> float:
         """Curvature of the line at offset ``d`` from the reference at station ``s`` [1/m]."""
-        k = self.frame.curvature(s)
-        return k / (1.0 - k * d)
+        return lane_curvature(self.frame.curvature(s), d)
 
     def _settled(self, st, y_goal: float) -> bool:
         """The roll model is at rest on the goal lane: straight running, or steady cornering on a curve."""

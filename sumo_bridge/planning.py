@@ -29,7 +29,7 @@ from stplan.traffic import PathOption, PlanResult
 
 from .paths import quintic_transition, with_straight_tail
 
-__all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available"]
+__all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available", "lane_stretch", "stretched"]
 
 
 def surrogate_available(path: str) -> bool:
@@ -66,7 +66,17 @@ def _surrogate_record(model, path) -> dict:
             "q": model.q, "failure_threshold": model.failure_threshold, "threshold": model.threshold}
 
 
-def _stretched(path, factor: float):
+def lane_stretch(road_curvature, origin_offset: float) -> float:
+    """Stations of the road's reference line per metre along the origin lane's centre.
+
+    ``road_curvature``: the origin lane centre's curvature(s) over the change [1/m];
+    ``origin_offset``: that centre's offset from the reference line [m] (docs/road.md).
+    """
+    k = [float(v) for v in np.atleast_1d(road_curvature)]
+    return 1.0 + (sum(k) / len(k)) * float(origin_offset) if k else 1.0
+
+
+def stretched(path, factor: float):
     """``path`` stretched along x by ``factor`` about x = 0 (exact derivatives; itself when factor is 1)."""
     if factor == 1.0:
         return path
@@ -178,7 +188,7 @@ class PathSource:
             from stplan import baselines
 
             path = getattr(baselines, f"{self.name}_path")(speed=speed, lateral_offset=self.offset)
-            path = _stretched(path, self._stretch(road_curvature))  # its length along the origin lane, as stplan's
+            path = stretched(path, self._stretch(road_curvature))  # its length along the origin lane, as stplan's
             return [PathOption.of(0, path, 0.0)], {"boundary": "none", "path": path.summary()}
         plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=self._use, road_curvature=road_curvature)
         info = plan.to_dict()
@@ -192,7 +202,7 @@ class PathSource:
         feasible = [c for c in plan.candidates if c.feasible]
         feasible.sort(key=lambda c: c.cost["total"])
         stretch = self._stretch(road_curvature)
-        return [PathOption.of(c.index, _stretched(paths[c.index], stretch), c.cost["total"]) for c in feasible], info
+        return [PathOption.of(c.index, stretched(paths[c.index], stretch), c.cost["total"]) for c in feasible], info
 
     def _stretch(self, road_curvature) -> float:
         """Stations of the road's reference line per metre along the origin lane's centre.
@@ -203,8 +213,7 @@ class PathSource:
         centre), which run ``1 + kappa * origin_offset`` times as fast in a curve. Stretching
         the path by that keeps the driven path the judged one (1.2 % on R = 800 m from lane 0).
         """
-        k = [float(v) for v in np.atleast_1d(road_curvature)]
-        return 1.0 + (sum(k) / len(k)) * self.origin_offset if k else 1.0
+        return lane_stretch(road_curvature, self.origin_offset)
 
     def feasible_speed(self, mu: float, speed: float, payload_kg: float,
                        road_curvature: tuple[float, ...] = (0.0,)) -> tuple[float, str]:
