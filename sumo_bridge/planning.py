@@ -225,6 +225,27 @@ class PathSource:
         return (math.nan if choice.speed is None else float(choice.speed)), choice.describe()
 
 
+CURVATURE_STEP = 2.5e-5  # grid of the curvatures plans are cached at [1/m] (2 % of R = 800 m)
+
+
+def _quantised(road_curvature) -> tuple[float, ...]:
+    """The curvature range widened outwards to the :data:`CURVATURE_STEP` grid (a cache key).
+
+    On a clothoid the range over the stretch ahead changes every step; judging the change
+    at the grid points just outside it keeps the verdict conservative (the candidate must be
+    feasible at both) and lets several steps share one plan. A single curvature (an arc) is
+    kept as it is.
+    """
+    k = [float(v) for v in road_curvature]
+    lo, hi = min(k), max(k)
+    if lo == hi:  # an arc (or the straight road): judged at its own curvature
+        return (lo,)
+    q = CURVATURE_STEP
+    lo = math.floor(lo / q + 1e-9) * q if lo != 0.0 else 0.0
+    hi = math.ceil(hi / q - 1e-9) * q if hi != 0.0 else 0.0
+    return (round(lo, 9),) if lo == hi else (round(lo, 9), round(hi, 9))
+
+
 class PlanService:
     """Callable ``speed -> PlanResult`` for the policy, with a cache per rounded-up speed."""
 
@@ -246,7 +267,7 @@ class PlanService:
         from stplan.vehicle import lead_in
 
         v_plan = round(self.planned_speed(speed), 6)
-        kappa = tuple(round(k, 5) for k in self.road_curvature)  # 1e-5 1/m: R = 800 m +- 0.6 m
+        kappa = _quantised(self.road_curvature)
         hit = self._cache.get((v_plan, kappa))
         if hit is None:
             t0 = _time.perf_counter()
