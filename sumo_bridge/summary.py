@@ -384,8 +384,27 @@ def _brakes_caused(run, df) -> float:
     return float(n)
 
 
+def _truck_accel(run, df) -> np.ndarray:
+    """The truck's acceleration per step [m/s^2]: SUMO's, or on a curve the roll model's where it drives.
+
+    On a curved edge SUMO measures speeds in each lane's own positions, which run up to 1.2 %
+    apart between lanes on the shipped curves (docs/sumo_notes.md#curved-roads): the step in
+    which the truck's front crosses into the next lane shows a speed change of ~0.2 m/s that
+    the truck does not make (a "deceleration" of 3-4 m/s^2). Where the roll model drives, its
+    own speed is the truck's.
+    """
+    acc = df["obs_accel"].to_numpy(float)
+    frame = getattr(run, "frame", None)
+    if frame is None or frame.straight or len(df) < 2:
+        return acc[1:]
+    model = df["state"].isin(["changing", "aborting", "done"]).to_numpy() & ~np.isnan(df["ref_y"].to_numpy(float))
+    own = np.diff(df["speed"].to_numpy(float), prepend=np.nan) / run.sc.simulation.step_s
+    both = model & np.roll(model, 1)  # the model drove this step and the one before
+    return np.where(both, own, acc)[1:]
+
+
 def _braking(run, df) -> dict[str, Any]:
-    acc = df["obs_accel"].to_numpy(float)[1:] if len(df) > 1 else np.array([])
+    acc = _truck_accel(run, df) if len(df) > 1 else np.array([])
     return {"max_decel_mps2": float(max(0.0, -np.nanmin(acc))) if acc.size else math.nan,
             "emergency_brakes": len(_events(run, "emergency_braking")), "hard_brakes_caused": _brakes_caused(run, df)}
 
