@@ -11,9 +11,10 @@ randomness. This command retrains the shipped model's recorded settings (``stpla
 train`` on its dataset, its epochs and weights) for every seed x kernel, each in its own
 process with one torch thread, and reports:
 
-* per run: the regression RMSE on the runs that did not fail (test, off-grid), the failure
-  head's off-grid recall, the conformal q and off-grid coverage, the verdict agreement with
-  physics and the false-safe rate on the verdict set;
+* per run: the regression RMSE on the runs that did not fail (test, off-grid, and off-grid on
+  curved roads), the failure head's off-grid recall, the conformal q and off-grid coverage,
+  the verdict agreement with physics and the false-safe rate on the verdict set (all of it
+  and its curved candidates);
 * per kernel: the mean and standard deviation over the seeds;
 * the checks: on the shipped model's own kernel and seed the weights are identical
   (``weights_sha256``), and every run lies within :data:`TOLERANCE` of the goals
@@ -41,13 +42,14 @@ SHIPPED = REPO / "stplan" / "data" / "surrogate"
 
 #: what every retrain must reach (the boundary's safety goals with a margin for 1000-run sets)
 TOLERANCE = {
-    "heldout_rmse_max": 0.015,   # regression off the grid, runs that did not fail
+    "heldout_rmse_max": 0.015,   # regression off the grid, runs that did not fail (all roads and curved roads)
     "recall_min": 0.99,          # failure head, off-grid set (goal 99.5 %; 1 run = 0.2 %)
     "coverage_min": 0.98,        # conformal coverage off the grid (nominal 99 %)
-    "false_safe_max": 0.003,     # verdict set, share of all candidates
+    "false_safe_max": 0.003,     # verdict set, share of all candidates (all roads and curved roads)
     "agreement_min": 0.985,      # verdicts vs physics on the verdict set
 }
-COLUMNS = ("test_rmse", "heldout_rmse", "heldout_mape", "recall", "q", "coverage", "agreement", "false_safe")
+COLUMNS = ("test_rmse", "heldout_rmse", "curved_rmse", "heldout_mape", "recall", "q", "coverage", "agreement", "false_safe",
+           "curved_false_safe")
 
 
 def figures(model_json: dict) -> dict:
@@ -60,7 +62,9 @@ def figures(model_json: dict) -> dict:
             "heldout_rmse": s["heldout"]["regression"]["rmse"], "heldout_mape": s["heldout"]["regression"]["mape"],
             "recall": s["heldout"]["failure"]["recall"], "q": model_json["conformal"]["q"],
             "coverage": s["heldout"]["conformal"]["coverage"], "agreement": s["verdict"]["boundary"]["agreement"],
-            "false_safe": s["verdict"]["boundary"]["false_safe_rate"]}
+            "false_safe": s["verdict"]["boundary"]["false_safe_rate"],
+            "curved_rmse": s["heldout"]["by_curvature"]["curved"]["regression"]["rmse"],
+            "curved_false_safe": s["verdict"]["by_curvature"]["curved"]["boundary"]["false_safe_rate"]}
 
 
 def _command(cfg: dict, seed: int, out: Path) -> list[str]:
@@ -99,6 +103,8 @@ def check(run: dict, ref: dict) -> list[str]:
         bad.append("same kernel and seed as the shipped model but different weights")
     t = TOLERANCE
     for key, lim, worse in (("heldout_rmse", t["heldout_rmse_max"], lambda v, x: v > x),
+                            ("curved_rmse", t["heldout_rmse_max"], lambda v, x: v > x),
+                            ("curved_false_safe", t["false_safe_max"], lambda v, x: v > x),
                             ("recall", t["recall_min"], lambda v, x: v < x),
                             ("coverage", t["coverage_min"], lambda v, x: v < x),
                             ("false_safe", t["false_safe_max"], lambda v, x: v > x),
@@ -119,16 +125,17 @@ def summary(rows: list[dict]) -> dict:
 
 
 def _print(rows: list[dict], summ: dict, failures: dict) -> None:
-    print("| kernel | seed | epochs (best) | s | test RMSE | off-grid RMSE | off-grid MAPE % | recall | q | coverage | "
-          "agreement | false-safe | weights |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| kernel | seed | epochs (best) | s | test RMSE | off-grid RMSE | curved RMSE | off-grid MAPE % | recall | q | "
+          "coverage | agreement | false-safe | curved false-safe | weights |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['cpu_capability']} | {r['seed']} | {r['epochs_run']} ({r['best_epoch']}) | {r['seconds']:.0f} | "
-              f"{r['test_rmse']:.4f} | {r['heldout_rmse']:.4f} | {r['heldout_mape']:.2f} | {r['recall']:.2%} | {r['q']:.4f} | "
-              f"{r['coverage']:.2%} | {r['agreement']:.2%} | {r['false_safe']:.2%} | {r['weights_sha256'][:12]} |")
+              f"{r['test_rmse']:.4f} | {r['heldout_rmse']:.4f} | {r['curved_rmse']:.4f} | {r['heldout_mape']:.2f} | "
+              f"{r['recall']:.2%} | {r['q']:.4f} | {r['coverage']:.2%} | {r['agreement']:.2%} | {r['false_safe']:.2%} | "
+              f"{r['curved_false_safe']:.2%} | {r['weights_sha256'][:12]} |")
     for cap, s in summ.items():
         print(f"| {cap} | mean ± sd of {s['n']} | | | " + " | ".join(
-            f"{s[c][0]:.4f} ± {s[c][1]:.4f}" if c not in ("recall", "coverage", "agreement", "false_safe")
+            f"{s[c][0]:.4f} ± {s[c][1]:.4f}" if c not in ("recall", "coverage", "agreement", "false_safe", "curved_false_safe")
             else f"{100 * s[c][0]:.2f} ± {100 * s[c][1]:.2f} %" for c in COLUMNS) + " | |")
     for k, bad in failures.items():
         print(f"{k}: " + ("within tolerance" if not bad else "OUTSIDE tolerance: " + "; ".join(bad)))

@@ -1,8 +1,8 @@
 """``stplan stability``: LTR dataset, surrogate training and evaluation.
 
-    stplan stability dataset --out data/ltr.parquet            # 1472 grid runs + 368 off-grid runs
-    stplan stability train --data data/ltr.parquet --out model  # Transformer + conformal q
-    stplan stability evaluate [--model DIR] [--json]            # table 3, baselines, figure 10
+    stplan stability dataset --out data/ltr.parquet            # the grid at 5 road curvatures + off-grid runs
+    stplan stability train --data data/ltr.parquet --out model  # Transformer + conformal q + failure threshold
+    stplan stability evaluate [--model DIR] [--json]            # table 3, per curvature, baselines, figure 10
 """
 from __future__ import annotations
 
@@ -62,26 +62,31 @@ def cli():
 
 @cli.command("dataset")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Parquet file to write (metadata JSON beside it).")
-@click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the cluster's ratios).")
+@click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the 5 road curvatures and the cluster's ratios).")
 @click.option("--heldout", "n_heldout", default=DEFAULT_DESIGN.n_heldout, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for evaluation.")
 @click.option("--calib", "n_calib", default=DEFAULT_DESIGN.n_calib, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for the conformal bound and the failure threshold.")
 @click.option("--train", "n_train", default=DEFAULT_DESIGN.n_train, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs added to the training pool.")
 @click.option("--verdict", "n_verdict", default=DEFAULT_DESIGN.n_verdict, show_default=True, type=click.IntRange(0, 10_000), help="Off-grid conditions run with every cluster ratio (verdict agreement).")
+@click.option("--straight-share", default=DEFAULT_DESIGN.straight_share, show_default=True, type=click.FloatRange(0, 1),
+              help="Share of the off-grid runs on the straight road; the rest draw the road curvature in +-1/500 1/m.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the Latin hypercubes.")
 @click.option("--cluster", "cluster_dir", default=None, type=click.Path(exists=True), help="Path-cluster folder (default: shipped).")
 @click.option("--chunk", default=256, show_default=True, type=click.IntRange(1, 100_000), help="Runs per batched simulation call.")
 @overwrite_option
 @no_progress_option
-def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, seed, cluster_dir, chunk, overwrite, no_progress):
-    """Simulate the LTR_max dataset with the embedded roll model.
+def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, straight_share, seed, cluster_dir, chunk, overwrite,
+                no_progress):
+    """Simulate the LTR_max dataset with the embedded roll model, on straight and curved roads.
 
-    Writes OUT (parquet) and its metadata OUT.json beside it; an existing dataset is
-    replaced only with --overwrite, any other existing file never.
+    The grid is run on the straight road and on curves of 1/800 and 1/600 1/m both ways; the
+    off-grid runs draw the road curvature. Writes OUT (parquet) and its metadata OUT.json
+    beside it; an existing dataset is replaced only with --overwrite, any other existing file never.
     """
     from stplan.cluster import load_cluster
     from stplan.stability.dataset import DatasetDesign, dataset_paths, generate_dataset, write_dataset
 
-    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, n_calib=n_calib, n_train=n_train, n_verdict=n_verdict, seed=seed)
+    design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, n_calib=n_calib, n_train=n_train, n_verdict=n_verdict,
+                           straight_share=straight_share, seed=seed)
     pq, js = dataset_paths(out)
     for path in (pq, js):  # before 30 s of simulation, not after
         check_out_file(path, overwrite=overwrite, inputs=[cluster_dir], option="--out", is_own=_is_dataset_file)
@@ -90,7 +95,8 @@ def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, seed, cluster
     pq, js = write_dataset(df, meta, out)
     t = meta["timing"]
     click.echo(f"{len(df)} runs ({meta['n_grid']} grid; off-grid: {meta['n_train']} training, {meta['n_heldout']} held-out, {meta['n_calib']} calibration, {meta['n_verdict']} verdict) in {t['seconds']:.1f} s "
-               f"({t['runs_per_second']:.0f} runs/s); unsafe (LTR_max >= 0.9) {100 * meta['unsafe_share']:.1f} %; "
+               f"({t['runs_per_second']:.0f} runs/s); rows per road {meta['road_curvature']['rows']}; "
+               f"unsafe (LTR_max >= 0.9) {100 * meta['unsafe_share']:.1f} %; "
                f"status {meta['status_counts']}", err=True)
     click.echo(str(pq))
 
@@ -170,7 +176,7 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
 @click.option("--no-physics", is_flag=True, help="Skip only the physics baseline (needs the roll model and the cluster).")
 @overwrite_option
 def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, overwrite):
-    """Regression, failure head, conformal coverage, verdicts vs physics, paper table 3, timings, goals."""
+    """Regression, failure head, conformal coverage, verdicts vs physics, paper table 3, per road curvature, timings, goals."""
     from stplan.stability.artefact import load_model
     from stplan.stability.dataset import read_dataset
     from stplan.stability.evaluate import evaluate_model, format_report, plot_predictions

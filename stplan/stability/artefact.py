@@ -26,7 +26,7 @@ ONNX model, the one the planner runs.
 Loading checks, in order: model.json parses and carries the format tag (a foreign JSON
 is an :class:`~stplan.errors.ArtefactError`), its numbers can make a valid boundary
 (:func:`check_values`: conformal q finite and >= 0, alpha in (0, 1), threshold in (0, 1],
-the five feature names in order, finite, ordered and physical scaling ranges, a positive
+the six feature names in order, finite, ordered and physical scaling ranges, a positive
 target spread, a failure threshold in [0, 1]), model.onnx matches the recorded sha256 (a
 corrupted file is an ``ArtefactError``) and ONNX Runtime accepts it; model.pt is checked the
 same way when it is loaded (``SurrogateModel.net``). A roll-model hash that differs from ``stplan.vehicle.MODEL_HASH`` does not
@@ -53,7 +53,9 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "SurrogateModel", "save_model", "load_mod
            "default_model_dir", "current_model_hash"]
 
 FORMAT = "stplan-ltr-surrogate"
-FORMAT_VERSION = 2  # 2: two outputs (LTR_max, failure logit), ONNX inference
+FORMAT_VERSION = 3  # 2: two outputs (LTR_max, failure logit), ONNX inference; 3: six features (road curvature kappa_rel)
+#: what each older format lacks, for the one-line error that asks for a retrain
+_OLDER = {1: "one output, TorchScript inference", 2: "five features, no road-curvature input"}
 
 
 class RollModelMismatchWarning(UserWarning):
@@ -81,7 +83,7 @@ class SurrogateModel:
     The boundary it defines (docs/stability.md#the-boundary): a candidate is unsafe when the
     failure probability p(x) reaches ``failure_threshold`` or the conformal upper bound
     U(x) = f(x) + q of LTR_max reaches ``threshold``. Methods take features in SI units,
-    ``(n, 5)`` in the order of :data:`stplan.stability.features.FEATURES`.
+    ``(n, 6)`` in the order of :data:`stplan.stability.features.FEATURES`.
     """
 
     config: ModelConfig
@@ -251,8 +253,8 @@ def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y
     A conformal offset ``q < 0`` or NaN would call candidates feasible whose predicted LTR
     is above the boundary (a truck that rolls over with ``status: ok``); an infinite ``q``
     (a calibration set too small for ``alpha``) would reject every candidate. The feature
-    names must be the five features in order, the scaling ranges finite, ordered and
-    physical (:mod:`stplan.limits`), the target scaling finite with a positive spread, the
+    names must be the six features in order, the scaling ranges finite, ordered and
+    physical (:mod:`stplan.limits`; the road curvature within +-1/500 1/m), the target scaling finite with a positive spread, the
     failure threshold a probability.
     """
     if not (isinstance(q, float) and math.isfinite(q)):
@@ -275,21 +277,24 @@ def _check_scaling(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling)
     """The feature names in order and finite, ordered, physical scaling ranges."""
     from stplan.limits import MU, PAYLOAD, TRUCK_SPEED
 
-    from stplan.stability.features import FEATURES
+    from stplan.stability.features import FEATURES, KAPPA_REL_MAX
 
     if config.n_features != len(FEATURES) or tuple(scaling.names) != FEATURES:
         raise _bad(meta_path, f"features {tuple(scaling.names)} ({config.n_features} inputs) differ from {FEATURES}")
     lo, hi = np.asarray(scaling.lo, dtype=float), np.asarray(scaling.hi, dtype=float)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
         raise _bad(meta_path, f"scaling ranges lo {list(lo)} / hi {list(hi)} are not finite with lo <= hi")
-    physical = {0: (0.0, MU.hi), 1: (0.0, TRUCK_SPEED.si()[1]), 2: PAYLOAD.si(), 3: (0.0, math.inf)}
-    for i, (p_lo, p_hi) in physical.items():
+    physical = {"mu": (0.0, MU.hi), "speed": (0.0, TRUCK_SPEED.si()[1]), "payload_kg": PAYLOAD.si(),
+                "kappa_rel": (-KAPPA_REL_MAX, KAPPA_REL_MAX), "w1": (0.0, math.inf)}
+    for name, (p_lo, p_hi) in physical.items():
+        i = FEATURES.index(name)
         tol = 1e-9 * max(1.0, abs(p_hi) if math.isfinite(p_hi) else 1.0)
-        if lo[i] < p_lo - tol or hi[i] > p_hi + tol or (i == 3 and lo[i] <= 0):
+        if lo[i] < p_lo - tol or hi[i] > p_hi + tol or (name == "w1" and lo[i] <= 0):
             raise _bad(meta_path, f"scaling range of {FEATURES[i]} [{lo[i]:g}, {hi[i]:g}] lies outside the physical "
                                   f"range [{p_lo:g}, {p_hi:g}] {FEATURE_UNITS[FEATURES[i]]}")
-    if not scaling.log_w2 and lo[4] <= 0:
-        raise _bad(meta_path, f"scaling range of w2 starts at {lo[4]:g}: the weight ratio is positive")
+    w2 = FEATURES.index("w2")
+    if not scaling.log_w2 and lo[w2] <= 0:
+        raise _bad(meta_path, f"scaling range of w2 starts at {lo[w2]:g}: the weight ratio is positive")
 
 
 def load_model(path=None, check_hash: bool = True, expected_hash: str | None = None) -> SurrogateModel:
@@ -346,9 +351,11 @@ def _read_meta(meta_path: Path) -> dict:
         raise ArtefactError(f"{meta_path} is not a valid JSON file ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ArtefactError(f"{meta_path} is not an stplan surrogate model (format tag {FORMAT!r} missing)")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise ArtefactError(f"{meta_path} has format version {meta.get('format_version')}, this stplan reads "
-                            f"{FORMAT_VERSION}: retrain it with `stplan stability train`")
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        what = f" ({_OLDER[version]})" if version in _OLDER else ""
+        raise ArtefactError(f"{meta_path} has format version {version}{what}, this stplan reads {FORMAT_VERSION}: "
+                            "make a new dataset and retrain it with `stplan stability dataset` and `stplan stability train`")
     return meta
 
 

@@ -1,20 +1,28 @@
 """The surrogate roll-stability boundary of the planner.
 
 ``SurrogateBoundary`` evaluates every candidate of the path cluster in one forward
-pass: features (mu, v, payload, w1 = 1, w2 = the candidate's weight ratio) -> the
+pass: features (mu, v, payload, kappa_rel, w1 = 1, w2 = the candidate's weight ratio) -> the
 failure probability p(x) and the LTR_max estimate f(x) -> feasible iff p(x) < t (the
 failure threshold calibrated for a 99.5 % recall of failures) and U(x) = f(x) + q < 0.9
 (split-conformal, 99 % by default). A candidate called a failure reports LTR_max 1, the
 value the physics boundary gives a failed run. It follows
 :class:`stplan.boundary.StabilityBoundary`.
 
+Road curvature: ``evaluate(..., road_curvature=k)`` takes the road's curvature [1/m] in the
+candidate's own frame (the protocol's convention: + = the road turns left, as seen in the
+frame where the candidate's ``lateral_offset`` has its sign) and forms the feature
+kappa_rel = k x sign(lateral_offset) itself (+ = a change to the inside of the curve;
+:func:`stplan.stability.features.relative_curvature`). |k| above 1/500 1/m is an
+:class:`~stplan.errors.InputError`; the candidates' offsets are read only on a curve.
+
 Speed: the candidate set of a planner is fixed, so its scaled w1/w2 columns are packed
-once, the three condition columns are filled per call, and the network runs in an
-ONNX Runtime session whose batch size is fixed at the candidate count
+once, the four condition columns (mu, v, payload, kappa_rel) are filled per call, and the
+network runs in an ONNX Runtime session whose batch size is fixed at the candidate count
 (:mod:`stplan.stability.runtime`); no torch is imported.
 
 Domain: the network was trained on mu in [0.2, 1.0], v in [50, 110] km/h, payload in
-[0, 40] t and the cluster's ratios. A query outside those training ranges is not
+[0, 40] t, kappa_rel in [-1/500, 1/500] 1/m and the cluster's ratios. A query outside those
+training ranges is not
 extrapolated: such candidates are handed to ``fallback`` (e.g. the physics boundary)
 when one is given, otherwise they are marked infeasible with ``ltr_max`` NaN and
 ``upper`` inf. Either way an :class:`OutOfDomainWarning` says so once per boundary object,
@@ -30,6 +38,8 @@ from typing import Sequence
 import numpy as np
 
 from stplan.boundary import LTR_THRESHOLD, BoundaryVerdict
+from stplan.errors import InputError
+from stplan.stability.features import N_CONDITIONS, check_road_curvature, relative_curvature
 
 __all__ = ["SurrogateBoundary", "load_surrogate", "OutOfDomainWarning"]
 
@@ -77,7 +87,9 @@ class SurrogateBoundary:
         self.model = model
         self._packed: tuple | None = None  # (ratios, scaled feature template, ratios in domain)
         lo, hi = model.scaling.bounds()
-        self._lo, self._hi = lo[:3], hi[:3]  # the conditions' training ranges (mu, speed, payload)
+        # the conditions' training ranges (mu, speed, payload, kappa_rel)
+        self._lo, self._hi = lo[:N_CONDITIONS], hi[:N_CONDITIONS]
+        self._signs: tuple | None = None  # (the candidate paths, sign of each one's lateral offset)
         self.threshold = float(threshold)
         self.fallback = fallback
         self.q = float(model.q)
@@ -91,20 +103,21 @@ class SurrogateBoundary:
         trained = model.meta.get("dataset", {}).get("ratios")
         self._trained_ratios = None if trained is None else np.asarray(trained, dtype=float)
 
-    def features(self, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> np.ndarray:
-        """The ``(n, 5)`` feature matrix of the candidates (SI units)."""
+    def features(self, ratios: np.ndarray, mu: float, speed: float, payload_kg: float, kappa_rel=0.0) -> np.ndarray:
+        """The ``(n, 6)`` feature matrix of the candidates (SI units; ``kappa_rel`` one value or one per candidate)."""
         from stplan.stability.features import feature_matrix
 
         r = np.asarray(ratios, dtype=float)
-        return feature_matrix(np.full(r.shape, mu), speed, payload_kg, 1.0, r)
+        return feature_matrix(np.full(r.shape, mu), speed, payload_kg, kappa_rel, 1.0, r)
 
     def pack(self, ratios: np.ndarray) -> tuple:
-        """``(ratios, template, ratio_ok)`` of a candidate set, cached per set: the scaled ``(n, 5)``
-        float32 features with the w1, w2 columns filled (a plan call fills the three condition
+        """``(ratios, template, ratio_ok)`` of a candidate set, cached per set: the scaled ``(n, 6)``
+        float32 features with the w1, w2 columns filled (a plan call fills the four condition
         columns), and which ratios lie inside the training range."""
         if self._packed is not None and self._packed[0].shape == ratios.shape and np.array_equal(self._packed[0], ratios):
             return self._packed
-        X = self.features(ratios, self.model.scaling.lo[0], self.model.scaling.lo[1], self.model.scaling.lo[2])
+        lo = self.model.scaling.lo
+        X = self.features(ratios, lo[0], lo[1], lo[2], lo[3])
         ratio_ok = self.model.scaling.in_domain(X)
         if self._trained_ratios is not None:
             known = np.isclose(ratios[:, None], self._trained_ratios[None, :], rtol=1e-6).any(axis=1)
@@ -115,19 +128,47 @@ class SurrogateBoundary:
         self._packed = (ratios.copy(), self.model.scaling.transform(X).astype(np.float32), ratio_ok)
         return self._packed
 
-    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float) -> BoundaryVerdict:
-        """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q)."""
+    def change_signs(self, paths: Sequence) -> np.ndarray:
+        """+1 for a candidate that changes left (``lateral_offset`` >= 0), -1 for one that changes right; cached per set.
+
+        The cache holds the paths themselves, so a new set (or a mirrored one) is never
+        answered with the signs of an old one.
+        """
+        if self._signs is not None and len(self._signs[0]) == len(paths) and all(
+                a is b for a, b in zip(self._signs[0], paths)):
+            return self._signs[1]
+        offsets = []
+        for i, p in enumerate(paths):
+            w = getattr(p, "lateral_offset", None)
+            if w is None:
+                raise InputError(f"candidate {i} has no lateral_offset: on a curved road the surrogate needs the "
+                                 "direction of each change")
+            offsets.append(float(w))
+        signs = relative_curvature(1.0, offsets)
+        self._signs = (tuple(paths), signs)
+        return signs
+
+    def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float,
+                 road_curvature: float = 0.0) -> BoundaryVerdict:
+        """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q).
+
+        ``road_curvature`` [1/m] is the road's curvature in the candidates' frame (+ = the road
+        turns left); within +-1/500 1/m, else an :class:`~stplan.errors.InputError`.
+        """
         ratios = np.asarray(ratios, dtype=float)
         n = ratios.size
         if len(paths) != n:
             raise ValueError(f"{len(paths)} paths but {n} ratios")
+        kappa = check_road_curvature(road_curvature)
         _, template, ratio_ok = self.pack(ratios)
-        cond = np.array([mu, speed, payload_kg], dtype=float)
-        inside = ratio_ok & bool(np.all((cond >= self._lo) & (cond <= self._hi)))
+        cond = np.empty((n, N_CONDITIONS))
+        cond[:, :3] = (mu, speed, payload_kg)
+        cond[:, 3] = kappa * self.change_signs(paths) if kappa != 0.0 else 0.0
+        inside = ratio_ok & np.all((cond >= self._lo) & (cond <= self._hi), axis=1)
         ltr, upper, p = np.full(n, np.nan), np.full(n, np.inf), np.full(n, np.nan)
         if inside.any():
             Xn = template.copy()
-            Xn[:, :3] = self.model.scaling.transform_leading(cond)
+            Xn[:, :N_CONDITIONS] = self.model.scaling.transform_leading(cond)
             f, p_all = self.model.raw(Xn, batch=n)
             fail = p_all >= self.model.failure_threshold
             ltr[inside] = np.where(fail, 1.0, f)[inside]
@@ -138,14 +179,20 @@ class SurrogateBoundary:
         self.last_fallback = 0
         self.last_used = "surrogate"
         if not inside.all():
-            self._judge_outside(np.flatnonzero(~inside), paths, ratios, mu, speed, payload_kg, ltr, upper, feasible)
+            self._judge_outside(np.flatnonzero(~inside), paths, ratios, (mu, speed, payload_kg, kappa), ltr, upper,
+                                feasible)
         return BoundaryVerdict(ltr_max=ltr, upper=upper, feasible=feasible, failure_probability=p)
 
-    def _judge_outside(self, idx, paths, ratios, mu, speed, payload_kg, ltr, upper, feasible) -> None:
+    def _judge_outside(self, idx, paths, ratios, conditions, ltr, upper, feasible) -> None:
         """Candidates outside the training ranges: the fallback's verdict, or infeasible (arrays filled in place)."""
         n = ratios.size
+        mu, speed, payload_kg, kappa = conditions
         if self.fallback is not None:
-            v = self.fallback.evaluate([paths[i] for i in idx], ratios[idx], mu, speed, payload_kg)
+            sub = [paths[i] for i in idx]
+            if kappa != 0.0:
+                v = self.fallback.evaluate(sub, ratios[idx], mu, speed, payload_kg, road_curvature=kappa)
+            else:  # a fallback written before the road-curvature keyword still works on the straight road
+                v = self.fallback.evaluate(sub, ratios[idx], mu, speed, payload_kg)
             ltr[idx], upper[idx] = v.ltr_max, v.upper
             feasible[idx] = v.feasible
             self.judged["fallback"] += idx.size
@@ -154,22 +201,23 @@ class SurrogateBoundary:
             self.last_used = fb if idx.size == n else f"surrogate+{fb}"
         else:
             self.judged["outside"] += idx.size
-        self._warn_domain(mu, speed, payload_kg)
+        self._warn_domain(mu, speed, payload_kg, kappa)
 
     def training_ranges(self) -> str:
-        """The training ranges of mu, speed and payload in command-line units."""
+        """The training ranges of mu, speed, payload and road curvature in command-line units."""
         from stplan.units import kg_to_t, mps_to_kmh
 
         lo, hi = self.model.scaling.lo, self.model.scaling.hi
         return (f"mu {lo[0]:.3g}-{hi[0]:.3g}, {mps_to_kmh(lo[1]):.0f}-{mps_to_kmh(hi[1]):.0f} km/h, "
-                f"{kg_to_t(lo[2]):.3g}-{kg_to_t(hi[2]):.3g} t")
+                f"{kg_to_t(lo[2]):.3g}-{kg_to_t(hi[2]):.3g} t, road curvature {lo[3]:.3g} to {hi[3]:.3g} 1/m")
 
-    def _warn_domain(self, mu: float, speed: float, payload_kg: float) -> None:
+    def _warn_domain(self, mu: float, speed: float, payload_kg: float, kappa: float = 0.0) -> None:
         if self._warned_domain:
             return
         from stplan.units import kg_to_t, mps_to_kmh
 
-        where = (f"mu {mu:g}, {mps_to_kmh(speed):.3g} km/h, {kg_to_t(payload_kg):.3g} t lie outside the surrogate's "
+        curve = f", road curvature {kappa:.3g} 1/m" if kappa else ""
+        where = (f"mu {mu:g}, {mps_to_kmh(speed):.3g} km/h, {kg_to_t(payload_kg):.3g} t{curve} lie outside the surrogate's "
                  f"training ranges ({self.training_ranges()})")
         if self.fallback is not None:
             what = f"those candidates are judged by the {getattr(self.fallback, 'name', 'fallback')} boundary instead"

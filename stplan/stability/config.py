@@ -14,7 +14,7 @@ __all__ = ["ModelConfig"]
 class ModelConfig:
     """Architecture of :class:`LTRTransformer`."""
 
-    n_features: int = 5  # tokens
+    n_features: int = 6  # tokens: mu, speed, payload_kg, kappa_rel, w1, w2
     d_model: int = 32  # token width
     n_heads: int = 4  # attention heads per layer
     n_encoder_layers: int = 4  # paper: four identical encoders

@@ -1,33 +1,46 @@
-"""The LTR_max dataset: closed-loop lane changes of the embedded roll model.
+"""The LTR_max dataset: closed-loop lane changes of the embedded roll model, on straight and curved roads.
 
 Each row is one closed-loop run: the preview driver tracks the path-cluster path of one
-weight ratio (w1 = 1, w2 = ratio) at constant speed on a straight road, with friction
-mu and semitrailer payload; the target is LTR_max over the run (the largest of the
-tractor, trailer and whole-vehicle |LTR|, capped at 1; paper eq 17 and docs/paper_readings.md#r9-ltr).
+weight ratio (w1 = 1, w2 = ratio) at constant speed, with friction mu and semitrailer
+payload, on a road of constant curvature (0: the straight road); the target is LTR_max over
+the run (the largest of the tractor, trailer and whole-vehicle |LTR|, capped at 1; paper
+eq 17 and docs/paper_readings.md#r9-ltr).
 
-Design (paper section 4.1.1 used 1472 TruckSim runs; the grid reproduces that count;
-docs/paper_readings.md#r20-ltr-dataset):
+Road curvature (issue 14). The feature is kappa_rel [1/m], the road curvature signed
+relative to the change (+ = the change goes to the inside of the curve;
+:mod:`stplan.stability.features`). The cluster's paths change to the left (lateral offset
+> 0), so each run is simulated with ``road_curvature`` = kappa_rel (+ = the road turns left):
+kappa_rel > 0 is a left change in a left curve, < 0 a left change in a right curve, which the
+mirror symmetry of the roll model makes the same run as a right change in a left curve. The
+column ``road_curvature`` keeps the value the simulation was given.
+
+Design (paper section 4.1.1 used 1472 TruckSim runs; the grid reproduces that count per
+curvature; docs/paper_readings.md#r20-ltr-dataset):
 
 * ``grid``: the full factorial 4 mu x 4 speeds x 4 payloads x the cluster's 23 ratios
   = 1472 runs, mu in [0.2, 1.0], speed in [50, 110] km/h, payload in [0, 40] t, equally
-  spaced, end points included. Train / validation / calibration / test splits are cut
-  from these rows (:mod:`stplan.stability.train`).
+  spaced, end points included, repeated at each of ``grid_kappa``: the straight road and
+  the shipped alignments' curves, 1/800 and 1/600 1/m, both ways (5 x 1472 = 7360 runs).
 * ``heldout``: an off-grid set, a scrambled Latin hypercube (``scipy.stats.qmc``) over
-  (mu, speed, payload, ratio index) with the same bounds: continuous mu, speed, payload
-  and a stratified draw of the cluster's ratios (only the cluster's paths exist, and
-  only they are ever queried by the planner). It measures generalisation between grid
-  nodes, which the random test split of a grid cannot.
-* ``train``: more training rows, a Latin hypercube of the same kind (``n_train``, twice
-  the grid by default). The grid alone has four levels of each condition, and the
+  (mu, speed, payload, curvature, ratio index) with the same bounds: continuous mu, speed,
+  payload, a curvature stratum (below) and a stratified draw of the cluster's ratios (only
+  the cluster's paths exist, and only they are ever queried by the planner). It measures
+  generalisation between grid nodes, which the random test split of a grid cannot.
+* ``train``: more training rows, a Latin hypercube of the same kind (``n_train``, three times
+  the paper's grid by default). The grid alone has four levels of each condition, and the
   planner queries the continuous conditions between them: with the grid only, the
   regression error off the grid was twice that on the grid's test split (docs/stability.md).
   Grid and ``train`` rows form the pool that the 7:3 train / test split cuts.
 * ``calib``: a second, independent Latin hypercube of the same kind, used only for the
   conformal quantile and the failure threshold (see :mod:`stplan.stability.train` for
   why the calibration rows must be off-grid too).
-* ``verdict``: ``n_verdict`` Latin-hypercube conditions (mu, speed, payload), each with
-  *every* cluster ratio, as the planner queries them: the verdict agreement with the
+* ``verdict``: ``n_verdict`` Latin-hypercube conditions (mu, speed, payload, curvature), each
+  with *every* cluster ratio, as the planner queries them: the verdict agreement with the
   physics boundary is measured on these rows only.
+* The curvature of an off-grid row: the Latin hypercube's curvature coordinate u in [0, 1)
+  puts a share ``straight_share`` (u below it) at exactly 0, the straight road, so that it
+  stays as densely sampled as before curvature came in; the rest maps linearly onto
+  ``kappa_range`` = [-1/500, 1/500] 1/m, continuous. Stratified like the other coordinates.
 * The four Latin hypercubes use the children of ``SeedSequence(seed)`` in the order
   heldout, calib, train, verdict.
 
@@ -40,9 +53,9 @@ the surrogate that the most dangerous corner of the domain is empty (it would
 extrapolate a low LTR there). ``unsafe`` marks rows with ltr_max >= 0.9.
 
 Columns: ``sample_id, design, ratio_index, mu, speed [m/s], speed_kmh, payload_kg,
-w1, w2, ltr_max, ltr_tractor, ltr_trailer, ltr_total, ltr_rear_axle, ltr_bound_by,
-wheel_lift, max_cross_track [m], max_ay_tractor [m/s^2], saturated, status, reason,
-failed, failure, unsafe, condition``. ``failure`` = ``failed`` or ``wheel_lift`` (a wheel left the
+kappa_rel [1/m], road_curvature [1/m], w1, w2, ltr_max, ltr_tractor, ltr_trailer, ltr_total,
+ltr_rear_axle, ltr_bound_by, wheel_lift, max_cross_track [m], max_ay_tractor [m/s^2], saturated,
+status, reason, failed, failure, unsafe, condition``. ``failure`` = ``failed`` or ``wheel_lift`` (a wheel left the
 road, LTR = 1, even where the run went on): the surrogate's classification target; the
 regression target is ``ltr_max`` on the other rows.
 """
@@ -59,9 +72,11 @@ import pandas as pd
 
 from stplan.errors import InputError
 from stplan.io import atomic_path, atomic_write_json
+from stplan.stability.features import KAPPA_REL_MAX, relative_curvature
 from stplan.units import kmh_to_mps, t_to_kg
 
-__all__ = ["DatasetDesign", "design_table", "generate_dataset", "write_dataset", "read_dataset", "dataset_paths", "DEFAULT_DESIGN"]
+__all__ = ["DatasetDesign", "design_table", "generate_dataset", "write_dataset", "read_dataset", "dataset_paths", "DEFAULT_DESIGN",
+           "curvature_bucket"]
 
 
 @dataclass(frozen=True)
@@ -71,11 +86,15 @@ class DatasetDesign:
     mu_range: tuple[float, float] = (0.2, 1.0)  # [-]
     speed_range_kmh: tuple[float, float] = (50.0, 110.0)  # [km/h]
     payload_range_t: tuple[float, float] = (0.0, 40.0)  # [t]
+    kappa_range: tuple[float, float] = (-KAPPA_REL_MAX, KAPPA_REL_MAX)  # kappa_rel of the off-grid rows [1/m]
     grid: tuple[int, int, int] = (4, 4, 4)  # levels of (mu, speed, payload); x the cluster's ratios
-    n_heldout: int = 1000  # off-grid Latin-hypercube runs for evaluation
-    n_calib: int = 1000  # off-grid Latin-hypercube runs for the conformal quantile and the failure threshold
-    n_train: int = 2944  # off-grid Latin-hypercube runs added to the training pool (twice the grid)
-    n_verdict: int = 100  # off-grid conditions x every ratio, for the verdict agreement with physics
+    # kappa_rel levels the grid is repeated at [1/m]: straight, the shipped alignments' R = 800 and 600 m, both ways
+    grid_kappa: tuple[float, ...] = (0.0, 1 / 800, -1 / 800, 1 / 600, -1 / 600)
+    straight_share: float = 0.25  # share of the off-grid rows on the straight road (kappa_rel = 0) [-]
+    n_heldout: int = 2000  # off-grid Latin-hypercube runs for evaluation
+    n_calib: int = 2000  # off-grid Latin-hypercube runs for the conformal quantile and the failure threshold
+    n_train: int = 4416  # off-grid Latin-hypercube runs added to the training pool (three times the paper's grid)
+    n_verdict: int = 200  # off-grid conditions x every ratio, for the verdict agreement with physics
     seed: int = 0  # seed of the Latin hypercube
 
     def to_json(self) -> dict:
@@ -85,28 +104,45 @@ class DatasetDesign:
 DEFAULT_DESIGN = DatasetDesign()
 
 
-def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> pd.DataFrame:
-    """The conditions of every run (no simulation): grid rows then held-out rows, SI units."""
-    ratios = np.asarray(ratios, dtype=float)
+def _check_design(design: DatasetDesign) -> tuple[np.ndarray, np.ndarray]:
+    """The (lo, hi) condition bounds in SI units (mu, speed, payload, kappa_rel), or an InputError."""
     nm, nv, npay = design.grid
     if min(nm, nv, npay) < 1 or min(design.n_heldout, design.n_calib, design.n_train, design.n_verdict) < 0:
         raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}, calib {design.n_calib}, "
                          f"train {design.n_train}, verdict {design.n_verdict}")
-    lo = np.array([design.mu_range[0], kmh_to_mps(design.speed_range_kmh[0]), t_to_kg(design.payload_range_t[0])])
-    hi = np.array([design.mu_range[1], kmh_to_mps(design.speed_range_kmh[1]), t_to_kg(design.payload_range_t[1])])
+    lo = np.array([design.mu_range[0], kmh_to_mps(design.speed_range_kmh[0]), t_to_kg(design.payload_range_t[0]),
+                   design.kappa_range[0]])
+    hi = np.array([design.mu_range[1], kmh_to_mps(design.speed_range_kmh[1]), t_to_kg(design.payload_range_t[1]),
+                   design.kappa_range[1]])
     if np.any(hi < lo) or lo[0] <= 0 or lo[1] <= 0 or lo[2] < 0:
         raise InputError("design ranges must be increasing with mu > 0, speed > 0, payload >= 0")
-    levels = [np.linspace(lo[k], hi[k], n) if n > 1 else np.array([0.5 * (lo[k] + hi[k])]) for k, n in enumerate((nm, nv, npay))]
-    mu, v, p, r = np.meshgrid(*levels, np.arange(ratios.size), indexing="ij")
-    grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(), "payload_kg": p.ravel()})
+    kappas = np.asarray(design.grid_kappa, dtype=float)
+    if max(abs(lo[3]), abs(hi[3])) > KAPPA_REL_MAX or kappas.size == 0 or np.any(np.abs(kappas) > KAPPA_REL_MAX):
+        raise InputError(f"design curvatures must lie within +-{KAPPA_REL_MAX:g} 1/m (the surrogate's domain), "
+                         f"got range {design.kappa_range} and grid {design.grid_kappa}")
+    if not 0.0 <= design.straight_share <= 1.0:
+        raise InputError(f"straight_share must be in [0, 1], got {design.straight_share}")
+    return lo, hi
+
+
+def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> pd.DataFrame:
+    """The conditions of every run (no simulation): grid rows then the off-grid designs, SI units."""
+    ratios = np.asarray(ratios, dtype=float)
+    lo, hi = _check_design(design)
+    levels = [np.linspace(lo[k], hi[k], n) if n > 1 else np.array([0.5 * (lo[k] + hi[k])])
+              for k, n in enumerate(design.grid)]
+    kappa, mu, v, p, r = np.meshgrid(np.asarray(design.grid_kappa, dtype=float), *levels, np.arange(ratios.size),
+                                     indexing="ij")
+    grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(),
+                         "payload_kg": p.ravel(), "kappa_rel": kappa.ravel()})
     rows = [grid]
     seeds = np.random.SeedSequence(design.seed).spawn(4)
     for name, count, ss in (("heldout", design.n_heldout, seeds[0]), ("calib", design.n_calib, seeds[1]),
                             ("train", design.n_train, seeds[2])):
         if count:
-            rows.append(_lhs_rows(name, count, ss, lo, hi, ratios.size))
+            rows.append(_lhs_rows(name, count, ss, lo, hi, ratios.size, design.straight_share))
     if design.n_verdict:
-        cond = _lhs_rows("verdict", design.n_verdict, seeds[3], lo, hi, ratios.size)
+        cond = _lhs_rows("verdict", design.n_verdict, seeds[3], lo, hi, ratios.size, design.straight_share)
         rows.append(cond.loc[cond.index.repeat(ratios.size)].assign(
             ratio_index=np.tile(np.arange(ratios.size), design.n_verdict), condition=np.repeat(np.arange(design.n_verdict), ratios.size)))
     df = pd.concat(rows, ignore_index=True)
@@ -119,14 +155,18 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
     return df
 
 
-def _lhs_rows(name: str, count: int, seed, lo: np.ndarray, hi: np.ndarray, n_ratios: int) -> pd.DataFrame:
-    """``count`` scrambled Latin-hypercube rows over (mu, speed, payload, ratio stratum)."""
+def _lhs_rows(name: str, count: int, seed, lo: np.ndarray, hi: np.ndarray, n_ratios: int,
+              straight_share: float) -> pd.DataFrame:
+    """``count`` scrambled Latin-hypercube rows over (mu, speed, payload, curvature stratum, ratio stratum)."""
     from scipy.stats import qmc
 
-    u = qmc.LatinHypercube(d=4, rng=np.random.default_rng(seed)).random(count)
-    x = lo + u[:, :3] * (hi - lo)  # qmc.scale refuses a degenerate (fixed) range
-    return pd.DataFrame({"design": name, "ratio_index": np.minimum((u[:, 3] * n_ratios).astype(int), n_ratios - 1),
-                         "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2]})
+    u = qmc.LatinHypercube(d=5, rng=np.random.default_rng(seed)).random(count)
+    x = lo[:3] + u[:, :3] * (hi[:3] - lo[:3])  # qmc.scale refuses a degenerate (fixed) range
+    # the curvature coordinate: its lowest share is the straight road, the rest spans the range uniformly
+    curved = (u[:, 3] - straight_share) / max(1.0 - straight_share, 1e-12)
+    kappa = np.where(u[:, 3] < straight_share, 0.0, lo[3] + curved * (hi[3] - lo[3]))
+    return pd.DataFrame({"design": name, "ratio_index": np.minimum((u[:, 4] * n_ratios).astype(int), n_ratios - 1),
+                         "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2], "kappa_rel": kappa})
 
 
 def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, driver=None, chunk: int = 256,
@@ -151,49 +191,20 @@ def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, drive
     (DataFrame, dict)
         The table (columns in the module docstring) and its metadata.
     """
-    from tqdm.auto import tqdm
-
     from stplan.cluster import load_cluster
-    from stplan.vehicle import DEFAULT_DRIVER, simulate_lane_changes
+    from stplan.vehicle import DEFAULT_DRIVER
 
     t0 = time.perf_counter()
     cluster = load_cluster() if cluster is None else cluster
     driver = DEFAULT_DRIVER if driver is None else driver
     paths = cluster.paths()
     df = design_table(np.asarray(cluster.ratios), design)
-    n = len(df)
-    order = np.lexsort((df["ratio_index"].to_numpy(), df["speed"].to_numpy()))
-    cols = {k: np.empty(n) for k in ("ltr_max", "ltr_tractor", "ltr_trailer", "ltr_total", "ltr_rear_axle",
-                                     "max_cross_track", "max_ay_tractor")}
-    flags = {k: np.zeros(n, dtype=bool) for k in ("wheel_lift", "saturated")}
-    text = {k: np.empty(n, dtype=object) for k in ("ltr_bound_by", "status", "reason")}
-    sim_seconds = 0.0
-    with tqdm(total=n, desc="LTR dataset", unit="run", file=sys.stderr, disable=not progress, dynamic_ncols=True) as bar:
-        for s in range(0, n, chunk):
-            idx = order[s:s + chunk]
-            sub = df.iloc[idx]
-            ts = time.perf_counter()
-            res = simulate_lane_changes([paths[i] for i in sub["ratio_index"]], sub["speed"].to_numpy(),
-                                        sub["mu"].to_numpy(), sub["payload_kg"].to_numpy(), driver=driver,
-                                        keep_series=False)
-            sim_seconds += time.perf_counter() - ts
-            cols["ltr_max"][idx] = res.ltr_max
-            cols["ltr_tractor"][idx] = res.ltr_tractor_max
-            cols["ltr_trailer"][idx] = res.ltr_trailer_max
-            cols["ltr_total"][idx] = res.ltr_total_max
-            cols["ltr_rear_axle"][idx] = res.ltr_rear_axle_max
-            cols["max_cross_track"][idx] = res.max_cross_track
-            cols["max_ay_tractor"][idx] = res.max_ay_tractor
-            flags["wheel_lift"][idx] = res.wheel_lift
-            flags["saturated"][idx] = res.saturated
-            text["ltr_bound_by"][idx] = res.ltr_bound_by
-            text["status"][idx] = res.status
-            text["reason"][idx] = res.reason
-            bar.update(len(idx))
-    for k, v in {**cols, **flags}.items():
-        df[k] = v
-    for k, v in text.items():
-        df[k] = pd.Series(v, dtype="string")
+    # the road curvature in the path's frame that makes the change kappa_rel (sign x sign = 1: the same map back)
+    offsets = np.array([p.lateral_offset for p in paths])[df["ratio_index"].to_numpy()]
+    df["road_curvature"] = relative_curvature(df["kappa_rel"].to_numpy(), offsets)
+    cols, sim_seconds = _simulate(df, paths, driver, chunk, progress)
+    for k, v in cols.items():
+        df[k] = pd.Series(v, dtype="string") if v.dtype == object else v
     df["failed"] = df["status"] != "ok"
     # the truck could not follow the path or did not stay upright: the classification target
     df["failure"] = df["failed"] | df["wheel_lift"]
@@ -205,11 +216,47 @@ def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, drive
     return df, meta
 
 
+#: BatchResult attribute -> dataset column
+_RESULT_COLUMNS = {"ltr_max": "ltr_max", "ltr_tractor_max": "ltr_tractor", "ltr_trailer_max": "ltr_trailer",
+                   "ltr_total_max": "ltr_total", "ltr_rear_axle_max": "ltr_rear_axle", "max_cross_track": "max_cross_track",
+                   "max_ay_tractor": "max_ay_tractor", "wheel_lift": "wheel_lift", "saturated": "saturated",
+                   "ltr_bound_by": "ltr_bound_by", "status": "status", "reason": "reason"}
+_TEXT = ("ltr_bound_by", "status", "reason")
+_FLAGS = ("wheel_lift", "saturated")
+
+
+def _simulate(df: pd.DataFrame, paths, driver, chunk: int, progress: bool) -> tuple[dict, float]:
+    """Every run of ``df`` in batches of ``chunk``: the result columns and the seconds spent simulating."""
+    from tqdm.auto import tqdm
+
+    from stplan.vehicle import simulate_lane_changes
+
+    n = len(df)
+    order = np.lexsort((df["ratio_index"].to_numpy(), df["speed"].to_numpy()))
+    cols = {c: np.empty(n, dtype=object if c in _TEXT else bool if c in _FLAGS else float) for c in _RESULT_COLUMNS.values()}
+    sim_seconds = 0.0
+    with tqdm(total=n, desc="LTR dataset", unit="run", file=sys.stderr, disable=not progress, dynamic_ncols=True) as bar:
+        for s in range(0, n, chunk):
+            idx = order[s:s + chunk]
+            sub = df.iloc[idx]
+            ts = time.perf_counter()
+            res = simulate_lane_changes([paths[i] for i in sub["ratio_index"]], sub["speed"].to_numpy(),
+                                        sub["mu"].to_numpy(), sub["payload_kg"].to_numpy(), driver=driver,
+                                        keep_series=False, road_curvature=sub["road_curvature"].to_numpy())
+            sim_seconds += time.perf_counter() - ts
+            for attr, col in _RESULT_COLUMNS.items():
+                cols[col][idx] = getattr(res, attr)
+            bar.update(len(idx))
+    return cols, sim_seconds
+
+
 def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
     from stplan import __version__
     from stplan.vehicle import MODEL_HASH, MODEL_VERSION
 
     counts = df.groupby(["design", "status"]).size()
+    bucket = curvature_bucket(df["kappa_rel"].to_numpy())
+    by_curve = df.assign(bucket=bucket).groupby("bucket")
     cmeta = dict(getattr(cluster, "metadata", {}) or {})
     return {
         "kind": "stplan-ltr-dataset",
@@ -225,6 +272,15 @@ def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
         "n_verdict": int((df["design"] == "verdict").sum()),
         "status_counts": {f"{d}/{s}": int(c) for (d, s), c in counts.items()},
         "unsafe_share": float(df["unsafe"].mean()),
+        "road_curvature": {
+            "feature": "kappa_rel [1/m] = road curvature (+ = turns left) x sign(lateral offset of the path) "
+                       "(+ = the change goes to the inside of the curve)",
+            "simulated": "the cluster's paths change left, so simulate_lane_changes(..., road_curvature=kappa_rel)",
+            "grid_levels": [float(k) for k in design.grid_kappa],
+            "rows": {str(k): int(v) for k, v in by_curve.size().items()},
+            "failure_share": {str(k): float(v) for k, v in by_curve["failure"].mean().items()},
+            "unsafe_share": {str(k): float(v) for k, v in by_curve["unsafe"].mean().items()},
+        },
         "ltr_max_range": [float(df["ltr_max"].min()), float(df["ltr_max"].max())],
         "driver": asdict(driver),
         "ratios": [float(r) for r in cluster.ratios],
@@ -238,6 +294,12 @@ def _metadata(cluster, design, driver, df, seconds, sim_seconds, chunk) -> dict:
         "versions": {"stplan": __version__, "numpy": np.__version__, "pandas": pd.__version__,
                      "python": platform.python_version()},
     }
+
+
+def curvature_bucket(kappa_rel) -> np.ndarray:
+    """``"straight"`` (kappa_rel = 0), ``"inside"`` (> 0: the change goes to the inside of the curve) or ``"outside"``."""
+    k = np.asarray(kappa_rel, dtype=float)
+    return np.where(k == 0.0, "straight", np.where(k > 0.0, "inside", "outside"))
 
 
 def dataset_paths(out) -> tuple[Path, Path]:

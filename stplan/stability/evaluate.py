@@ -8,8 +8,11 @@ rows, test = 30 % of the training pool, off-grid held-out, off-grid verdict cond
 * the conformal bound's coverage on the runs that did not fail;
 * the boundary's verdicts against the physics verdicts (agreement, false-safe, false-unsafe);
 * the paper's table 3 layout over all rows (combined estimate: 1 for a predicted failure);
+* the same figures per road-curvature bucket (straight, inside, outside, curved), for the
+  Transformer and the baseline on the same rows;
 * timings: one forward pass of the candidate set, one ``Planner.plan`` call;
-* the goals of docs/stability.md#goals, each with its measured value.
+* the goals of docs/stability.md#goals, each with its measured value over all rows, the
+  straight rows and the curved rows.
 
 Baselines, on exactly the same rows:
 
@@ -35,7 +38,7 @@ from stplan.stability.pipeline import (TARGET, calibrate, calibration_rows, desi
                                        pool_frame, score_model)
 
 __all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_report", "plot_predictions",
-           "GOALS", "check_goals"]
+           "GOALS", "GOAL_SCOPES", "check_goals"]
 
 # docs/stability.md#goals (issue "two questions, two answers"): name -> (measure, comparison, target)
 GOALS = {
@@ -45,6 +48,7 @@ GOALS = {
     "off-grid MAPE % (no failure)": (("sets", "heldout", "regression", "mape"), "<=", 1.0),
     "off-grid failure recall": (("sets", "heldout", "failure", "recall"), ">=", 0.995),
     "off-grid false-safe rate": (("sets", "heldout", "boundary", "false_safe_rate"), "<=", 0.002),
+    "verdict false-safe rate": (("sets", "verdict", "boundary", "false_safe_rate"), "<=", 0.002),
     "off-grid conformal coverage": (("sets", "heldout", "conformal", "coverage"), ">=", 0.99),
     "verdict agreement with physics": (("sets", "verdict", "boundary", "agreement"), ">=", 0.995),
     "plan call [ms]": (("timing", "plan_ms"), "<=", 1.0),
@@ -102,7 +106,11 @@ def _gbm_baseline(df, splits, alpha, alpha_failure, threshold) -> dict:
 
 
 def physics_baseline(df: pd.DataFrame, cluster=None, driver=None, seed: int = 0) -> dict:
-    """Time of one physics-bounded query (every cluster ratio at one held-out condition) and a re-check of the data."""
+    """Time of one physics-bounded query (every cluster ratio at one held-out condition) and a re-check of the data.
+
+    The timed query and the re-simulated rows keep their road curvature (``road_curvature``,
+    the value the dataset's simulation was given).
+    """
     from stplan.cluster import load_cluster
     from stplan.vehicle import DEFAULT_DRIVER, simulate_lane_changes
 
@@ -112,18 +120,20 @@ def physics_baseline(df: pd.DataFrame, cluster=None, driver=None, seed: int = 0)
     held = design_frame(df, "heldout")
     src = held if len(held) else df
     row = src.iloc[int(np.random.default_rng(seed).integers(len(src)))]
-    simulate_lane_changes(paths[:1], float(row["speed"]), float(row["mu"]), float(row["payload_kg"]),
-                          driver=driver, keep_series=False)  # warm-up (JIT, caches)
+    cond = (float(row["speed"]), float(row["mu"]), float(row["payload_kg"]))
+    kw = {"driver": driver, "keep_series": False, "road_curvature": float(row["road_curvature"])}
+    simulate_lane_changes(paths[:1], *cond, **kw)  # warm-up (JIT, caches)
     t0 = time.perf_counter()
-    simulate_lane_changes(paths, float(row["speed"]), float(row["mu"]), float(row["payload_kg"]), driver=driver,
-                          keep_series=False)
+    simulate_lane_changes(paths, *cond, **kw)
     per_query = time.perf_counter() - t0
     # re-simulate stored rows: is the dataset what the current roll model says?
     chk = src.sample(n=min(23, len(src)), random_state=seed)
     res = simulate_lane_changes([paths[int(i)] for i in chk["ratio_index"]], chk["speed"].to_numpy(), chk["mu"].to_numpy(),
-                                chk["payload_kg"].to_numpy(), driver=driver, keep_series=False)
+                                chk["payload_kg"].to_numpy(), driver=driver, keep_series=False,
+                                road_curvature=chk["road_curvature"].to_numpy(float))
     ltr = np.where(res.status == "ok", np.minimum(res.ltr_max, 1.0), 1.0)
     return {"seconds_per_query": per_query, "candidates_per_query": len(paths), "seconds_per_run": per_query / len(paths),
+            "road_curvature": kw["road_curvature"],
             "max_abs_diff_to_dataset": float(np.max(np.abs(ltr - chk[TARGET].to_numpy(float)))), "n_checked": int(len(chk))}
 
 
@@ -145,20 +155,26 @@ def _timing(planner, model: SurrogateModel, repeats: int) -> dict:
     rng = np.random.default_rng(0)
     lo, hi = np.asarray(model.scaling.lo[:3]), np.asarray(model.scaling.hi[:3])
     conds = lo + rng.uniform(size=(repeats, 3)) * (hi - lo)
+    k_lo, k_hi = model.scaling.lo[3], model.scaling.hi[3]
+    kappas = k_lo + rng.uniform(size=repeats) * (k_hi - k_lo)
     n = len(planner.ratios)
-    Xn = planner.boundary.pack(np.asarray(planner.ratios, dtype=float))[1]
+    boundary, paths, ratios = planner.boundary, planner.paths, np.asarray(planner.ratios, dtype=float)
+    Xn = boundary.pack(ratios)[1]
     planner.plan(*conds[0])  # warm-up: the fixed-batch session is made here
-    fwd, calls = [], []
-    for mu, v, m in conds:
+    fwd, calls, curved = [], [], []
+    for (mu, v, m), k in zip(conds, kappas):
         t0 = time.perf_counter()
         model.raw(Xn, batch=n)
         t1 = time.perf_counter()
         planner.plan(mu, v, m)
-        calls.append(time.perf_counter() - t1)
+        t2 = time.perf_counter()
+        boundary.evaluate(paths, ratios, mu, v, m, road_curvature=k)
+        curved.append(time.perf_counter() - t2)
+        calls.append(t2 - t1)
         fwd.append(t1 - t0)
     return {"forward_ms": 1e3 * float(np.median(fwd)), "plan_ms": 1e3 * float(np.median(calls)),
-            "plan_p95_ms": 1e3 * float(np.percentile(calls, 95)), "candidates": n, "calls": repeats, "threads": 1,
-            "runtime": "onnxruntime, batch fixed at the candidate count"}
+            "plan_p95_ms": 1e3 * float(np.percentile(calls, 95)), "boundary_curved_ms": 1e3 * float(np.median(curved)),
+            "candidates": n, "calls": repeats, "threads": 1, "runtime": "onnxruntime, batch fixed at the candidate count"}
 
 
 def _get(rep: dict, keys: tuple):
@@ -169,13 +185,26 @@ def _get(rep: dict, keys: tuple):
     return rep
 
 
+GOAL_SCOPES = ("straight", "curved")  # the curvature buckets every set-based goal is measured on as well
+
+
+def _met(value, op: str, target: float):
+    return None if value is None else bool(value <= target if op == "<=" else value >= target)
+
+
 def check_goals(rep: dict) -> dict:
-    """Each goal of :data:`GOALS` with its measured value and whether it is met (None: not measured)."""
+    """Each goal of :data:`GOALS` with its measured value and whether it is met (None: not measured).
+
+    A goal on a set (not the timing) is measured over all its rows (``value``, ``met``) and
+    again over its straight and its curved rows (``by_curvature``).
+    """
     out = {}
     for name, (keys, op, target) in GOALS.items():
         value = _get(rep, keys)
-        met = None if value is None else (value <= target if op == "<=" else value >= target)
-        out[name] = {"value": value, "target": target, "op": op, "met": met}
+        out[name] = {"value": value, "target": target, "op": op, "met": _met(value, op, target)}
+        if keys[0] == "sets":
+            scoped = {scope: _get(rep, (*keys[:2], "by_curvature", scope, *keys[2:])) for scope in GOAL_SCOPES}
+            out[name]["by_curvature"] = {scope: {"value": v, "met": _met(v, op, target)} for scope, v in scoped.items()}
     return out
 
 
@@ -277,21 +306,52 @@ def _boundary_lines(rep: dict) -> list[str]:
     return lines
 
 
+def _curvature_lines(rep: dict) -> list[str]:
+    """Regression, failure head, coverage and verdicts per road-curvature bucket."""
+    hdr = (f"{'model':<22}{'set':<10}{'road':<10}{'n':>6}{'RMSE':>9}{'MAPE %':>8}{'recall':>9}{'(missed)':>9}"
+           f"{'coverage':>10}{'agreement':>11}{'false-safe':>13}{'false-unsafe':>14}")
+    lines = ["Per road curvature (kappa_rel = road curvature x sign of the change: inside > 0, outside < 0; "
+             "regression and coverage on the runs that did not fail)", hdr, "-" * len(hdr)]
+    for name, set_name, scores in _set_rows(rep, ("test", "heldout", "verdict")):
+        for bucket, sc in scores.get("by_curvature", {}).items():
+            r, f, c, b = sc["regression"], sc["failure"], sc["conformal"], sc["boundary"]
+            recall = "-" if not f["n_failed"] else f"{100 * f['recall']:.2f}%"
+            lines.append(f"{name:<22}{set_name:<10}{bucket:<10}{b['n']:>6}{r['rmse']:>9.5f}{r['mape']:>8.2f}{recall:>9}"
+                         f"{'(' + str(f['missed']) + ')':>9}{100 * c['coverage']:>9.2f}%{100 * b['agreement']:>10.2f}%"
+                         f"{100 * b['false_safe_rate']:>7.2f}% ({b['false_safe']:>3}){100 * b['false_unsafe_rate']:>7.2f}% "
+                         f"({b['false_unsafe']:>3})")
+    return lines if len(lines) > 3 else []
+
+
+def _goal_cell(value, met) -> str:
+    return f"{'-':>16}" if value is None else f"{value:>10.4g} {'met' if met else 'MISSED':<6}"
+
+
+def _goal_lines(goals: dict) -> list[str]:
+    lines = ["", f"Goals{'':<35}{'target':>10}{'all rows':>17}{'straight':>17}{'curved':>17}"]
+    for k, g in goals.items():
+        if g["value"] is None:
+            continue
+        scoped = g.get("by_curvature", {})
+        cells = "".join(_goal_cell(scoped.get(s, {}).get("value"), scoped.get(s, {}).get("met")) for s in GOAL_SCOPES)
+        lines.append(f"  {k:<38}{g['op']:>3} {g['target']:<6g}{_goal_cell(g['value'], g['met'])}{cells}")
+    return lines
+
+
 def _tail_lines(rep: dict) -> list[str]:
     lines = []
     t, p = rep.get("timing"), rep.get("baselines", {}).get("physics", {})
     if t:
         txt = (f"time ({t['candidates']} candidates, one thread): forward pass {t['forward_ms']:.3f} ms, "
-               f"plan call {t['plan_ms']:.3f} ms (p95 {t['plan_p95_ms']:.3f})")
+               f"plan call {t['plan_ms']:.3f} ms (p95 {t['plan_p95_ms']:.3f}), boundary on a curve "
+               f"{t.get('boundary_curved_ms', float('nan')):.3f} ms")
         if "seconds_per_query" in p:
             txt += (f"; physics boundary {1e3 * p['seconds_per_query']:.0f} ms (re-simulated rows differ from the data by "
                     f"{p['max_abs_diff_to_dataset']:.2g})")
         lines.append(txt)
     goals = rep.get("goals", {})
     if goals:
-        lines += ["", "Goals"]
-        lines += [f"  {'met' if g['met'] else 'MISSED':<7}{k:<34}{g['value']:>10.4g} {g['op']} {g['target']:g}"
-                  for k, g in goals.items() if g["value"] is not None]
+        lines += _goal_lines(goals)
     return lines
 
 
@@ -302,7 +362,7 @@ def format_report(rep: dict) -> str:
               _failure_lines(rep), _boundary_lines(rep),
               _regression_lines(rep, "table3", "Layout of paper table 3: all runs, a predicted failure counts as "
                                                "LTR_max = 1", paper=True),
-              _tail_lines(rep)]
+              _curvature_lines(rep), _tail_lines(rep)]
     return "\n\n".join("\n".join(b) for b in blocks if b)
 
 

@@ -1,4 +1,4 @@
-"""The surrogate's five input features and their min-max scaling (paper eq 18).
+"""The surrogate's six input features and their min-max scaling (paper eq 18).
 
 Features, in this order (the order is also the token position of the positional
 encoding, eq 19):
@@ -9,16 +9,31 @@ pos   name        unit    meaning
 0     mu          [-]     tyre-road friction coefficient
 1     speed       [m/s]   constant vehicle speed during the lane change
 2     payload_kg  [kg]    semitrailer payload
-3     w1          [-]     path-fitness weight of the length term (always 1)
-4     w2          [-]     path-fitness weight of the curvature term (ratio)
+3     kappa_rel   [1/m]   road curvature signed relative to the change direction
+4     w1          [-]     path-fitness weight of the length term (always 1)
+5     w2          [-]     path-fitness weight of the curvature term (ratio)
 ====  ==========  ======  =================================================
+
+Road curvature (issue 14, curved highways). The roll model is mirror-symmetric, so a change
+to the left in a left curve is the same manoeuvre as a change to the right in a right curve:
+one signed number covers both, kappa_rel = road curvature (+ = the road turns left)
+x sign(lateral offset of the candidate) (+ = the change goes to the left). kappa_rel > 0 is a
+change to the inside of the curve, kappa_rel < 0 one to the outside, 0 the straight road
+(:func:`relative_curvature`). Its domain is |kappa_rel| <= :data:`KAPPA_REL_MAX` = 1/500 1/m
+(radius 500 m and more: the shipped alignments have 600 and 800 m); a query beyond it is an
+:class:`~stplan.errors.InputError` at the boundary. kappa_rel sits among the conditions (the
+first four columns, none on a log axis), which the boundary fills per call.
 
 Reading of eq 18: the paper maps each feature's minimum and maximum *over the
 dataset* to [0, 1]. The ranges are taken from the training split only (so the test
 and held-out sets are scaled with ranges they did not influence) and stored with the
 model. A feature that is constant in training (w1 = 1 always, as the paper fixes it)
 has a zero range; it is mapped to 0 instead of dividing by zero, which keeps the token
-(its embedding bias and position still reach the attention) without a NaN.
+(its embedding bias and position still reach the attention) without a NaN. A range can be
+given instead of fitted (``MinMaxScaling.fit(..., ranges=...)``): the training takes the
+design's declared curvature range, [-1/500, 1/500] 1/m, because the Latin hypercubes come
+close to its ends without reaching them, and a query at R = 500 m would otherwise fall a
+hair outside the training range.
 
 Optional transform (a documented deviation, off only if ``log_w2=False``): the
 cluster's ratios span three decades (100 ... 100 000) and are spaced geometrically, so a
@@ -33,16 +48,43 @@ import numpy as np
 
 from stplan.errors import InputError
 
-__all__ = ["FEATURES", "FEATURE_UNITS", "MinMaxScaling", "feature_matrix"]
+__all__ = ["FEATURES", "FEATURE_UNITS", "KAPPA_REL_MAX", "N_CONDITIONS", "MinMaxScaling", "feature_matrix",
+           "relative_curvature", "check_road_curvature"]
 
-FEATURES: tuple[str, ...] = ("mu", "speed", "payload_kg", "w1", "w2")
-FEATURE_UNITS: dict[str, str] = {"mu": "-", "speed": "m/s", "payload_kg": "kg", "w1": "-", "w2": "-"}
+FEATURES: tuple[str, ...] = ("mu", "speed", "payload_kg", "kappa_rel", "w1", "w2")
+FEATURE_UNITS: dict[str, str] = {"mu": "-", "speed": "m/s", "payload_kg": "kg", "kappa_rel": "1/m", "w1": "-", "w2": "-"}
+KAPPA_REL_MAX = 1.0 / 500.0  # largest |road curvature| the surrogate answers for [1/m] (radius 500 m)
+N_CONDITIONS = 4  # the leading columns a plan call fills: mu, speed, payload_kg, kappa_rel
+_W2 = FEATURES.index("w2")
 
 
-def feature_matrix(mu, speed, payload_kg, w1, w2) -> np.ndarray:
-    """Stack the five features (SI units) into an ``(n, 5)`` float64 matrix; scalars broadcast."""
-    cols = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (mu, speed, payload_kg, w1, w2)))
+def feature_matrix(mu, speed, payload_kg, kappa_rel, w1, w2) -> np.ndarray:
+    """Stack the six features (SI units) into an ``(n, 6)`` float64 matrix; scalars broadcast."""
+    cols = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (mu, speed, payload_kg, kappa_rel, w1, w2)))
     return np.stack([np.ravel(c) for c in cols], axis=1)
+
+
+def relative_curvature(road_curvature, lateral_offset) -> np.ndarray:
+    """kappa_rel = road curvature x sign(lateral offset) [1/m]: + = a change to the inside of the curve.
+
+    ``road_curvature`` is signed in the candidate's frame (+ = the road turns left),
+    ``lateral_offset`` the candidate's signed offset (+ = a change to the left). A zero offset
+    (no change) counts as a change to the left: the roll model is mirror-symmetric, so such a
+    path is the same run either way.
+    """
+    return np.asarray(road_curvature, dtype=np.float64) * np.where(np.asarray(lateral_offset, dtype=np.float64) < 0, -1.0, 1.0)
+
+
+def check_road_curvature(road_curvature) -> float:
+    """``road_curvature`` as a float, or an :class:`InputError` when it is not finite or beyond :data:`KAPPA_REL_MAX`."""
+    try:
+        k = float(road_curvature)
+    except (TypeError, ValueError):
+        raise InputError(f"road_curvature must be a number [1/m], got {road_curvature!r}") from None
+    if not np.isfinite(k) or abs(k) > KAPPA_REL_MAX * (1 + 1e-9):
+        raise InputError(f"road_curvature must be within +-{KAPPA_REL_MAX:g} 1/m (radius >= {1 / KAPPA_REL_MAX:.0f} m), "
+                         f"the surrogate's domain, got {road_curvature!r}")
+    return k
 
 
 @dataclass(frozen=True)
@@ -64,14 +106,25 @@ class MinMaxScaling:
     names: tuple[str, ...] = field(default=FEATURES)
 
     @classmethod
-    def fit(cls, X: np.ndarray, log_w2: bool = True) -> "MinMaxScaling":
-        """Ranges from the rows of ``X`` (``(n, 5)``, SI units)."""
+    def fit(cls, X: np.ndarray, log_w2: bool = True, ranges: dict[str, tuple[float, float]] | None = None) -> "MinMaxScaling":
+        """Ranges from the rows of ``X`` (``(n, 6)``, SI units); ``ranges`` gives some features' ranges instead.
+
+        A given range must contain every row's value of that feature (it replaces the data's
+        extremes by the design's, it does not clip). Not for w2 (its axis may be logarithmic).
+        """
         Z = _pre(np.asarray(X, dtype=np.float64), log_w2)
         if Z.ndim != 2 or Z.shape[1] != len(FEATURES) or Z.shape[0] == 0:
             raise InputError(f"feature matrix must be (n > 0, {len(FEATURES)}), got {Z.shape}")
         if not np.all(np.isfinite(Z)):
             raise InputError("feature matrix contains non-finite values")
-        return cls(tuple(map(float, Z.min(axis=0))), tuple(map(float, Z.max(axis=0))), log_w2)
+        lo, hi = Z.min(axis=0), Z.max(axis=0)
+        for name, (r_lo, r_hi) in (ranges or {}).items():
+            j = FEATURES.index(name)
+            if j == _W2 or not (r_lo <= lo[j] and hi[j] <= r_hi):
+                raise InputError(f"the given range [{r_lo:g}, {r_hi:g}] of {name} does not contain its data "
+                                 f"[{lo[j]:g}, {hi[j]:g}] (and w2 takes none)")
+            lo[j], hi[j] = r_lo, r_hi
+        return cls(tuple(map(float, lo)), tuple(map(float, hi)), log_w2)
 
     def transform(self, X: np.ndarray) -> np.ndarray:
         """Map features to [0, 1] inside the training ranges (outside them: beyond [0, 1])."""
@@ -87,7 +140,7 @@ class MinMaxScaling:
         Z = lo + Xn * span
         if self.log_w2:
             Z = Z.copy()
-            Z[:, 4] = 10.0 ** Z[:, 4]
+            Z[:, _W2] = 10.0 ** Z[:, _W2]
         return Z
 
     def bounds(self, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -103,16 +156,18 @@ class MinMaxScaling:
         return np.all((Z >= lo) & (Z <= hi), axis=1)
 
     def transform_leading(self, values: np.ndarray) -> np.ndarray:
-        """:meth:`transform` of the first ``len(values)`` features of one row (mu, speed, payload, ...).
+        """:meth:`transform` of the first ``k`` features (mu, speed, payload, kappa_rel, ...) given alone.
 
-        The fast path of a plan call, which changes only the conditions; w2, the one feature
-        on a log axis, is never among them (at most the first four).
+        ``values`` has ``k`` entries on its last axis: one row ``(k,)`` or ``(n, k)``. The fast
+        path of a plan call, which changes only the conditions; w2, the one feature on a log
+        axis, is never among them (at most the first five).
         """
-        k = len(values)
-        if k > 4:
-            raise ValueError("transform_leading covers the first four features at most (w2 is on a log axis)")
+        values = np.asarray(values, dtype=np.float64)
+        k = values.shape[-1]
+        if k > _W2:
+            raise ValueError(f"transform_leading covers the first {_W2} features at most (w2 is on a log axis)")
         lo, span = np.asarray(self.lo[:k]), np.asarray(self.hi[:k]) - np.asarray(self.lo[:k])
-        return np.where(span > 0, (np.asarray(values, dtype=np.float64) - lo) / np.where(span > 0, span, 1.0), 0.0)
+        return np.where(span > 0, (values - lo) / np.where(span > 0, span, 1.0), 0.0)
 
     def to_json(self) -> dict:
         return {"names": list(self.names), "lo": list(self.lo), "hi": list(self.hi), "log_w2": self.log_w2,
@@ -136,8 +191,8 @@ def _pre(X: np.ndarray, log_w2: bool) -> np.ndarray:
         raise InputError(f"feature matrix must have {len(FEATURES)} columns {FEATURES}, got shape {X.shape}")
     if not log_w2:
         return X
-    if np.any(X[:, 4] <= 0):
+    if np.any(X[:, _W2] <= 0):
         raise InputError("w2 must be positive (it is scaled on a log axis)")
     Z = X.copy()
-    Z[:, 4] = np.log10(Z[:, 4])
+    Z[:, _W2] = np.log10(Z[:, _W2])
     return Z

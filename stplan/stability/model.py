@@ -4,13 +4,14 @@ Two questions, two answers (docs/stability.md#two-questions): the network predic
 for runs the truck survives (regression, the paper's output) and the log-odds that the run
 fails (the truck leaves its path, lifts a wheel or rolls over: classification).
 
-Data flow for one sample x = (mu, v, payload, w1, w2), already min-max scaled (eq 18):
+Data flow for one sample x = (mu, v, payload, kappa_rel, w1, w2), already min-max scaled (eq 18;
+kappa_rel is the road curvature signed relative to the change, :mod:`stplan.stability.features`):
 
 1. Feature tokens: feature j becomes the token t_j = x_j * W_j + b_j in R^d_model
    (a per-feature linear embedding, as FT-Transformer's tokenizer). The paper feeds
    the raw row to the encoder; a scalar cannot carry d_model channels, so some
    embedding is implied and this is the standard one for numeric tabular features.
-2. Sinusoidal positional encoding over the five feature tokens (eq 19), pos = j.
+2. Sinusoidal positional encoding over the six feature tokens (eq 19), pos = j.
 3. Encoder: ``nn.TransformerEncoder`` of four identical layers, each multi-head
    self-attention (eq 20-23) and a ReLU feed-forward network (eq 24).
 4. Decoder: ``nn.TransformerDecoder`` (masked multi-head self-attention,
@@ -19,7 +20,7 @@ Data flow for one sample x = (mu, v, payload, w1, w2), already min-max scaled (e
    position-1 encodings): token 0 answers "LTR_max", token 1 "failure". The causal mask
    of the paper lets the failure token read the LTR token, not the reverse, so the
    regression does not depend on the classifier. The encoder-decoder attention is what
-   does the work: each query reads the five encoded feature tokens.
+   does the work: each query reads the six encoded feature tokens.
 5. Linear heads: the paper's linear regression head on token 0 -> the standardised
    LTR_max; a linear classification head on token 1 -> the failure logit.
    ``forward`` returns ``(batch, 2)``: column 0 the standardised LTR_max, column 1 the logit.
@@ -52,7 +53,7 @@ def sinusoidal_encoding(n_pos: int, d_model: int) -> torch.Tensor:
 
 
 class LTRTransformer(nn.Module):
-    """Encoder-decoder Transformer: (batch, 5) scaled features -> (batch, 2) = (standardised LTR_max, failure logit)."""
+    """Encoder-decoder Transformer: (batch, 6) scaled features -> (batch, 2) = (standardised LTR_max, failure logit)."""
 
     def __init__(self, config: ModelConfig = ModelConfig()):
         super().__init__()

@@ -1,7 +1,7 @@
 """Dataset table -> trained, calibrated, evaluated surrogate (what ``stplan stability train`` runs).
 
 The dataset table is the one :mod:`stplan.stability.dataset` writes: one row per
-closed-loop run with the feature columns ``mu, speed, payload_kg, w1, w2``, the targets
+closed-loop run with the feature columns ``mu, speed, payload_kg, kappa_rel, w1, w2``, the targets
 ``ltr_max`` and ``failure``, and a ``design`` column:
 
 * ``grid`` and ``train`` rows form the training pool, split 7:3 into train and test
@@ -16,6 +16,11 @@ Two questions, two answers (docs/stability.md#two-questions): regression metrics
 over the rows that did not fail (their LTR_max is a smooth function of the conditions);
 the failure head is scored by recall and precision; ``table3`` keeps the paper's layout
 over *all* rows, with the combined estimate (1 for a predicted failure, else f).
+
+Road curvature (issue 14): every set is scored again per curvature bucket (``by_curvature``:
+``straight``, ``inside``, ``outside`` and ``curved`` = inside and outside,
+:func:`stplan.stability.dataset.curvature_bucket`), so a model that is good on average but
+poor on curves, or in the other direction, shows it.
 """
 from __future__ import annotations
 
@@ -30,24 +35,29 @@ import pandas as pd
 from stplan.errors import InputError
 from stplan.stability.artefact import SurrogateModel, current_model_hash
 from stplan.stability.conformal import conformal_quantile, failure_threshold
-from stplan.stability.features import FEATURES
+from stplan.stability.features import FEATURE_UNITS, FEATURES
 from stplan.stability.metrics import (classification_metrics, conformal_metrics, regression_metrics,
                                       verdict_metrics)
 from stplan.stability.config import ModelConfig
 from stplan.stability.train import TrainConfig, make_splits, train_model
 
-__all__ = ["TARGET", "POOL_DESIGNS", "pool_frame", "design_frame", "calibration_rows", "features_of",
-           "failure_of", "train_surrogate", "score_model"]
+__all__ = ["TARGET", "POOL_DESIGNS", "CURVATURE_BUCKETS", "pool_frame", "design_frame", "calibration_rows", "features_of",
+           "failure_of", "train_surrogate", "score_model", "curvature_masks", "design_ranges"]
 
 TARGET = "ltr_max"
 POOL_DESIGNS = ("grid", "train")  # the designs the 7:3 train / test split cuts
 
 
+CURVATURE_BUCKETS = ("straight", "inside", "outside", "curved")
+
+
 def features_of(df: pd.DataFrame) -> np.ndarray:
-    """The ``(n, 5)`` feature matrix (SI units) of a dataset table."""
+    """The ``(n, 6)`` feature matrix (SI units) of a dataset table."""
     missing = [c for c in (*FEATURES, TARGET) if c not in df.columns]
     if missing:
-        raise InputError(f"dataset lacks the columns {missing}")
+        hint = (" (a dataset made before the road-curvature input: make a new one with `stplan stability dataset`)"
+                if missing == ["kappa_rel"] else "")
+        raise InputError(f"dataset lacks the columns {missing}{hint}")
     return df.loc[:, list(FEATURES)].to_numpy(dtype=np.float64)
 
 
@@ -97,18 +107,34 @@ def calibrate(model: SurrogateModel, cal: pd.DataFrame) -> None:
     model.failure_threshold = failure_threshold(p[fail], model.alpha_failure) if fail.any() else 0.5
 
 
-def _set_scores(model: SurrogateModel, d: pd.DataFrame) -> dict:
-    """Every score of ``model`` on the rows ``d``."""
-    f, p = model.outputs(features_of(d))
-    y, fail = d[TARGET].to_numpy(float), failure_of(d)
-    safe = model.safe(f, p)
+def _blocks(model, y: np.ndarray, fail: np.ndarray, unsafe: np.ndarray, f: np.ndarray, p: np.ndarray) -> dict:
+    """The score blocks of one set of rows from the model's outputs (f, p) there."""
     return {
         "regression": regression_metrics(y[~fail], f[~fail]),
         "table3": regression_metrics(y, model.combined(f, p)),
         "failure": classification_metrics(fail, p, model.failure_threshold),
         "conformal": conformal_metrics(y[~fail], f[~fail] + model.q, model.threshold),
-        "boundary": verdict_metrics(unsafe_of(d), safe),
+        "boundary": verdict_metrics(unsafe, model.safe(f, p)),
     }
+
+
+def curvature_masks(d: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Row masks of the curvature buckets of :data:`CURVATURE_BUCKETS` (the empty ones left out)."""
+    from stplan.stability.dataset import curvature_bucket
+
+    bucket = curvature_bucket(d["kappa_rel"].to_numpy(float))
+    masks = {name: bucket == name for name in CURVATURE_BUCKETS[:3]}
+    masks["curved"] = bucket != "straight"
+    return {k: m for k, m in masks.items() if m.any()}
+
+
+def _set_scores(model: SurrogateModel, d: pd.DataFrame) -> dict:
+    """Every score of ``model`` on the rows ``d``, and again per curvature bucket (``by_curvature``)."""
+    f, p = model.outputs(features_of(d))
+    y, fail, unsafe = d[TARGET].to_numpy(float), failure_of(d), unsafe_of(d)
+    out = _blocks(model, y, fail, unsafe, f, p)
+    out["by_curvature"] = {k: _blocks(model, y[m], fail[m], unsafe[m], f[m], p[m]) for k, m in curvature_masks(d).items()}
+    return out
 
 
 def score_model(model: SurrogateModel, df: pd.DataFrame, splits: dict[str, np.ndarray]) -> dict:
@@ -120,7 +146,8 @@ def score_model(model: SurrogateModel, df: pd.DataFrame, splits: dict[str, np.nd
         ``sets``: per set (``train`` = the fit rows, ``val``, ``test``, ``calib``, ``heldout``,
         ``verdict``) the blocks ``regression`` (rows that did not fail), ``table3`` (all rows,
         combined estimate), ``failure`` (the head at threshold t), ``conformal`` (coverage of
-        f + q on the rows that did not fail) and ``boundary`` (verdicts vs physics);
+        f + q on the rows that did not fail) and ``boundary`` (verdicts vs physics), and
+        ``by_curvature``: the same blocks per curvature bucket (straight, inside, outside, curved);
         ``q``, ``alpha``, ``failure_threshold``, ``alpha_failure``, ``threshold``.
     """
     pool = pool_frame(df)
@@ -172,7 +199,8 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
         raise InputError("dataset target ltr_max contains non-finite values")
     splits = make_splits(len(pool), config, external_calib=bool(len(design_frame(df, "calib"))))
     fit, val = splits["fit"], splits["val"]
-    res = train_model(X[fit], y[fit], X[val], y[val], model_config, config, progress, fail_fit=fail[fit], fail_val=fail[val])
+    res = train_model(X[fit], y[fit], X[val], y[val], model_config, config, progress, fail_fit=fail[fit], fail_val=fail[val],
+                      ranges=design_ranges(dataset_meta, X[fit]))
     model = SurrogateModel(model_config, export_onnx(res.net), res.scaling, res.y_mean, res.y_std, alpha=alpha,
                            threshold=threshold, alpha_failure=alpha_failure, splits=splits, _net=res.net,
                            log_target=config.log_target)
@@ -189,6 +217,22 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
                              "rule": "unsafe when p >= threshold; threshold = the k-th smallest p of the failed "
                                      "calibration rows, k = floor(alpha (n + 1))"}
     return model
+
+
+def design_ranges(dataset_meta: dict, X_fit: np.ndarray) -> dict[str, tuple[float, float]]:
+    """The scaling range of kappa_rel: the dataset design's declared range, where the fit rows curve both ways.
+
+    The Latin hypercubes come close to the ends of the curvature range without reaching them,
+    so the data's extremes would leave a query at the end (R = 500 m) a hair outside the
+    training range (:mod:`stplan.stability.features`). A dataset without a recorded design,
+    or whose fit rows do not curve both ways, is scaled by its data.
+    """
+    rng = (dataset_meta.get("design") or {}).get("kappa_range")
+    k = X_fit[:, FEATURES.index("kappa_rel")]
+    if rng is None or not (k.min() < 0.0 < k.max()):
+        return {}
+    lo, hi = float(rng[0]), float(rng[1])
+    return {"kappa_rel": (lo, hi)} if lo <= k.min() and k.max() <= hi else {}
 
 
 def _onnx_vs_torch(model: SurrogateModel, X: np.ndarray) -> float:
@@ -211,6 +255,11 @@ def _provenance(res, config: TrainConfig, splits: dict, dataset_meta: dict) -> d
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "roll_model_hash": dataset_meta.get("roll_model_hash") or current_model_hash(),
         "features": list(FEATURES),
+        # the training ranges per feature in SI units (w2 not on its log axis): the surrogate's domain
+        "feature_ranges": {name: {"lo": float(lo), "hi": float(hi), "unit": FEATURE_UNITS[name]}
+                           for name, lo, hi in zip(FEATURES, *_si_ranges(res.scaling))},
+        "road_curvature": "kappa_rel = road curvature (+ = the road turns left) x sign(lateral offset of the candidate) "
+                          "(+ = the change goes to the inside of the curve) [1/m]; |road curvature| <= 1/500 1/m",
         "target": TARGET,
         "outputs": ["ltr_max (standardised; regression on the rows that did not fail)",
                     "failure logit (off path, wheel lift, rollover, jackknife)"],
@@ -234,6 +283,15 @@ def _provenance(res, config: TrainConfig, splits: dict, dataset_meta: dict) -> d
         "versions": {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
                      "onnxruntime": _ort_version()},
     }
+
+
+def _si_ranges(scaling) -> tuple[list[float], list[float]]:
+    """The scaling's per-feature (lo, hi) in SI units (w2 back from its log axis)."""
+    lo, hi = list(scaling.lo), list(scaling.hi)
+    if scaling.log_w2:
+        j = FEATURES.index("w2")
+        lo[j], hi[j] = 10.0 ** lo[j], 10.0 ** hi[j]
+    return lo, hi
 
 
 def _ort_version() -> str:

@@ -23,7 +23,7 @@ import numpy as np
 __all__ = ["export_onnx", "make_session", "BATCH_AXIS", "INPUT", "OUTPUT"]
 
 BATCH_AXIS = "n"  # the name of the symbolic batch dimension in the exported graph
-INPUT = "features"  # (n, 5) min-max scaled features, float32
+INPUT = "features"  # (n, 6) min-max scaled features (stplan.stability.features.FEATURES), float32
 OUTPUT = "outputs"  # (n, 2): standardised LTR_max, failure logit
 OPSET = 17
 

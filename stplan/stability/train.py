@@ -1,8 +1,8 @@
 """Training of the LTR_max Transformer: splits, schedule, early stopping.
 
-Splits (from one seeded permutation of the grid rows of the dataset):
+Splits (from one seeded permutation of the training pool: the grid and train designs' rows):
 
-* test  = 30 % of the grid samples (the paper's 7:3 split);
+* test  = 30 % of the pool (the paper's 7:3 split);
 * the 70 % training part is cut again into ``fit`` (the rows the optimiser sees, 90 %
   of the part) and ``val`` (10 %, early stopping and the choice of the best epoch).
 * calibration rows for the conformal quantile: the dataset's own ``calib`` design (a
@@ -171,12 +171,13 @@ def _train_epoch(net, opt, Xf, yf, ff, gen, config: TrainConfig) -> float:
 
 def train_model(X_fit: np.ndarray, y_fit: np.ndarray, X_val: np.ndarray, y_val: np.ndarray,
                 model_config: ModelConfig = ModelConfig(), config: TrainConfig = TrainConfig(),
-                progress: bool = True, fail_fit: np.ndarray | None = None, fail_val: np.ndarray | None = None) -> TrainResult:
+                progress: bool = True, fail_fit: np.ndarray | None = None, fail_val: np.ndarray | None = None,
+                ranges: dict[str, tuple[float, float]] | None = None) -> TrainResult:
     """Fit an :class:`LTRTransformer` on (X_fit, y_fit, fail_fit) with early stopping on the validation rows.
 
     Parameters
     ----------
-    X_fit, X_val : ndarray, shape (n, 5)
+    X_fit, X_val : ndarray, shape (n, 6)
         Features in SI units (see :mod:`stplan.stability.features`); scaling is fitted on X_fit.
     y_fit, y_val : ndarray, shape (n,)
         LTR_max targets (used on the rows that did not fail).
@@ -185,6 +186,9 @@ def train_model(X_fit: np.ndarray, y_fit: np.ndarray, X_val: np.ndarray, y_val: 
         Show a tqdm bar on stderr.
     fail_fit, fail_val : ndarray of bool, optional
         The failure flags (the classification target); default none failed.
+    ranges : dict, optional
+        Feature name -> (lo, hi) scaling range given instead of fitted (SI units; it must
+        contain the fit rows' values), e.g. the design's curvature range.
 
     Returns
     -------
@@ -198,7 +202,7 @@ def train_model(X_fit: np.ndarray, y_fit: np.ndarray, X_val: np.ndarray, y_val: 
     if config.threads:
         torch.set_num_threads(config.threads)
     try:
-        data = _prepare(X_fit, y_fit, fail_fit, X_val, y_val, fail_val, config)
+        data = _prepare(X_fit, y_fit, fail_fit, X_val, y_val, fail_val, config, ranges)
         net, opt, sched = _build(model_config, config, data["dtype"])
         best, history, stopped_by, epoch = _fit_loop(net, opt, sched, data, config, progress, t0)
         net.load_state_dict(best[2])
@@ -209,9 +213,9 @@ def train_model(X_fit: np.ndarray, y_fit: np.ndarray, X_val: np.ndarray, y_val: 
         torch.set_num_threads(old_threads)
 
 
-def _prepare(X_fit, y_fit, fail_fit, X_val, y_val, fail_val, config: TrainConfig) -> dict:
+def _prepare(X_fit, y_fit, fail_fit, X_val, y_val, fail_val, config: TrainConfig, ranges=None) -> dict:
     """Scaled tensors of the fit and validation rows; target scaling from the fit rows that did not fail."""
-    scaling = MinMaxScaling.fit(X_fit, log_w2=config.log_w2)
+    scaling = MinMaxScaling.fit(X_fit, log_w2=config.log_w2, ranges=ranges)
     y_fit = np.asarray(y_fit, dtype=np.float64)
     y_val = np.asarray(y_val, dtype=np.float64)
     fail_fit = np.zeros(y_fit.size, bool) if fail_fit is None else np.asarray(fail_fit, dtype=bool)

@@ -1,8 +1,10 @@
-"""Synthetic LTR-like data for the surrogate tests: a smooth known function of the five features.
+"""Synthetic LTR-like data for the surrogate tests: a smooth known function of the six features.
 
 Runs whose uncapped value reaches 1, and sharp paths on slippery roads, are "failures" (as a
 rollover or a lost path is in the roll model): their target is 1 and ``failure`` is set, the
-dataset's convention.
+dataset's convention. The road curvature acts as it does on a truck: a change to the outside
+of a curve (kappa_rel < 0) transfers more load than one on the straight road, a change to the
+inside less.
 """
 from __future__ import annotations
 
@@ -13,12 +15,13 @@ import pytest
 from stplan.stability.model import ModelConfig
 
 TINY = ModelConfig(d_model=16, n_heads=2, n_encoder_layers=1, n_decoder_layers=1, dim_feedforward=32)
+KAPPA = 1 / 500  # the surrogate's curvature domain [1/m]
 
 
 def synthetic_raw(X: np.ndarray) -> np.ndarray:
-    """Rises with speed^2 and payload, falls with log10(w2), saturates with friction (uncapped)."""
-    mu, v, p, _, w2 = X.T
-    ay = (v / 30.0) ** 2 * (1.2 - 0.2 * np.log10(w2))
+    """Rises with speed^2 and payload, falls with log10(w2), saturates with friction, rises to the outside (uncapped)."""
+    mu, v, p, k, _, w2 = X.T
+    ay = (v / 30.0) ** 2 * (1.2 - 0.2 * np.log10(w2)) - 0.6 * v**2 * k / 9.81
     return 0.15 + 0.8 * ay * (0.6 + p / 40_000.0) * np.minimum(1.0, mu / 0.5)
 
 
@@ -29,7 +32,12 @@ def synthetic_ltr(X: np.ndarray) -> np.ndarray:
 
 def synthetic_failure(X: np.ndarray) -> np.ndarray:
     """Failure: the raw value reaches 1, or a sharp path (w2 < 1000) on a slippery road (mu < 0.35)."""
-    return (synthetic_raw(X) >= 1.0) | ((X[:, 0] < 0.35) & (X[:, 4] < 1000.0))
+    return (synthetic_raw(X) >= 1.0) | ((X[:, 0] < 0.35) & (X[:, 5] < 1000.0))
+
+
+def synthetic_kappa(rng: np.random.Generator, n: int) -> np.ndarray:
+    """kappa_rel as the dataset draws it: a quarter on the straight road, the rest uniform in +-1/500 1/m."""
+    return np.where(rng.uniform(size=n) < 0.25, 0.0, rng.uniform(-KAPPA, KAPPA, n))
 
 
 def synthetic_frame(n_grid: int = 800, n_held: int = 150, seed: int = 0, n_calib: int = 250) -> pd.DataFrame:
@@ -37,8 +45,9 @@ def synthetic_frame(n_grid: int = 800, n_held: int = 150, seed: int = 0, n_calib
     rows = []
     for design, n in (("grid", n_grid), ("heldout", n_held), ("calib", n_calib)):
         X = np.column_stack([rng.uniform(0.2, 1.0, n), rng.uniform(50 / 3.6, 110 / 3.6, n), rng.uniform(0, 40_000, n),
-                             np.ones(n), 10 ** rng.uniform(2, 4, n)])
-        d = pd.DataFrame(X, columns=["mu", "speed", "payload_kg", "w1", "w2"])
+                             synthetic_kappa(rng, n), np.ones(n), 10 ** rng.uniform(2, 4, n)])
+        d = pd.DataFrame(X, columns=["mu", "speed", "payload_kg", "kappa_rel", "w1", "w2"])
+        d["road_curvature"] = d["kappa_rel"]  # the dataset's paths change left
         d["ltr_max"] = synthetic_ltr(X)
         d["failure"] = synthetic_failure(X)
         d.loc[d["failure"], "ltr_max"] = 1.0

@@ -28,10 +28,13 @@ DAMAGE = {
     "alpha": (lambda d: d["conformal"].update(alpha=2.0), "conformal.alpha = 2.0"),
     "threshold": (lambda d: d.update(threshold=5.0), "threshold = 5.0"),
     "target spread": (lambda d: d["target_scaling"].update(std=0.0), "positive std"),
-    "feature names": (lambda d: d["scaling"].update(names=["mu", "v", "payload_kg", "w1", "w2"]), "feature names"),
-    "scaling order": (lambda d: d["scaling"].update(lo=[1.0, 13.9, 0.0, 1.0, 2.0], hi=[0.2, 30.6, 40000.0, 1.0, 5.0]),
-                      "lo <= hi"),
+    "feature names": (lambda d: d["scaling"].update(names=["mu", "v", "payload_kg", "kappa_rel", "w1", "w2"]),
+                      "feature names"),
+    "five features": (lambda d: d["scaling"].update(names=["mu", "speed", "payload_kg", "w1", "w2"]), "feature names"),
+    "scaling order": (lambda d: d["scaling"].update(lo=[1.0, 13.9, 0.0, -0.002, 1.0, 2.0],
+                                                    hi=[0.2, 30.6, 40000.0, 0.002, 1.0, 5.0]), "lo <= hi"),
     "scaling physical": (lambda d: d["scaling"]["hi"].__setitem__(0, 5.0), "outside the physical range"),
+    "curvature beyond the domain": (lambda d: d["scaling"]["hi"].__setitem__(3, 0.01), "scaling range of kappa_rel"),
 }
 
 

@@ -20,7 +20,13 @@ def test_round_trip_reproduces_predictions_and_metrics(tiny_model, saved_model, 
     assert m.q == tiny_model.q and np.isfinite(m.q) and m.alpha == 0.01
     assert m.failure_threshold == tiny_model.failure_threshold and 0.0 <= m.failure_threshold <= 1.0
     doc = json.loads((saved_model / "model.json").read_text())
-    assert doc["architecture"]["n_encoder_layers"] == 1 and len(doc["scaling"]["lo"]) == 5
+    assert doc["architecture"]["n_encoder_layers"] == 1 and doc["architecture"]["n_features"] == 6
+    assert doc["format_version"] == 3 and len(doc["scaling"]["lo"]) == 6
+    # model.json records the feature list and the training ranges (SI units, w2 off its log axis)
+    assert doc["features"] == ["mu", "speed", "payload_kg", "kappa_rel", "w1", "w2"]
+    ranges = doc["feature_ranges"]
+    assert ranges["kappa_rel"]["unit"] == "1/m" and -0.002 <= ranges["kappa_rel"]["lo"] < 0 < ranges["kappa_rel"]["hi"] <= 0.002
+    assert 100 <= ranges["w2"]["lo"] < ranges["w2"]["hi"] <= 10_000
     for k in ("fit", "val", "calib", "test"):
         np.testing.assert_array_equal(m.splits[k], tiny_model.splits[k])
     # the recorded metrics are what the loaded model scores on the same data
@@ -33,10 +39,13 @@ def test_round_trip_reproduces_predictions_and_metrics(tiny_model, saved_model, 
 
 
 def test_onnx_graph_gives_the_torch_outputs(tiny_model, synth_df):
-    """The exported graph the planner runs computes what the torch module computes (float32 rounding)."""
+    """The exported graph the planner runs computes what the torch module computes (float32 rounding), six inputs."""
     import torch
 
     X = features_of(synth_df)
+    assert X.shape[1] == 6 and (X[:, 3] > 0).any() and (X[:, 3] < 0).any() and (X[:, 3] == 0).any()  # curves both ways
+    assert tiny_model.session(None).get_inputs()[0].shape == ["n", 6]
+    assert tiny_model.session(23).get_inputs()[0].shape == [23, 6]
     Xn = tiny_model.scaling.transform(X)
     with torch.no_grad():
         ref = tiny_model.net(torch.as_tensor(Xn, dtype=torch.float32)).double().numpy()
@@ -146,3 +155,26 @@ def test_roll_model_hash_mismatch_warns(saved_model):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_model(saved_model, expected_hash="synthetic")  # the recorded one: silent
+
+
+def test_format_2_model_is_refused_in_one_line(saved_model):
+    """A surrogate of the five-feature format (no road curvature) is not guessed at: retrain."""
+    doc = json.loads((saved_model / "model.json").read_text())
+    doc["format_version"] = 2
+    (saved_model / "model.json").write_text(json.dumps(doc))
+    with pytest.raises(ArtefactError) as exc:
+        load_model(saved_model, check_hash=False)
+    msg = str(exc.value)
+    assert "\n" not in msg and "format version 2 (five features, no road-curvature input)" in msg
+    assert "reads 3" in msg and "stplan stability dataset" in msg and "stplan stability train" in msg
+
+
+def test_format_2_model_evaluate_exits_2_in_one_line(saved_model, capsys):
+    from stplan.cli import main
+
+    doc = json.loads((saved_model / "model.json").read_text())
+    doc["format_version"] = 2
+    (saved_model / "model.json").write_text(json.dumps(doc))
+    assert main(["stability", "evaluate", "--model", str(saved_model), "--no-baselines"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and err.count("\n") == 1 and "format version 2" in err

@@ -20,7 +20,7 @@ def test_verdict_is_upper_bound_below_threshold(tiny_model):
     for mu in (0.25, 0.6):  # on the slippery road the sharp paths are (synthetic) failures
         v = b.evaluate(paths, RATIOS, mu, 25.0, 20_000.0)
         assert isinstance(v, BoundaryVerdict)
-        f, p = tiny_model.outputs(feature_matrix(mu, 25.0, 20_000.0, 1.0, RATIOS))
+        f, p = tiny_model.outputs(feature_matrix(mu, 25.0, 20_000.0, 0.0, 1.0, RATIOS))
         fail = p >= tiny_model.failure_threshold
         np.testing.assert_allclose(v.failure_probability, p, atol=1e-6)
         np.testing.assert_allclose(v.ltr_max, np.where(fail, 1.0, f), atol=1e-6)
@@ -77,6 +77,100 @@ def test_packed_candidates_follow_a_new_candidate_set(tiny_model):
     v1 = b.evaluate([None] * RATIOS.size, RATIOS, 0.6, 25.0, 20_000.0)
     v2 = b.evaluate([None] * other.size, other, 0.6, 25.0, 20_000.0)
     np.testing.assert_allclose(v2.ltr_max, v1.ltr_max[::2], atol=1e-6)
+
+
+def _changes(offset: float, n: int = RATIOS.size) -> list:
+    """Stand-ins for n candidate paths that change by ``offset`` [m] (+ = left): the surrogate reads only the sign."""
+    from types import SimpleNamespace
+
+    return [SimpleNamespace(lateral_offset=offset) for _ in range(n)]
+
+
+@pytest.mark.parametrize("k", [1 / 600, 1 / 800, 0.0015])
+def test_road_curvature_is_signed_relative_to_the_change(tiny_model, k):
+    """kappa_rel = road curvature x sign(lateral offset): a left change in a left curve is a right change in a right
+    curve (both to the inside), and the inside and the outside of the same curve are told apart."""
+    b = SurrogateBoundary(tiny_model)
+    left, right = _changes(3.75), _changes(-3.75)
+    inside_l = b.evaluate(left, RATIOS, 0.8, 25.0, 20_000.0, road_curvature=k)
+    inside_r = b.evaluate(right, RATIOS, 0.8, 25.0, 20_000.0, road_curvature=-k)
+    outside_l = b.evaluate(left, RATIOS, 0.8, 25.0, 20_000.0, road_curvature=-k)
+    outside_r = b.evaluate(right, RATIOS, 0.8, 25.0, 20_000.0, road_curvature=k)
+    for a, c in ((inside_l, inside_r), (outside_l, outside_r)):
+        np.testing.assert_array_equal(a.ltr_max, c.ltr_max)
+        np.testing.assert_array_equal(a.failure_probability, c.failure_probability)
+        np.testing.assert_array_equal(a.feasible, c.feasible)
+    # the feature the network saw is +k on the inside, -k on the outside
+    f_in, _ = tiny_model.outputs(feature_matrix(0.8, 25.0, 20_000.0, k, 1.0, RATIOS))
+    f_out, _ = tiny_model.outputs(feature_matrix(0.8, 25.0, 20_000.0, -k, 1.0, RATIOS))
+    ok = inside_l.failure_probability < tiny_model.failure_threshold
+    np.testing.assert_allclose(inside_l.ltr_max[ok], f_in[ok], atol=1e-6)
+    ok = outside_l.failure_probability < tiny_model.failure_threshold
+    np.testing.assert_allclose(outside_l.ltr_max[ok], f_out[ok], atol=1e-6)
+    assert np.max(np.abs(f_in - f_out)) > 1e-3  # inside and outside are not the same question
+
+
+def test_mixed_directions_in_one_candidate_set(tiny_model):
+    """Each candidate's own sign: a set with left and right changes gets the inside answer for the left ones."""
+    b = SurrogateBoundary(tiny_model)
+    mixed = _changes(3.75, 12) + _changes(-3.75, RATIOS.size - 12)
+    k = 1 / 700
+    v = b.evaluate(mixed, RATIOS, 0.8, 25.0, 20_000.0, road_curvature=k)
+    v_in = b.evaluate(_changes(3.75), RATIOS, 0.8, 25.0, 20_000.0, road_curvature=k)
+    v_out = b.evaluate(_changes(3.75), RATIOS, 0.8, 25.0, 20_000.0, road_curvature=-k)
+    np.testing.assert_array_equal(v.failure_probability[:12], v_in.failure_probability[:12])
+    np.testing.assert_array_equal(v.failure_probability[12:], v_out.failure_probability[12:])
+
+
+def test_straight_road_is_the_default_and_needs_no_geometry(tiny_model):
+    b = SurrogateBoundary(tiny_model)
+    default = b.evaluate([None] * RATIOS.size, RATIOS, 0.6, 25.0, 20_000.0)
+    explicit = b.evaluate(_changes(-3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=0.0)
+    np.testing.assert_array_equal(default.failure_probability, explicit.failure_probability)
+    from stplan.errors import InputError
+
+    with pytest.raises(InputError, match="no lateral_offset"):  # on a curve the direction of each change matters
+        b.evaluate([None] * RATIOS.size, RATIOS, 0.6, 25.0, 20_000.0, road_curvature=1 / 800)
+
+
+@pytest.mark.parametrize("k", [1 / 499, -1 / 400, 0.01, float("nan"), float("inf"), "sharp"])
+def test_road_curvature_outside_the_domain_is_a_one_line_input_error(tiny_model, k):
+    from stplan.errors import InputError
+
+    b = SurrogateBoundary(tiny_model)
+    with pytest.raises(InputError) as exc:
+        b.evaluate(_changes(3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=k)
+    assert "road_curvature" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_curvature_at_the_ends_of_the_domain_is_answered(tiny_model, synth_df):
+    """R = 500 m both ways is inside the domain (the scaling takes the design's range, not the data's extremes)."""
+    from stplan.stability.features import MinMaxScaling
+    from stplan.stability.pipeline import design_ranges, features_of
+
+    X = features_of(synth_df)
+    ranges = design_ranges({"design": {"kappa_range": [-1 / 500, 1 / 500]}}, X)
+    assert ranges == {"kappa_rel": (-1 / 500, 1 / 500)}
+    s = MinMaxScaling.fit(X, ranges=ranges)
+    assert (s.lo[3], s.hi[3]) == (-1 / 500, 1 / 500) and s.in_domain(feature_matrix(0.6, 25.0, 2e4, [-1 / 500, 1 / 500], 1.0, 500.0)).all()
+    from stplan.errors import InputError
+
+    with pytest.raises(InputError, match="does not contain its data"):
+        MinMaxScaling.fit(X, ranges={"kappa_rel": (-1e-4, 1e-4)})
+    assert design_ranges({}, X) == {} and design_ranges({"design": {"kappa_range": [-1e-4, 1e-4]}}, X) == {}
+    # the tiny model (no design recorded) is scaled by its data: a curvature beyond it goes to the fallback,
+    # which is asked about the same road
+    seen = []
+
+    class Fallback(UnconstrainedBoundary):
+        def evaluate(self, paths, ratios, mu, speed, payload_kg, road_curvature=0.0):
+            seen.append(road_curvature)
+            return super().evaluate(paths, ratios, mu, speed, payload_kg)
+
+    b = SurrogateBoundary(tiny_model, fallback=Fallback())
+    with pytest.warns(OutOfDomainWarning, match="road curvature 0.002 1/m lie outside"):
+        v = b.evaluate(_changes(3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=1 / 500)
+    assert v.feasible.all() and b.judged["fallback"] == RATIOS.size and seen == [1 / 500]
 
 
 shipped = pytest.mark.skipif(

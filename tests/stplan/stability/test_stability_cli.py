@@ -35,8 +35,17 @@ def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     assert rep["sets"]["heldout"]["conformal"]["coverage"] >= 0 and rep["q"] >= 0 and 0 <= rep["failure_threshold"] <= 1
     assert set(rep["baselines"]["gbm"]["sets"]["test"]["regression"]) >= {"mse", "rmse", "mae", "mape"}
     assert rep["timing"]["plan_ms"] > 0 and rep["timing"]["forward_ms"] > 0
-    assert {"plan call [ms]", "off-grid failure recall"} <= set(rep["goals"])
+    assert {"plan call [ms]", "off-grid failure recall", "verdict false-safe rate"} <= set(rep["goals"])
     assert all(g["met"] in (True, False, None) for g in rep["goals"].values())
+    # per road curvature: every set by bucket, for the Transformer and the baseline on the same rows
+    for model_rep in (rep, rep["baselines"]["gbm"]):
+        buckets = model_rep["sets"]["heldout"]["by_curvature"]
+        assert set(buckets) == {"straight", "inside", "outside", "curved"}
+        assert buckets["inside"]["boundary"]["n"] + buckets["outside"]["boundary"]["n"] == buckets["curved"]["boundary"]["n"]
+        assert buckets["straight"]["boundary"]["n"] + buckets["curved"]["boundary"]["n"] == model_rep["sets"]["heldout"]["boundary"]["n"]
+    g = rep["goals"]["off-grid RMSE (no failure)"]
+    assert g["by_curvature"]["curved"]["value"] == pytest.approx(rep["sets"]["heldout"]["by_curvature"]["curved"]["regression"]["rmse"])
+    assert "by_curvature" not in rep["goals"]["plan call [ms]"] and rep["timing"]["boundary_curved_ms"] > 0
     assert fig.stat().st_size > 10_000
     # training recorded the metrics that evaluate recomputes
     doc = json.loads((out / "model.json").read_text())
@@ -45,6 +54,26 @@ def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     assert doc["roll_model_hash"] == "synthetic"
     warning_lines = [ln for ln in cap.err.splitlines() if ln.startswith("warning:")]
     assert len(warning_lines) == 1 and "another vehicle model" in warning_lines[0]
+
+
+def test_text_report_has_the_curvature_table_and_goals_per_road(small_dataset, tmp_path, capsys):
+    out = tmp_path / "m"
+    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["stability", "evaluate", "--model", str(out), "--no-physics"]) == 0
+    text = capsys.readouterr().out
+    assert "Per road curvature" in text and "outside" in text and "inside" in text
+    goals = text[text.index("Goals"):]
+    assert "straight" in goals.splitlines()[0] and "curved" in goals.splitlines()[0]
+
+
+def test_dataset_without_road_curvature_is_refused_in_one_line(synth_df, tmp_path, capsys):
+    from stplan.stability.dataset import write_dataset
+
+    pq, _ = write_dataset(synth_df.drop(columns=["kappa_rel"]), {"roll_model_hash": "synthetic"}, tmp_path / "old.parquet")
+    assert main(["stability", "train", "--data", str(pq), "--out", str(tmp_path / "m"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and err.count("\n") == 1 and "kappa_rel" in err and "stplan stability dataset" in err
 
 
 @pytest.mark.parametrize(

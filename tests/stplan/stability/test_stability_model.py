@@ -17,7 +17,7 @@ from stplan.stability.train import TrainConfig, make_splits, train_model, two_he
 
 def test_forward_shapes_and_layers():
     net = LTRTransformer(ModelConfig())
-    out = net(torch.rand(7, 5))
+    out = net(torch.rand(7, 6))
     assert out.shape == (7, 2)  # (standardised LTR_max, failure logit)
     assert net.query.shape == (1, 2, 32)  # one decoder token per answer
     # torch.nn layers, four encoder layers, one decoder layer with masked self-attn and cross-attn
@@ -26,16 +26,16 @@ def test_forward_shapes_and_layers():
     assert isinstance(dec.self_attn, torch.nn.MultiheadAttention) and isinstance(dec.multihead_attn, torch.nn.MultiheadAttention)
     assert net.encoder.layers[0].activation_relu_or_gelu == 1  # ReLU FFN (eq 24)
     with pytest.raises(ValueError):
-        net(torch.rand(3, 4))
+        net(torch.rand(3, 5))
 
 
 def test_each_feature_changes_the_output(tiny_config):
     torch.manual_seed(0)
     net = LTRTransformer(tiny_config).eval()
-    x = torch.full((1, 5), 0.5)
+    x = torch.full((1, len(FEATURES)), 0.5)
     with torch.no_grad():
         base = net(x)[0]
-    for j in range(5):
+    for j in range(len(FEATURES)):  # the road curvature (token 3) too
         x2 = x.clone()
         x2[0, j] = 0.9
         with torch.no_grad():
@@ -48,7 +48,7 @@ def test_regression_head_does_not_read_the_failure_token():
     """The decoder's causal mask: the LTR_max token (0) cannot attend to the failure token (1)."""
     torch.manual_seed(0)
     net = LTRTransformer(ModelConfig(d_model=16, n_heads=2, n_encoder_layers=1, dim_feedforward=32)).eval()
-    x = torch.rand(4, 5)
+    x = torch.rand(4, 6)
     with torch.no_grad():
         before = net(x)
         net.query.data[0, 1] += 1.0  # change only the failure query
@@ -83,8 +83,8 @@ def test_scaling_round_trip_and_constant_feature(make_frame):
     for log_w2 in (True, False):
         s = MinMaxScaling.fit(X, log_w2=log_w2)
         Z = s.transform(X)
-        assert Z.min() == pytest.approx(0.0) and Z[:, [0, 1, 2, 4]].max(axis=0) == pytest.approx(1.0)
-        assert np.all(Z[:, 3] == 0.0)  # w1 is constant: mapped to 0, not NaN
+        assert Z.min() == pytest.approx(0.0) and Z[:, [0, 1, 2, 3, 5]].max(axis=0) == pytest.approx(1.0)
+        assert np.all(Z[:, FEATURES.index("w1")] == 0.0)  # w1 is constant: mapped to 0, not NaN
         np.testing.assert_allclose(s.inverse_transform(Z), X, rtol=1e-12)
         assert MinMaxScaling.from_json(s.to_json()) == s
         assert s.in_domain(X).all()
@@ -92,8 +92,8 @@ def test_scaling_round_trip_and_constant_feature(make_frame):
         out[0, 0] = 1.5
         assert s.in_domain(out).tolist() == [False, True]
     with pytest.raises(InputError):
-        MinMaxScaling.fit(X[:, :4])
-    np.testing.assert_array_equal(feature_matrix(0.5, [10.0, 20.0], 0.0, 1.0, 100.0)[:, 1], [10.0, 20.0])
+        MinMaxScaling.fit(X[:, :5])
+    np.testing.assert_array_equal(feature_matrix(0.5, [10.0, 20.0], 0.0, 0.001, 1.0, 100.0)[:, 1], [10.0, 20.0])
 
 
 def test_regression_metrics_known_values():
@@ -198,10 +198,10 @@ from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.floats(0.2, 1.0), st.floats(13.0, 31.0), st.floats(0.0, 40_000.0), st.floats(10.0, 1e5)),
-                min_size=2, max_size=30))
+@given(st.lists(st.tuples(st.floats(0.2, 1.0), st.floats(13.0, 31.0), st.floats(0.0, 40_000.0), st.floats(-0.002, 0.002),
+                          st.floats(10.0, 1e5)), min_size=2, max_size=30))
 def test_scaling_property_round_trip_and_unit_box(rows):
-    X = np.array([(mu, v, p, 1.0, w2) for mu, v, p, w2 in rows])
+    X = np.array([(mu, v, p, k, 1.0, w2) for mu, v, p, k, w2 in rows])
     s = MinMaxScaling.fit(X)
     Z = s.transform(X)
     assert np.all((Z >= -1e-12) & (Z <= 1 + 1e-12))
