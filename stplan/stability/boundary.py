@@ -89,7 +89,7 @@ class SurrogateBoundary:
         lo, hi = model.scaling.bounds()
         # the conditions' training ranges (mu, speed, payload, kappa_rel)
         self._lo, self._hi = lo[:N_CONDITIONS], hi[:N_CONDITIONS]
-        self._signs: tuple | None = None  # (the candidate paths, sign of each one's lateral offset)
+        self._signs: tuple | None = None  # (the candidate paths, sign of each one's lateral offset, all one sign)
         self.threshold = float(threshold)
         self.fallback = fallback
         self.q = float(model.q)
@@ -145,7 +145,7 @@ class SurrogateBoundary:
                                  "direction of each change")
             offsets.append(float(w))
         signs = relative_curvature(1.0, offsets)
-        self._signs = (tuple(paths), signs)
+        self._signs = (tuple(paths), signs, bool(signs.size) and bool(np.all(signs == signs[0])))
         return signs
 
     def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float,
@@ -161,10 +161,8 @@ class SurrogateBoundary:
             raise ValueError(f"{len(paths)} paths but {n} ratios")
         kappa = check_road_curvature(road_curvature)
         _, template, ratio_ok = self.pack(ratios)
-        cond = np.empty((n, N_CONDITIONS))
-        cond[:, :3] = (mu, speed, payload_kg)
-        cond[:, 3] = kappa * self.change_signs(paths) if kappa != 0.0 else 0.0
-        inside = ratio_ok & np.all((cond >= self._lo) & (cond <= self._hi), axis=1)
+        cond, in_range = self._conditions(paths, mu, speed, payload_kg, kappa)
+        inside = ratio_ok & in_range
         ltr, upper, p = np.full(n, np.nan), np.full(n, np.inf), np.full(n, np.nan)
         if inside.any():
             Xn = template.copy()
@@ -182,6 +180,24 @@ class SurrogateBoundary:
             self._judge_outside(np.flatnonzero(~inside), paths, ratios, (mu, speed, payload_kg, kappa), ltr, upper,
                                 feasible)
         return BoundaryVerdict(ltr_max=ltr, upper=upper, feasible=feasible, failure_probability=p)
+
+    def _conditions(self, paths, mu: float, speed: float, payload_kg: float, kappa: float):
+        """The condition columns (mu, speed, payload, kappa_rel) and whether they lie in the training ranges.
+
+        One row ``(4,)`` when every candidate sees the same kappa_rel (the straight road, or a
+        candidate set that changes one way: the planner's), else one row per candidate.
+        """
+        k_rel = 0.0
+        if kappa != 0.0:
+            signs = self.change_signs(paths)
+            k_rel = kappa * signs[0] if self._signs[2] else kappa * signs
+        if np.ndim(k_rel) == 0:
+            cond = np.array([mu, speed, payload_kg, k_rel])
+            return cond, bool(np.all((cond >= self._lo) & (cond <= self._hi)))
+        cond = np.empty((len(paths), N_CONDITIONS))
+        cond[:, :3] = (mu, speed, payload_kg)
+        cond[:, 3] = k_rel
+        return cond, np.all((cond >= self._lo) & (cond <= self._hi), axis=1)
 
     def _judge_outside(self, idx, paths, ratios, conditions, ltr, upper, feasible) -> None:
         """Candidates outside the training ranges: the fallback's verdict, or infeasible (arrays filled in place)."""

@@ -22,27 +22,50 @@ def test_design_has_paper_size_and_off_grid_sets():
     ratios = np.geomspace(100, 10_000, 23)
     df = design_table(ratios)
     grid = df[df.design == "grid"]
-    assert len(grid) == 1472 == 4 * 4 * 4 * 23
-    assert sorted(np.round(grid.mu.unique(), 6)) == pytest.approx([0.2, 0.466667, 0.733333, 1.0], abs=1e-6)
-    assert grid.speed_kmh.min() == pytest.approx(50) and grid.speed_kmh.max() == pytest.approx(110)
-    assert grid.payload_kg.max() == pytest.approx(40_000)
-    for name, n in (("heldout", 1000), ("calib", 1000), ("train", 2944)):
+    # the paper's 1472-run grid on the straight road and on the shipped alignments' curves, both ways
+    assert len(grid) == 5 * 1472 == 5 * 4 * 4 * 4 * 23
+    assert sorted(grid.kappa_rel.unique()) == pytest.approx([-1 / 600, -1 / 800, 0.0, 1 / 800, 1 / 600], abs=1e-15)
+    assert grid.groupby("kappa_rel").size().eq(1472).all()
+    straight = grid[grid.kappa_rel == 0]
+    assert sorted(np.round(straight.mu.unique(), 6)) == pytest.approx([0.2, 0.466667, 0.733333, 1.0], abs=1e-6)
+    assert straight.speed_kmh.min() == pytest.approx(50) and straight.speed_kmh.max() == pytest.approx(110)
+    assert straight.payload_kg.max() == pytest.approx(40_000)
+    for name, n in (("heldout", 2000), ("calib", 2000), ("train", 4416)):
         d = df[df.design == name]
         assert len(d) == n and d.mu.between(0.2, 1.0).all() and d.payload_kg.between(0, 40_000).all()
         # off the grid: no held-out condition coincides with a grid node
         assert not np.isin(np.round(d.mu, 9), np.round(grid.mu.unique(), 9)).any()
         # Latin hypercube: one sample per stratum in each dimension
         assert np.bincount((((d.mu - 0.2) / 0.8) * len(d)).astype(int).clip(0, len(d) - 1), minlength=len(d)).max() == 1
+        # the curvature: a quarter on the straight road, the rest continuous over +-1/500 1/m, both ways evenly
+        k = d.kappa_rel.to_numpy()
+        assert np.mean(k == 0) == pytest.approx(0.25, abs=1 / n) and np.abs(k).max() <= 1 / 500
+        curved = k[k != 0]
+        assert np.unique(curved).size == curved.size and abs(np.mean(curved > 0) - 0.5) < 0.01
+        assert np.abs(curved).max() > 0.99 / 500 and np.abs(curved).min() < 0.01 / 500  # the whole range is reached
     held, cal, train = df[df.design == "heldout"], df[df.design == "calib"], df[df.design == "train"]
     assert not np.isin(held.mu.to_numpy(), cal.mu.to_numpy()).any()  # independent draws
     assert not np.isin(train.mu.to_numpy(), np.r_[held.mu.to_numpy(), cal.mu.to_numpy()]).any()
-    # verdict design: 100 off-grid conditions, each with every ratio, as the planner asks
+    # verdict design: 200 off-grid conditions, each with every ratio, as the planner asks
     v = df[df.design == "verdict"]
-    assert len(v) == 100 * 23 and v.groupby("condition").ratio_index.nunique().eq(23).all()
-    assert v.groupby("condition")[["mu", "speed", "payload_kg"]].nunique().eq(1).all().all()
+    assert len(v) == 200 * 23 and v.groupby("condition").ratio_index.nunique().eq(23).all()
+    assert v.groupby("condition")[["mu", "speed", "payload_kg", "kappa_rel"]].nunique().eq(1).all().all()
+    assert (v.groupby("condition").kappa_rel.first() == 0).mean() == pytest.approx(0.25, abs=0.01)
     assert (df.loc[df.design != "verdict", "condition"] == -1).all()
     np.testing.assert_array_equal(df.w2, ratios[df.ratio_index])
     assert (df.w1 == 1).all() and df.sample_id.is_unique
+
+
+@pytest.mark.parametrize("change", [{"kappa_range": (-0.01, 0.01)}, {"grid_kappa": (1 / 300,)}, {"grid_kappa": ()},
+                                    {"straight_share": 1.5}])
+def test_design_curvatures_outside_the_domain_are_refused(change):
+    from dataclasses import replace
+
+    from stplan.errors import InputError
+    from stplan.stability.dataset import DEFAULT_DESIGN
+
+    with pytest.raises(InputError):
+        design_table(np.geomspace(100, 10_000, 3), replace(DEFAULT_DESIGN, **change))
 
 
 def test_real_runs_follow_physical_expectations(small_cluster):
