@@ -370,7 +370,7 @@ def format_report(rep: dict) -> str:
 def plot_predictions(model: SurrogateModel, df: pd.DataFrame, out, threshold: float | None = None):
     """Predicted vs true LTR_max (paper figure 10) on train, test and held-out rows that did not fail; PNG at ``out``.
 
-    Predicted failures are drawn at 1 (red crosses: the run did not fail; grey: it did).
+    Straight and curved roads in two colours; safe runs called failures are drawn at 1 (red crosses).
     """
     import matplotlib
 
@@ -391,7 +391,9 @@ def plot_predictions(model: SurrogateModel, df: pd.DataFrame, out, threshold: fl
         f, p = model.outputs(features_of(d))
         y, fail = d[TARGET].to_numpy(float), failure_of(d)
         m = regression_metrics(y[~fail], f[~fail])
-        ax.scatter(y[~fail], f[~fail], s=7, alpha=0.6, lw=0, label="did not fail")
+        curved = d["kappa_rel"].to_numpy(float) != 0.0
+        for sel, label in ((~fail & ~curved, "did not fail, straight"), (~fail & curved, "did not fail, curved")):
+            ax.scatter(y[sel], f[sel], s=7, alpha=0.6, lw=0, label=label)
         alarm = ~fail & (p >= model.failure_threshold)
         ax.scatter(y[alarm], np.ones(alarm.sum()), s=14, marker="x", color="tab:red", lw=0.8, label="called a failure")
         ax.plot([0, 1.05], [0, 1.05], "k-", lw=0.8)
