@@ -70,20 +70,34 @@ def test_design_curvatures_outside_the_domain_are_refused(change):
 
 def test_real_runs_follow_physical_expectations(small_cluster):
     from stplan.cluster import load_cluster
-    from stplan.vehicle import MODEL_HASH
+    from stplan.vehicle import MODEL_HASH, simulate_lane_changes
 
-    design = DatasetDesign(mu_range=(1.0, 1.0), speed_range_kmh=(50, 90), payload_range_t=(20, 20), grid=(1, 2, 1),
-                           n_heldout=2, n_calib=0, n_train=0, n_verdict=0)
-    df, meta = generate_dataset(load_cluster(small_cluster), design, progress=False)
-    assert len(df) == 4 + 2 and meta["roll_model_hash"] == MODEL_HASH and meta["n_grid"] == 4
+    design = DatasetDesign(mu_range=(1.0, 1.0), speed_range_kmh=(50, 70), payload_range_t=(20, 20), grid=(1, 2, 1),
+                           grid_kappa=(0.0, 1 / 600, -1 / 600), n_heldout=2, n_calib=0, n_train=0, n_verdict=0)
+    cluster = load_cluster(small_cluster)
+    df, meta = generate_dataset(cluster, design, progress=False)
+    assert len(df) == 3 * 4 + 2 and meta["roll_model_hash"] == MODEL_HASH and meta["n_grid"] == 12
     ok = df[~df.failed]
     # target = largest of tractor, trailer and whole-vehicle LTR
     np.testing.assert_allclose(ok.ltr_max, ok[["ltr_tractor", "ltr_trailer", "ltr_total"]].max(axis=1).clip(upper=1), atol=1e-12)
     assert (df.loc[df.failed, "ltr_max"] == 1.0).all() and df.ltr_max.between(0, 1).all()
-    g = df[df.design == "grid"].set_index(["ratio_index", "speed_kmh"]).ltr_max
+    g = df[df.design == "grid"].set_index(["kappa_rel", "ratio_index", "speed_kmh"]).ltr_max
     for r in (0, 1):  # faster -> more load transfer on the same path
-        assert g.loc[(r, 90.0)] > g.loc[(r, 50.0)]
-    assert g.loc[(0, 90.0)] >= g.loc[(1, 90.0)]  # the short, sharp path (small w2) transfers more load
+        assert g.loc[(0.0, r, 70.0)] > g.loc[(0.0, r, 50.0)]
+    for k in (1 / 600, -1 / 600):  # on the long, gentle path the steady cornering adds to the change's load, both ways
+        for v in (50.0, 70.0):
+            assert g.loc[(k, 1, v)] > g.loc[(0.0, 1, v)] + 0.05
+    assert g.loc[(0.0, 0, 70.0)] >= g.loc[(0.0, 1, 70.0)]  # the short, sharp path (small w2) transfers more load
+    # the cluster's paths change left, so the road curvature simulated is kappa_rel; a right change on the
+    # mirrored road is the same run (the roll model's mirror symmetry that makes one signed feature enough)
+    np.testing.assert_array_equal(df.road_curvature, df.kappa_rel)
+    row = df[(df.design == "grid") & (df.kappa_rel < 0) & (df.speed_kmh == 70.0)].iloc[0]
+    right = simulate_lane_changes([cluster.path(int(row.ratio_index), lateral_offset=-cluster.lateral_offset)], row.speed,
+                                  row.mu, row.payload_kg, keep_series=False, road_curvature=-row.kappa_rel)
+    assert right.ltr_max[0] == pytest.approx(row.ltr_max, abs=1e-9)
+    k = df.kappa_rel
+    assert meta["road_curvature"]["rows"] == {"inside": int((k > 0).sum()), "outside": int((k < 0).sum()),
+                                              "straight": int((k == 0).sum())}
     assert (df.unsafe == (df.ltr_max >= 0.9)).all()
     assert (df.failure == (df.failed | df.wheel_lift)).all()
     assert meta["timing"]["simulation_seconds"] > 0 and meta["status_counts"]
@@ -97,7 +111,8 @@ def test_dataset_cli_writes_parquet_and_metadata(small_cluster, tmp_path, capsys
     assert rc == 0, cap.err
     assert cap.out.strip() == str(out)
     df, meta = read_dataset(out)
-    assert len(df) == 2 + 2 + 1 + 1 + 2 and set(df.design) == {"grid", "heldout", "calib", "train", "verdict"}
+    assert len(df) == 5 * 2 + 2 + 1 + 1 + 2 and set(df.design) == {"grid", "heldout", "calib", "train", "verdict"}
     assert json.loads(out.with_suffix(".json").read_text())["design"]["grid"] == [1, 1, 1]
     assert {"ltr_max", "wheel_lift", "max_cross_track", "status", "failed", "failure", "unsafe", "ltr_bound_by",
-            "condition"} <= set(df.columns)
+            "condition", "kappa_rel", "road_curvature"} <= set(df.columns)
+    assert sorted(df[df.design == "grid"].kappa_rel) == pytest.approx(sorted([0, 1 / 800, -1 / 800, 1 / 600, -1 / 600] * 2))
