@@ -244,3 +244,67 @@ def test_shipped_surrogate_agrees_with_physics_on_a_small_grid():
     # (1000 off-grid runs and 2300 off-grid verdicts)
     assert false_safe <= 0.03 * n
     assert agree >= 0.9 * n
+
+
+@shipped
+def test_shipped_model_orders_curves_as_the_roll_model_does():
+    """Inside, straight and outside at the same conditions: where the roll model's LTR_max differs by more than
+    0.05, the surrogate's estimate differs the same way by more than 0.02.
+
+    The roll model's order is not "outside > straight > inside": on the long paths the steady cornering adds
+    to the change's load transfer both ways (curved above straight by 0.1-0.3), and loaded, the change to the
+    inside transfers more than the one to the outside (its first, sharper half turns with the curve).
+    """
+    from stplan.cluster import load_cluster
+    from stplan.stability import load_surrogate
+    from stplan.vehicle import MODEL_HASH, simulate_lane_changes
+
+    m = load_surrogate(check_hash=False)
+    if m.roll_model_hash != MODEL_HASH:
+        pytest.skip("the shipped surrogate was trained on another roll model (retrain it)")
+    c = load_cluster()
+    paths, ratios = c.paths(), np.asarray(c.ratios)
+    kappas = (1 / 600, 0.0, -1 / 600)  # inside, straight, outside
+    cases = [(0.9, 70.0, 20_000.0, 16), (0.9, 70.0, 40_000.0, 16), (0.6, 90.0, 0.0, 16), (0.9, 90.0, 40_000.0, 20),
+             (0.5, 100.0, 10_000.0, 20), (0.8, 60.0, 30_000.0, 12)]
+    compared = 0
+    for mu, v_kmh, load, i in cases:
+        phys = simulate_lane_changes([paths[i]] * 3, v_kmh / 3.6, mu, load, keep_series=False, road_curvature=list(kappas))
+        assert (phys.status == "ok").all() and not phys.wheel_lift.any(), (mu, v_kmh, load, i)
+        f = m.predict(feature_matrix(mu, v_kmh / 3.6, load, list(kappas), 1.0, ratios[i]))
+        for a, b in ((0, 1), (2, 1), (0, 2)):
+            d_phys, d_sur = phys.ltr_max[a] - phys.ltr_max[b], f[a] - f[b]
+            if abs(d_phys) > 0.05:
+                compared += 1
+                assert np.sign(d_sur) == np.sign(d_phys) and abs(d_sur) > 0.02, (mu, v_kmh, load, i, kappas[a], kappas[b],
+                                                                              d_phys, d_sur)
+    assert compared >= 10  # most pairs differ by more than the margin
+
+
+@shipped
+def test_shipped_surrogate_agrees_with_physics_on_curves():
+    """Verdicts of the surrogate vs the roll model on curves (R = 600 and 800 m, both ways) at 8 off-grid conditions."""
+    from stplan.cluster import load_cluster
+    from stplan.stability import load_surrogate
+    from stplan.vehicle import MODEL_HASH
+    from stplan.vehicle.boundary import PhysicsBoundary
+
+    m = load_surrogate(check_hash=False)
+    if m.roll_model_hash != MODEL_HASH:
+        pytest.skip("the shipped surrogate was trained on another roll model (retrain it)")
+    c = load_cluster()
+    paths, ratios = c.paths(), np.asarray(c.ratios)
+    b, phys = SurrogateBoundary(m), PhysicsBoundary()
+    agree = false_safe = n = 0
+    for k, mu, v_kmh, load in ((1 / 600, 0.85, 80.0, 35_000.0), (-1 / 600, 0.85, 80.0, 35_000.0),
+                               (1 / 800, 0.35, 95.0, 5_000.0), (-1 / 800, 0.35, 95.0, 5_000.0),
+                               (1 / 700, 0.6, 65.0, 20_000.0), (-1 / 700, 0.6, 105.0, 10_000.0),
+                               (1 / 550, 0.9, 100.0, 25_000.0), (-1 / 550, 0.45, 60.0, 40_000.0)):
+        s = b.evaluate(paths, ratios, mu, v_kmh / 3.6, load, road_curvature=k).feasible
+        p = phys.evaluate(paths, ratios, mu, v_kmh / 3.6, load, road_curvature=k).feasible
+        agree += int(np.sum(s == p))
+        false_safe += int(np.sum(s & ~p))
+        n += s.size
+    # a sanity check on 184 verdicts; the measured rates come from `stplan stability evaluate`
+    assert false_safe <= 0.03 * n
+    assert agree >= 0.9 * n
