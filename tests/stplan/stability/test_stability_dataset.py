@@ -116,3 +116,15 @@ def test_dataset_cli_writes_parquet_and_metadata(small_cluster, tmp_path, capsys
     assert {"ltr_max", "wheel_lift", "max_cross_track", "status", "failed", "failure", "unsafe", "ltr_bound_by",
             "condition", "kappa_rel", "road_curvature"} <= set(df.columns)
     assert sorted(df[df.design == "grid"].kappa_rel) == pytest.approx(sorted([0, 1 / 800, -1 / 800, 1 / 600, -1 / 600] * 2))
+    assert meta["design"]["straight_share"] == 0.25 and meta["road_curvature"]["grid_levels"][0] == 0.0
+
+
+def test_dataset_cli_straight_share(small_cluster, tmp_path, capsys):
+    """--straight-share 1 puts every off-grid run on the straight road (the grid keeps its curves)."""
+    out = tmp_path / "ds.parquet"
+    rc = main(["stability", "dataset", "--out", str(out), "--size", "1x1x1", "--heldout", "3", "--calib", "0",
+               "--train", "2", "--verdict", "0", "--straight-share", "1", "--cluster", str(small_cluster), "--no-progress"])
+    assert rc == 0, capsys.readouterr().err
+    df, meta = read_dataset(out)
+    assert (df[df.design != "grid"].kappa_rel == 0).all() and (df[df.design == "grid"].kappa_rel != 0).sum() == 8
+    assert meta["design"]["straight_share"] == 1.0
