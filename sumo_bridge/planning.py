@@ -54,7 +54,7 @@ def surrogate_knows_curvature(path: str) -> bool:
         model = load_surrogate(path or None)
     except Exception:  # noqa: BLE001 - not loadable means "no" here; the boundary reports it when used
         return False
-    return "road_curvature" in tuple(getattr(model, "features", ()) or model.meta.get("features", ()))
+    return "kappa_rel" in tuple(model.meta.get("features", ()))
 
 
 def _surrogate_record(model, path) -> dict:

@@ -37,7 +37,7 @@ def inside(tmp_path_factory):
 def test_a_change_in_a_curve_slows_down_to_stay_inside_the_roll_boundary(inside):
     out, s = inside
     assert s["status"] == "ok" and s["outcome"] == "success", s.get("error")
-    assert s["boundary"] == "physics"  # the shipped surrogate without a curvature input is not used on a curve
+    assert s["boundary"] == "surrogate"  # the shipped surrogate has the road curvature among its inputs
     assert s["ltr_max"] < 0.9 and not s["wheel_lift"] and s["collisions"] == 0
     # at 100 km/h no candidate is feasible in this curve (the straight-road plan lifts a wheel here):
     # the planner proposes a lower speed, the truck slows at the service deceleration and changes there
