@@ -23,7 +23,8 @@ process with one torch thread, and reports:
 With ``--out DIR`` the models are kept, and a model already in ``DIR`` trained with the same
 settings is read instead of retrained (``--fresh`` retrains anyway). A kernel this CPU lacks
 falls back silently, so the kernel used is read back from ``training.cpu_capability``.
-Each retrain takes 6-10 minutes here. Exit code 1 if a check fails.
+Each retrain of the curvature model takes 15-21 minutes here (the five-feature model's 6-10).
+Exit code 1 if a check fails.
 """
 from __future__ import annotations
 
