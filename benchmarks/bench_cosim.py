@@ -34,6 +34,7 @@ from sumo_bridge import load_scenario, run_scenario  # noqa: E402
 from sumo_bridge.loop import _Run, ego_geometry  # noqa: E402
 from sumo_bridge.demand import write_routes  # noqa: E402
 from sumo_bridge.network import build_network  # noqa: E402
+from sumo_bridge.roadframe import RoadFrame  # noqa: E402
 from sumo_bridge.runfolder import RunFolder  # noqa: E402
 from sumo_bridge.session import SumoSession  # noqa: E402
 
@@ -49,6 +50,7 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
     folder = RunFolder(tmp / name)
     run = _Run(sc, folder, False, False)
     run.net = build_network(sc.road)
+    run.frame = RoadFrame(run.net)
     run.geom = ego_geometry(sc.ego.payload_kg)
     routes = write_routes(folder.dir / "routes.rou.xml", sc, run.net, run.geom)
     args = run._sumo_args(run.net, routes)

@@ -11,9 +11,11 @@ centres are stored 5 mm off (docs/sumo_notes.md#road-network).
 
 **Curved roads.** The edge gets ``shape=``: the alignment's line, with vertices only at the
 ends of straights and, on clothoids and arcs, uniformly spaced at
-``h = min(2 m, sqrt(8 e R_in))`` with a chord error e = 0.5 mm at the road's inner edge
-(R_in = R - road width; h = 1.78 m at R = 800 m and 1.53 m at R = 600 m on three 3.75 m
-lanes), taken from the integrated alignment (:meth:`stplan.road.Alignment.reference`) by
+``h = min(10 m, sqrt(8 e R_in))`` with a chord error e = 5 mm at the road's inner edge
+(R_in = R - road width; h = 5.62 m at R = 800 m and 4.85 m at R = 600 m on three 3.75 m
+lanes; SUMO's step costs in proportion to the shape's vertices: 0.33 ms per step with the
+0.5 mm of before, 1018 vertices per lane on the S-curve, against 0.21 ms with 260 and 0.15 ms
+on the straight road, plain SUMO at 1500 veh/h/lane in fast mode), taken from the integrated alignment (:meth:`stplan.road.Alignment.reference`) by
 cubic Hermite interpolation. netconvert offsets the lanes from it; a curved net is built
 with ``--offset.disable-normalization`` (netconvert otherwise shifts a road that curves into
 negative coordinates so that its bounding box starts at the origin).
@@ -33,7 +35,7 @@ at the clothoids' ends). Not compared: the first and last 10 m, where the spline
 ends pull the curvature to zero, and 20 m either side of a curvature jump (an arc without a
 clothoid, custom alignments only), where the spline rounds the heading by about
 1 m x the jump and rings. Measured on the shipped alignments (three 3.75 m lanes): position
-within 0.6 mm (the chord error), heading within 2.4e-5 rad, curvature within 5e-6 1/m of
+within 5.0 mm (the chord error), heading within 3.0e-5 rad, curvature within 5e-6 1/m of
 the range and 1.1e-5 1/m of the exact value (at the clothoids' ends; 1e-6 rms), against
 1.25e-3 1/m for R = 800 m. Hand-written because sumolib gives lane polylines only; scipy
 provides the splines and the nearest-sample search.
@@ -76,9 +78,9 @@ __all__ = ["EDGE_ID", "NETS_DIR", "Network", "build_network", "place_network", "
 EDGE_ID = "hw"
 NETS_DIR = "nets"  # folder of the nets inside a run folder or a batch's shared/ folder
 _NET_VERSION = 1  # bump when the generated XML changes
-_SHAPE_VERSION = 1  # curved nets: bump when the edge shape's sampling changes
-CHORD_ERROR_M = 0.5e-3  # largest chord error of the curved edge shape at the road's inner edge [m]
-_MAX_VERTEX_SPACING = 2.0  # [m]
+_SHAPE_VERSION = 2  # curved nets: bump when the edge shape's sampling changes
+CHORD_ERROR_M = 5e-3  # largest chord error of the curved edge shape at the road's inner edge [m]
+_MAX_VERTEX_SPACING = 10.0  # [m]
 _SMOOTHING = 30.0  # lam of the read-back smoothing spline [m^3]
 POSITION_TOL_M = 0.01  # read-back lane centre vs the generator's offset line [m]
 HEADING_TOL_RAD = 5e-4  # [rad]
