@@ -192,9 +192,10 @@ def test_every_boundary_takes_the_road_curvature():
     paths, ratios = c.paths()[-1:], np.asarray(c.ratios)[-1:]
     assert UnconstrainedBoundary().evaluate(paths, ratios, 0.9, U100, 0.0, road_curvature=1e-3).feasible.all()
     sb = SurrogateBoundary()
-    assert sb.evaluate(paths, ratios, 0.9, U100, 0.0, road_curvature=0.0).ltr_max.shape == (1,)
-    with pytest.raises(InputError, match="road-curvature"):
-        sb.evaluate(paths, ratios, 0.9, U100, 0.0, road_curvature=1e-3)
+    straight = sb.evaluate(paths, ratios, 0.9, U100, 0.0, road_curvature=0.0)
+    curved = sb.evaluate(paths, ratios, 0.9, U100, 0.0, road_curvature=1e-3)  # the surrogate knows the curve
+    assert straight.ltr_max.shape == curved.ltr_max.shape == (1,) and np.isfinite(curved.ltr_max).all()
+    assert curved.ltr_max[0] > straight.ltr_max[0]  # an R = 1000 m curve adds load to the gentlest path
 
 
 def test_a_curve_the_truck_cannot_hold_fails_the_run():
