@@ -77,8 +77,8 @@ SETTLED = dict(ltr=2e-3, yaw=math.radians(0.02), steer=math.radians(0.01), y=0.0
 SETTLED_CURVE = dict(ltr=0.02, yaw=math.radians(0.2), steer=math.radians(0.1), y=0.02)
 GUI_ZOOM = 500.0  # sumo-gui zoom that shows about 500 m of road around the truck [%]
 POSITION_TOL = 1.0  # inserted vehicles within this of where the scenario puts them [m]
-CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 SPEED_TOL = 1.0  # ... and of their speed [m/s]
+CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 
 
 def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
