@@ -175,11 +175,11 @@ def change_side(cond: CaseConditions, s: float) -> str:
 def curvature_ahead(cond: CaseConditions, s_path: float, speed: float) -> tuple[float, ...]:
     """The curvatures the bridge hands the planner for a change starting at ``s_path`` at ``speed``
     [m/s]: the start lane centre's over the stretch the change covers (``sumo_bridge.loop``)."""
-    from sumo_bridge.loop import CHANGE_REACH_M, change_curvatures
+    from sumo_bridge.loop import change_curvatures, change_stretch
     from sumo_bridge.roadframe import curvature_range
 
-    hi = s_path + CHANGE_REACH_M + speed * cond.after_change_s
-    return change_curvatures(curvature_range(cond.reference(), s_path, hi), cond.lane_offset_m)
+    lo, hi = change_stretch(s_path, speed, cond.after_change_s)
+    return change_curvatures(curvature_range(cond.reference(), lo, hi), cond.lane_offset_m)
 
 
 def place_path(path, cond: CaseConditions, s_path: float, road_curvature=(0.0,)):

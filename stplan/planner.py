@@ -342,7 +342,7 @@ class Planner:
         straight road the boundary is called without the keyword (any boundary works there).
         """
         args = (self.paths, self.ratios, float(mu), float(speed), float(payload_kg))
-        kappas = sorted({_curvature(k) for k in np.atleast_1d(np.asarray(road_curvature, dtype=float)).tolist()})
+        kappas = sorted({_curvature(k) for k in _values(road_curvature)})
         sign = math.copysign(1.0, lateral_offset)
         verdicts = [self.boundary.evaluate(*args) if k == 0.0 else self.boundary.evaluate(*args, road_curvature=sign * k)
                     for k in kappas]
@@ -392,10 +392,16 @@ class Planner:
         return replace(found, speed_choice=SpeedChoice(float(speed), float(found.speed), "slow_down", tuple(tried)))
 
 
+def _values(road_curvature) -> list[float]:
+    """One curvature or several as a list of floats (a plain number needs no numpy: a plan call is on the SUMO step)."""
+    if isinstance(road_curvature, (int, float)):
+        return [float(road_curvature)]
+    return np.atleast_1d(np.asarray(road_curvature, dtype=float)).tolist()
+
+
 def _signed_max(road_curvature) -> float:
     """The curvature of largest magnitude (with its sign) of one value or several."""
-    ks = np.atleast_1d(np.asarray(road_curvature, dtype=float))
-    return float(ks[np.argmax(np.abs(ks))])
+    return max(_values(road_curvature), key=abs)
 
 
 def _curvature(k: float) -> float:

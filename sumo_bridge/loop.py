@@ -81,6 +81,11 @@ SPEED_TOL = 1.0  # ... and of their speed [m/s]
 CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 
 
+def change_stretch(s_path: float, speed: float, after_change_s: float) -> tuple[float, float]:
+    """Stations a change whose path starts at ``s_path`` covers at ``speed``: the longest candidate and the settling."""
+    return s_path, s_path + CHANGE_REACH_M + speed * after_change_s
+
+
 def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
     """The curvatures the planner judges a change at: the origin lane centre's over the stretch.
 
@@ -535,8 +540,7 @@ class _Run:
         there (a clothoid) is judged at both ends of its range.
         """
         v = max(now.speed, 1.0)
-        lo = now.x_rear + lead_in(v, self.truck.driver)
-        hi = lo + CHANGE_REACH_M + v * self.sc.simulation.after_change_s
+        lo, hi = change_stretch(now.x_rear + lead_in(v, self.truck.driver), v, self.sc.simulation.after_change_s)
         return change_curvatures(self.frame.curvature_range(lo, hi), self.net.lane_centres_y[self.sc.ego.lane])
 
     def _watch_braking(self, t: float, obs) -> None:

@@ -46,17 +46,6 @@ def surrogate_available(path: str) -> bool:
         return False
 
 
-def surrogate_knows_curvature(path: str) -> bool:
-    """Whether the surrogate (the named one, or the shipped one) has road curvature among its inputs."""
-    try:
-        from stplan.stability import load_surrogate
-
-        model = load_surrogate(path or None)
-    except Exception:  # noqa: BLE001 - not loadable means "no" here; the boundary reports it when used
-        return False
-    return "kappa_rel" in tuple(model.meta.get("features", ()))
-
-
 def _surrogate_record(model, path) -> dict:
     """What identifies the surrogate a run used (its versions.json ``artefacts.surrogate``)."""
     meta, training = model.meta, model.meta.get("training", {})
@@ -131,7 +120,6 @@ class PathSource:
                 # valid for that cluster (or for a surrogate the scenario names explicitly)
                 # (and it knows only the default payload CG)
                 usable = (cfg.surrogate or not cfg.cluster) and self.payload_cg_m is None
-                usable = usable and (not self.curved or surrogate_knows_curvature(cfg.surrogate))
                 boundary = "surrogate" if usable and surrogate_available(cfg.surrogate) else "physics"
         self.planner = Planner(cluster=cluster, boundary=self._make_boundary(boundary, auto=cfg.boundary == "auto"))
         base = float(cluster.lateral_offset)
@@ -143,8 +131,9 @@ class PathSource:
 
         The surrogate gets the physics boundary as its fallback for conditions outside its
         training ranges (in traffic the truck may have slowed below them). With ``auto``, a
-        surrogate trained on another version of the roll model (RollModelMismatchWarning) is
-        not trusted: the physics boundary is used and the run's versions.json says why.
+        surrogate trained on another version of the roll model (RollModelMismatchWarning), or
+        one without a road-curvature input on a curved road, is not used: the physics boundary
+        is, and the run's versions.json says why.
         """
         from stplan.planner import make_boundary
 
@@ -168,6 +157,11 @@ class PathSource:
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             if stale and auto:
                 self.notes.append(f"surrogate not used: {' '.join(str(stale[0].message).split())}")
+                self.boundary_name = "physics"
+                return make_boundary("physics")
+            if auto and self.curved and "kappa_rel" not in tuple(made.model.meta.get("features", ())):
+                # a surrogate without the road curvature among its inputs cannot judge a change on a curve
+                self.notes.append("surrogate not used: it has no road-curvature input and the road curves")
                 self.boundary_name = "physics"
                 return make_boundary("physics")
             self.boundary_name = "surrogate"

@@ -217,19 +217,25 @@ def test_planner_with_the_shipped_surrogate():
         assert feas[p.chosen]
 
 
-@shipped
-def test_shipped_surrogate_agrees_with_physics_on_a_small_grid():
-    """Verdicts of the conformal surrogate vs the roll model at 8 off-grid conditions (the full grid is the benchmark)."""
+
+def _shipped_on_this_roll_model():
+    """(shipped surrogate, cluster paths, their ratios); skips the test for a surrogate of another roll model."""
     from stplan.cluster import load_cluster
     from stplan.stability import load_surrogate
     from stplan.vehicle import MODEL_HASH
-    from stplan.vehicle.boundary import PhysicsBoundary
 
     m = load_surrogate(check_hash=False)
     if m.roll_model_hash != MODEL_HASH:
         pytest.skip("the shipped surrogate was trained on another roll model (retrain it)")
     c = load_cluster()
-    paths, ratios = c.paths(), np.asarray(c.ratios)
+    return m, c.paths(), np.asarray(c.ratios)
+
+@shipped
+def test_shipped_surrogate_agrees_with_physics_on_a_small_grid():
+    """Verdicts of the conformal surrogate vs the roll model at 8 off-grid conditions (the full grid is the benchmark)."""
+    from stplan.vehicle.boundary import PhysicsBoundary
+
+    m, paths, ratios = _shipped_on_this_roll_model()
     b, phys = SurrogateBoundary(m), PhysicsBoundary()
     agree = false_safe = n = 0
     for mu in (0.35, 0.85):
@@ -255,15 +261,9 @@ def test_shipped_model_orders_curves_as_the_roll_model_does():
     to the change's load transfer both ways (curved above straight by 0.1-0.3), and loaded, the change to the
     inside transfers more than the one to the outside (its first, sharper half turns with the curve).
     """
-    from stplan.cluster import load_cluster
-    from stplan.stability import load_surrogate
-    from stplan.vehicle import MODEL_HASH, simulate_lane_changes
+    from stplan.vehicle import simulate_lane_changes
 
-    m = load_surrogate(check_hash=False)
-    if m.roll_model_hash != MODEL_HASH:
-        pytest.skip("the shipped surrogate was trained on another roll model (retrain it)")
-    c = load_cluster()
-    paths, ratios = c.paths(), np.asarray(c.ratios)
+    m, paths, ratios = _shipped_on_this_roll_model()
     kappas = (1 / 600, 0.0, -1 / 600)  # inside, straight, outside
     cases = [(0.9, 70.0, 20_000.0, 16), (0.9, 70.0, 40_000.0, 16), (0.6, 90.0, 0.0, 16), (0.9, 90.0, 40_000.0, 20),
              (0.5, 100.0, 10_000.0, 20), (0.8, 60.0, 30_000.0, 12)]
@@ -284,16 +284,9 @@ def test_shipped_model_orders_curves_as_the_roll_model_does():
 @shipped
 def test_shipped_surrogate_agrees_with_physics_on_curves():
     """Verdicts of the surrogate vs the roll model on curves (R = 600 and 800 m, both ways) at 8 off-grid conditions."""
-    from stplan.cluster import load_cluster
-    from stplan.stability import load_surrogate
-    from stplan.vehicle import MODEL_HASH
     from stplan.vehicle.boundary import PhysicsBoundary
 
-    m = load_surrogate(check_hash=False)
-    if m.roll_model_hash != MODEL_HASH:
-        pytest.skip("the shipped surrogate was trained on another roll model (retrain it)")
-    c = load_cluster()
-    paths, ratios = c.paths(), np.asarray(c.ratios)
+    m, paths, ratios = _shipped_on_this_roll_model()
     b, phys = SurrogateBoundary(m), PhysicsBoundary()
     agree = false_safe = n = 0
     for k, mu, v_kmh, load in ((1 / 600, 0.85, 80.0, 35_000.0), (-1 / 600, 0.85, 80.0, 35_000.0),
