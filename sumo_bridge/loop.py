@@ -126,7 +126,7 @@ def policy_config(sc: Scenario) -> PolicyConfig:
         enter=dataclasses.replace(base.enter, ttc_s=p.enter_ttc_s, follower_decel=p.enter_follower_decel_mps2,
                                   follower_safe_decel=p.enter_follower_safe_decel_mps2),
         keep=dataclasses.replace(base.keep, ttc_s=p.keep_ttc_s, follower_decel=p.keep_follower_decel_mps2),
-        max_attempts=p.max_attempts)
+        max_attempts=p.max_attempts, top_speed_margin=base.top_speed_margin if p.predict_top_speed else math.inf)
 
 
 class _Run:

@@ -74,9 +74,9 @@ def sort_into_lanes(
     ego_front_x, ego_length
         Ego front-bumper x and SUMO length [m].
     others
-        ``(id, front_x, centre_y, length, width, speed, accel[, signals, lateral_speed])`` of
-        the other vehicles; ``signals`` is SUMO's signal bit set (blinkers), ``lateral_speed``
-        [m/s] + = to the left.
+        ``(id, front_x, centre_y, length, width, speed, accel[, signals, lateral_speed[, top_speed]])``
+        of the other vehicles; ``signals`` is SUMO's signal bit set (blinkers), ``lateral_speed``
+        [m/s] + = to the left, ``top_speed`` the vehicle's top speed [m/s] (default: none).
     lanes
         Lanes to sort into (default all); the others get no neighbours.
 
@@ -113,7 +113,8 @@ def sort_into_lanes(
                 anno[lane] = (gap, k)
 
     def pick(b):
-        return tuple(NONE if k < 0 else Neighbour(others[k][0], gap, others[k][5], others[k][6], others[k][4], others[k][3])
+        return tuple(NONE if k < 0 else Neighbour(others[k][0], gap, others[k][5], others[k][6], others[k][4], others[k][3],
+                                                  others[k][9] if len(others[k]) > 9 else math.inf)
                      for gap, k in b)
 
     return pick(lead), pick(foll), pick(lead_a), pick(foll_a), tuple(slowest)
@@ -170,10 +171,12 @@ class Observer:
         self.ego_length = float(v.getLength(self.ego_id))
         self.ego_width = float(v.getWidth(self.ego_id))
 
-    def _dim(self, vid: str) -> tuple[float, float]:
+    def _dim(self, vid: str) -> tuple[float, float, float]:
+        """Length, width [m] and top speed [m/s] of a vehicle (its type's; asked once per vehicle)."""
         d = self._dims.get(vid)
         if d is None:
-            d = (float(self.api.vehicle.getLength(vid)), float(self.api.vehicle.getWidth(vid)))
+            v = self.api.vehicle
+            d = (float(v.getLength(vid)), float(v.getWidth(vid)), float(v.getMaxSpeed(vid)))
             self._dims[vid] = d
         return d
 
@@ -199,10 +202,10 @@ class Observer:
         for vid, res in ctx.items():
             if vid == self.ego_id:
                 continue
-            length, width = self._dim(vid)
+            length, width, top = self._dim(vid)
             px, py = self._position(res)
             others.append((vid, px, py, length, width, res[tc.VAR_SPEED], accel[vid],
-                           res.get(tc.VAR_SIGNALS, 0), res.get(tc.VAR_SPEED_LAT, 0.0)))
+                           res.get(tc.VAR_SIGNALS, 0), res.get(tc.VAR_SPEED_LAT, 0.0), top))
         leaders, followers, leaders_a, followers_a, slowest = sort_into_lanes(self.net, ex, self.ego_length, others,
                                                                               self.lanes)
         min_gap, ttc, ttc_id, ttc_role, drac = _conflicts(ex, ey, float(own[tc.VAR_SPEED]), self.ego_length,

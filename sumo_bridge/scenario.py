@@ -239,6 +239,7 @@ class PolicySection:
     keep_follower_decel_mps2: float = _f(3.5, 0.5, 8.0, doc="largest braking of the target-lane follower during a change before it counts as a conflict [m/s^2]")
     enter_follower_safe_decel_mps2: float = _f(0.0, 0.0, 10.0, doc="if > 0, to start, the target-lane follower must also be outside its own safe gap v_f tau + (v_f^2 - v^2) / (2 b) with this b, as SUMO's Krauss drivers keep it (4.5 = a SUMO car: fewer hard brakes behind the truck, far fewer changes in dense traffic); 0 = not checked [m/s^2]")
     max_attempts: int = _f(3, 1, 20, doc="lane-change attempts per run (an aborted attempt may be followed by another)")
+    predict_top_speed: bool = _f(True, doc="predict a target-lane follower to speed up only to its type's top speed plus 1 m/s (a truck at its 90 km/h limiter cannot close a gap); false = predicted to accelerate at 1 m/s^2 for 2 s regardless")
 
 
 @dataclass(frozen=True)

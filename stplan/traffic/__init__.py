@@ -14,12 +14,14 @@ from .machine import (ABORTING, APPROACH, CHANGING, CRUISE, DONE, FOLLOW, MODES,
                       PathOption, PlanResult, PolicyContext, PolicyState, StepInput, StepResult, TruckNow, step)
 from .observation import NONE, Neighbour, Observation
 from .prediction import AccelTrend, PathProfile, time_to_collision, travel
-from .rules import Braking, LaneVerdict, assess_lane, braking_point_gap, clear_gap_needed, manoeuvre_braking
+from .rules import (Braking, LaneVerdict, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, following_gap,
+                    manoeuvre_braking)
 
 __all__ = [
     "ENTER", "KEEP", "START_MODES", "GapThresholds", "PolicyConfig",
     "ABORTING", "APPROACH", "CHANGING", "CRUISE", "DONE", "FOLLOW", "MODES", "Action", "LaneGeometry", "Manoeuvre",
     "PathOption", "PlanResult", "PolicyContext", "PolicyState", "StepInput", "StepResult", "TruckNow", "step",
     "NONE", "Neighbour", "Observation", "AccelTrend", "PathProfile", "time_to_collision", "travel",
-    "Braking", "LaneVerdict", "assess_lane", "braking_point_gap", "clear_gap_needed", "manoeuvre_braking",
+    "Braking", "LaneVerdict", "approach_decel", "assess_lane", "braking_point_gap", "clear_gap_needed", "following_gap",
+    "manoeuvre_braking",
 ]

@@ -71,12 +71,18 @@ class PolicyConfig:
     plan_decel: float = 2.0  # deceleration the braking point assumes [m/s^2]
     window_extra_s: float = 4.0  # the start window opens this much travel time before the braking point [s]
     follow_headway_s: float = 1.0  # time headway behind a leader when following [s] (SUMO tau of the truck)
+    # the following gap lets the truck stop behind a leader braking to a stop this hard (a SUMO
+    # car's deceleration, the largest of the background's): SUMO's Krauss safe gap [m/s^2]
+    leader_decel: float = 4.5
     standstill_gap_m: float = 2.5  # [m]
     enter: GapThresholds = ENTER
     keep: GapThresholds = KEEP
     predict_accel_s: float = 2.0  # neighbours keep their acceleration this long, then their speed [s]
     accel_trend_s: float = 1.0  # time constant of a neighbour's acceleration trend, the one predicted with [s]
     accel_hard_brake: float = 3.0  # a measured deceleration beyond this counts at once, not averaged [m/s^2]
+    # a follower is predicted to accelerate up to its top speed plus this, not beyond (a truck
+    # at its 90 km/h limiter does not speed up to close a gap); inf: no top speed [m/s]
+    top_speed_margin: float = 1.0
     max_attempts: int = 3  # lane-change attempts per run
     max_aborts_per_attempt: int = 1
     abort_before_progress: float = 0.5  # abort only before the rear axle has done this share of the offset [-]

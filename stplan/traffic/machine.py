@@ -3,11 +3,12 @@
 States (``PolicyState.mode``)::
 
     cruise    no slower leader: the traffic simulator drives the truck at its set speed
-    approach  a slower leader ahead, still beyond the braking point (the simulator drives;
-              its car following keeps the speed until it must brake; in the paper's start
-              reading the truck holds its speed exactly, down to eq 6's safety distance)
-    follow    at or inside the braking point without a started change: the simulator's car
-              following brakes the truck behind the leader (service braking)
+    approach  a slower leader ahead, still beyond the braking point (the simulator drives
+              until the decision wants a change, then the truck holds its speed; in the
+              paper's start reading it holds its speed exactly, down to eq 6's safety distance)
+    follow    at or inside the braking point without a started change: with a change wanted
+              the truck brakes itself down to the leader's speed at the following gap
+              (service braking), then, or without one, the simulator's car following drives
               (in approach and follow the set speed is capped at the speed the roll boundary
               allows the change at, when that is lower: speed as part of the plan)
     changing  driving a lane-change path (the roll model moves the truck)
@@ -41,7 +42,7 @@ from typing import Any, Callable
 from .config import PolicyConfig
 from .observation import Neighbour, Observation
 from .prediction import PathProfile
-from .rules import Braking, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance, manoeuvre_braking
+from .rules import Braking, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance, manoeuvre_braking
 
 __all__ = ["CRUISE", "APPROACH", "FOLLOW", "CHANGING", "ABORTING", "DONE", "MODES", "LaneGeometry", "PathOption",
            "PlanResult", "Manoeuvre", "PolicyState", "TruckNow", "StepInput", "Action", "PolicyContext", "StepResult",
@@ -53,6 +54,7 @@ _LOOKAHEAD_M = 60.0  # the decision is evaluated once the gap is within the brak
 _D_DEC = 10.0  # eq 7's decision distance [m] (stplan.decision.DecisionConfig.d_dec)
 _BISECT = 7  # bisection steps for the anticipated start gap (< 0.3 m on a 40 m bracket)
 _DECIDE_EVERY_S = 0.5  # the anticipated decision is re-evaluated this often until it fires [s]
+_MATCHED_MPS = 0.3  # closing in on the leader by less than this, the truck has matched its speed [m/s]
 
 
 @dataclass(frozen=True)
@@ -131,7 +133,7 @@ class PolicyState:
     decided: bool = False  # the decision wants a change (logged once per episode)
     retry_at: float = -math.inf  # no new attempt before this time [s]
     man: Manoeuvre | None = None
-    postpone_reason: str = ""
+    postponed: tuple[str, ...] = ()  # causes of postponement logged since the decision (each once)
     conflict_logged: bool = False
     done_at: float = math.nan
     leader: str = ""  # the slower leader the decision is about
@@ -252,13 +254,13 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     if lead is None:
         if state.decided:
             events.append(("decision_cancelled", {"reason": "no slower leader in the lane"}))
-        return StepResult(replace(state, mode=CRUISE, decided=False, postpone_reason="", leader="", speed_cap=math.inf),
+        return StepResult(replace(state, mode=CRUISE, decided=False, postponed=(), leader="", speed_cap=math.inf),
                           Action("cruise", ctx.v_set), tuple(events), {"policy_mode": CRUISE})
     v, cfg = inp.truck.speed, ctx.cfg
     if state.leader and lead.id != state.leader:
         if state.decided:
             events.append(("decision_cancelled", {"reason": f"another leader: {lead.id}"}))
-        state = replace(state, decided=False, leader="", postpone_reason="")
+        state = replace(state, decided=False, leader="", postponed=())
     gap_brake = _braking_point(inp, lead, ctx)
     rec: dict[str, Any] = {"brake_point_gap": gap_brake}
     can_try = state.attempt < cfg.max_attempts and inp.t >= state.retry_at and v >= cfg.min_plan_speed
@@ -269,19 +271,49 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
             started, reason = _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events)
             if started is not None:
                 return started
-            if reason is not None:
-                state = replace(state, postpone_reason=reason)
-    # path: SUMO drives until a change starts; its car following (service deceleration) keeps
-    # the set speed until it has to brake, which is later than the braking point used here.
-    # paper: the truck holds its speed down to the paper's own safety distance (eq 6), as the
-    # paper's constant-speed setting has it
+            if reason is not None and reason not in state.postponed:
+                state = replace(state, postponed=state.postponed + (reason,))
+    # path: the truck holds its speed while a change is wanted (_approach_action); paper: it
+    # holds its speed down to the paper's own safety distance (eq 6), as the paper's
+    # constant-speed setting has it
     mode = APPROACH if lead.gap > gap_brake else FOLLOW
     rec["policy_mode"] = mode
     hold = mode == APPROACH and cfg.start == "paper" and inp.truck.speed <= state.speed_cap
-    action = Action("hold", inp.truck.speed) if hold else Action("cruise", min(ctx.v_set, state.speed_cap))
+    action = Action("hold", inp.truck.speed) if hold else _approach_action(state, inp, lead, ctx)
+    if action.braking.decel > 0.0:
+        rec["braking"] = action.braking.decel
     if math.isfinite(state.speed_cap):
         rec["speed_cap"] = state.speed_cap
     return StepResult(replace(state, mode=mode), action, tuple(events), rec)
+
+
+def _approach_action(state: PolicyState, inp: StepInput, lead: Neighbour, ctx: PolicyContext) -> Action:
+    """Longitudinal action before a change (``path`` reading): hold the speed while a change is wanted.
+
+    Once the decision wants a change past this leader, the truck keeps its speed until it
+    reaches the braking point (``rules.braking_point_gap``), then brakes itself at the rate
+    that brings it down to the leader's speed at the following gap (``rules.approach_decel``,
+    about ``plan_decel``), and hands the truck back to SUMO's car following once it has
+    matched the leader's speed. SUMO's drivers brake much earlier: the truck's vType brakes at
+    the service deceleration, so its Krauss safe gap behind a 70 km/h leader makes it brake
+    from about 108 m at 100 km/h, where the braking point is about 60 m (measured,
+    docs/traffic_policy.md#start-where-to-change). SUMO drives when no change is wanted, while
+    the truck is no faster than the leader, when the roll boundary caps the speed, and when
+    more than service braking would be needed (its car following then brakes as hard as it must).
+    """
+    cfg, v = ctx.cfg, inp.truck.speed
+    sumo = Action("cruise", min(ctx.v_set, state.speed_cap))
+    if cfg.start != "path" or not state.decided or state.leader != lead.id or v > state.speed_cap:
+        return sumo
+    if v <= lead.speed + _MATCHED_MPS:
+        return sumo
+    d = approach_decel(v, lead, cfg)
+    if d < cfg.plan_decel:
+        return Action("hold", v)
+    if d <= cfg.service_decel:
+        cause = f"approach to {lead.id} at {lead.gap:.1f} m, {lead.speed:.1f} m/s"
+        return Action("hold", max(v - d * ctx.dt, 0.0), braking=Braking(d, False, cause))
+    return sumo
 
 
 def _speed_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, events: list) -> PolicyState:
@@ -358,7 +390,7 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
     if choice is None:
         reason = reason or plan.reason or "no usable path"
         key = details.pop("key", reason)  # log a postponement once per cause, not once per step
-        if key != state.postpone_reason:
+        if key not in state.postponed:
             events.append(("lane_change_postponed", {"reason": reason, "gap": lead.gap, "speed": v, **details}))
         return None, key
     opt, need, verdict = choice
@@ -374,7 +406,7 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
                                          "attempt": state.attempt + 1, "candidate": opt.index,
                                          "path": opt.path.summary(), "target_lane": verdict.to_dict()}))
     rec.update(policy_mode=CHANGING, start_gap_needed=need)
-    new = replace(state, mode=CHANGING, man=man, attempt=state.attempt + 1, aborts=0, postpone_reason="",
+    new = replace(state, mode=CHANGING, man=man, attempt=state.attempt + 1, aborts=0, postponed=(),
                   conflict_logged=False, speed_cap=math.inf)
     return StepResult(new, Action("manoeuvre", v, start=man), tuple(events), rec), None
 
@@ -485,7 +517,7 @@ def _cancel(state: PolicyState, inp: StepInput, ctx: PolicyContext, verdict) -> 
     counts, an abort does not.
     """
     ev = {"target_lane": verdict.to_dict(), "x": inp.obs.x, "speed": state.man.speed}
-    new = replace(state, mode=FOLLOW, man=None, decided=False, postpone_reason="",
+    new = replace(state, mode=FOLLOW, man=None, decided=False, postponed=(),
                   retry_at=inp.t + ctx.cfg.retry_after_s)
     return StepResult(new, Action("cruise", ctx.v_set), (("lane_change_cancelled", ev),), {"policy_mode": FOLLOW})
 
@@ -572,7 +604,7 @@ def _manoeuvre_end(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     if man.kind == "lane_change":
         new = replace(state, mode=DONE, done_at=inp.t)
         return StepResult(new, Action("manoeuvre", man.speed), (("lane_change_end", ev),), {"policy_mode": DONE})
-    new = replace(state, mode=FOLLOW, man=None, decided=False, retry_at=inp.t + ctx.cfg.retry_after_s, postpone_reason="")
+    new = replace(state, mode=FOLLOW, man=None, decided=False, retry_at=inp.t + ctx.cfg.retry_after_s, postponed=())
     return StepResult(new, Action("cruise", ctx.v_set), (("abort_end", ev),), {"policy_mode": FOLLOW})
 
 

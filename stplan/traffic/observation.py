@@ -26,6 +26,7 @@ class Neighbour:
     accel: float  # [m/s^2]; nan if none
     width: float = 2.55  # [m]
     length: float = 16.5  # [m]
+    max_speed: float = math.inf  # the highest speed it can drive (its type's top speed: a heavy truck's limiter) [m/s]
 
     @property
     def present(self) -> bool:

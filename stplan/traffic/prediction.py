@@ -4,7 +4,8 @@ Pure functions and small value types, written by hand (a few lines of kinematics
 library packages in this form):
 
 * neighbours keep their measured acceleration for ``accel_time`` seconds and their speed
-  afterwards, never reversing (a vehicle that brakes to a stop stays stopped): the
+  afterwards, never reversing (a vehicle that brakes to a stop stays stopped) and never
+  faster than their top speed (a heavy truck's speed limiter): the
   constant-acceleration / constant-velocity hybrid that is common in highway planners,
   which neither extrapolates a noisy acceleration for long nor ignores a braking vehicle;
 * the truck drives along its reference path at its current speed; the lateral offset of
@@ -31,25 +32,32 @@ import numpy as np
 __all__ = ["travel", "time_to_collision", "PathProfile", "AccelTrend"]
 
 
-def travel(v0: float, a0: float, t, accel_time: float):
+def travel(v0: float, a0: float, t, accel_time: float, v_max: float = math.inf):
     """Distance travelled [m] and speed [m/s] at time(s) ``t`` [s] >= 0 of a predicted vehicle.
 
     Constant acceleration ``a0`` for ``accel_time`` seconds, then constant speed; the speed
-    never goes below 0 (a stop is final). ``t`` a float gives floats (the per-step policy
-    calls it with one time: plain floats are several times faster than numpy there), an
-    array gives arrays.
+    never goes below 0 (a stop is final) and an acceleration ends at ``v_max`` [m/s] (a
+    vehicle already at or above it does not accelerate). ``t`` a float gives floats (the
+    per-step policy calls it with one time: plain floats are several times faster than
+    numpy there), an array gives arrays.
     """
     a = 0.0 if not math.isfinite(a0) else float(a0)
+    if a > 0.0 and v_max < math.inf and v0 >= v_max:
+        a = 0.0
     if isinstance(t, (float, int)):
         ta = min(t, accel_time)
         if a < 0.0:
             ta = min(ta, v0 / -a)  # it stops before the end of the acceleration phase
+        elif a > 0.0:
+            ta = min(ta, (v_max - v0) / a)  # it reaches its top speed (inf / a = inf without one)
         v_end = v0 + a * ta
         return v0 * ta + 0.5 * a * ta * ta + v_end * (t - ta), v_end
     t = np.asarray(t, dtype=float)
     ta = np.minimum(t, accel_time)
     if a < 0.0:
         ta = np.minimum(ta, v0 / -a)
+    elif a > 0.0:
+        ta = np.minimum(ta, (v_max - v0) / a)
     v_end = v0 + a * ta
     s = v0 * ta + 0.5 * a * ta * ta + v_end * (t - ta)
     return s, v_end + 0.0 * t

@@ -14,8 +14,8 @@ from .config import GapThresholds, PolicyConfig
 from .observation import Neighbour
 from .prediction import PathProfile, time_to_collision, travel
 
-__all__ = ["LaneVerdict", "braking_point_gap", "clear_gap_needed", "assess_lane", "Braking", "manoeuvre_braking",
-           "lateral_clearance"]
+__all__ = ["LaneVerdict", "following_gap", "braking_point_gap", "approach_decel", "clear_gap_needed", "assess_lane",
+           "Braking", "manoeuvre_braking", "lateral_clearance"]
 
 _DT = 0.1  # time step of the predictions [s]
 
@@ -37,17 +37,48 @@ def _behind(accel: float) -> float:
     return max(accel, 0.0) if math.isfinite(accel) else 0.0
 
 
+def following_gap(v_lead: float, cfg: PolicyConfig) -> float:
+    """Bumper gap [m] the truck keeps behind a leader driving at ``v_lead`` [m/s].
+
+    The truck, reacting after ``follow_headway_s`` and braking at ``service_decel``, can
+    stop behind a leader that brakes to a stop at ``leader_decel``: the safe gap of SUMO's
+    Krauss drivers, ``v tau + v^2 / (2 b) - v^2 / (2 b_lead)``, never less than the time
+    headway ``tau``, plus ``standstill_gap_m``. SUMO's car following drives the truck (its
+    vType brakes at the service deceleration) at this gap or more behind any leader whose
+    deceleration is at most ``leader_decel``, so a truck handed to SUMO here is not braked
+    again.
+    """
+    vl = max(v_lead, 0.0)
+    stop = vl * vl / (2.0 * cfg.service_decel) - vl * vl / (2.0 * cfg.leader_decel)
+    return cfg.standstill_gap_m + vl * cfg.follow_headway_s + max(stop, 0.0)
+
+
 def braking_point_gap(v: float, v_lead: float, cfg: PolicyConfig) -> float:
     """Gap to a slower leader at which the truck must start braking to stay behind it [m].
 
     Braking at ``cfg.plan_decel`` from ``v`` to ``v_lead`` [m/s] behind a leader at constant
     speed closes the gap by ``(v - v_lead)^2 / (2 plan_decel)`` (relative motion), and the
-    braking must end at the following distance ``v_lead * follow_headway_s +
-    standstill_gap_m``. Until the gap comes down to this point the truck can hold its speed
-    and still choose not to change lanes.
+    braking must end at the following distance (:func:`following_gap`). Until the gap comes
+    down to this point the truck can hold its speed and still choose not to change lanes.
     """
     dv = max(v - v_lead, 0.0)
-    return dv * dv / (2.0 * cfg.plan_decel) + max(v_lead, 0.0) * cfg.follow_headway_s + cfg.standstill_gap_m
+    return dv * dv / (2.0 * cfg.plan_decel) + following_gap(v_lead, cfg)
+
+
+def approach_decel(v: float, lead: Neighbour, cfg: PolicyConfig) -> float:
+    """Deceleration [m/s^2] that brings the truck down to a slower leader's speed at the following gap.
+
+    The leader is taken at the speed it is predicted to come down to (its braking over
+    ``predict_accel_s``); braking at ``d`` from ``v`` to that speed closes the gap by
+    ``(v - v_l)^2 / (2 d)``, which must leave :func:`following_gap`. 0 if the truck is not
+    faster; inf if it is already inside the following gap.
+    """
+    _, vl = travel(lead.speed, _ahead(lead.accel), cfg.predict_accel_s, cfg.predict_accel_s)
+    dv = v - vl
+    if dv <= 0.0:
+        return 0.0
+    room = lead.gap - following_gap(vl, cfg)
+    return math.inf if room <= 0.0 else dv * dv / (2.0 * room)
 
 
 def lateral_clearance(ego_width: float, other: Neighbour, cfg: PolicyConfig) -> float:
@@ -118,7 +149,8 @@ def _leader_margins(ld: Neighbour, v: float, t_in: float, t_out: float, thr: Gap
 
 
 def _follower_margins(fl: Neighbour, v: float, t_in: float, thr: GapThresholds, cfg: PolicyConfig) -> tuple[str, dict]:
-    s_f, v_fol = travel(fl.speed, max(_behind(fl.accel), thr.follower_accel), float(t_in), cfg.predict_accel_s)
+    s_f, v_fol = travel(fl.speed, max(_behind(fl.accel), thr.follower_accel), float(t_in), cfg.predict_accel_s,
+                        fl.max_speed + cfg.top_speed_margin)
     g = fl.gap + v * t_in - s_f
     closing = v_fol - v
     room = g - thr.standstill_gap_m

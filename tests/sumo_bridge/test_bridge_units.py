@@ -33,6 +33,11 @@ def test_straddling_vehicle_counts_in_both_lanes_and_gaps_are_bumper_to_bumper()
     assert lead[2].id == "d" and not foll[2].present and math.isinf(foll[2].gap)
     assert (lead_a, foll_a) == (lead, foll)  # nobody signals
     assert slowest == (20.0, 27.0, 33.0)  # the slowest vehicle ahead per lane (c straddles nothing)
+    assert all(math.isinf(nb.max_speed) for nb in (*lead, *foll))  # no top speed given: none assumed
+    # a top speed (the observer asks SUMO for each vehicle's once) reaches the neighbours
+    limited = [(*o, 0, 0.0, 25.0) for o in others]
+    lead, foll, *_ = sort_into_lanes(NET, ego_front, ego_len, limited)
+    assert lead[1].max_speed == 25.0 and foll[0].max_speed == 25.0
 
 
 def test_a_vehicle_about_to_enter_a_lane_counts_there_only_when_announced():

@@ -71,8 +71,9 @@ def test_change_starts_at_speed_inside_the_window_and_not_before():
     ctx = context()
     far = run(PolicyState(), obs(lead=lead_truck(400.0)), ctx)
     assert far.state.mode == APPROACH and far.action.longitudinal == "cruise" and not far.events
-    # braking point 39.3 m (100 -> 70 km/h at 2 m/s^2 ends 1 s + 2.5 m behind); the window opens 4 s of travel above it
-    early = run(far.state, obs(t=0.5, lead=lead_truck(155.0)), ctx)
+    # braking point 60.3 m (100 -> 70 km/h at 2 m/s^2 ends at the 42.9 m following gap); the
+    # window opens 4 s of travel above it, at 171.5 m
+    early = run(far.state, obs(t=0.5, lead=lead_truck(200.0)), ctx)
     assert early.state.mode == APPROACH and "lane_change_start" not in kinds(early)
     near = run(early.state, obs(t=1.0, lead=lead_truck(90.0)), ctx)
     assert near.state.mode == CHANGING and kinds(near)[-2:] == ["plan", "lane_change_start"]
@@ -85,6 +86,48 @@ def test_change_starts_at_speed_inside_the_window_and_not_before():
     # the path is placed ahead of the rear axle by the run-in the boundary assumed, on the origin lane
     assert man.path.x[0] == pytest.approx(300.0 - 7.0 + V + 10.0) and man.path.y[0] == pytest.approx(GEOM.y_origin)
     assert man.path.y[-1] == pytest.approx(GEOM.y_target)
+
+
+def test_a_wanted_change_holds_the_speed_to_the_braking_point_then_brakes_to_the_following_gap():
+    ctx = context()
+    blocker = Neighbour("blk", -5.0, V, 0.0, 2.55, 16.5)  # alongside in the target lane: no start
+    res = run(PolicyState(), obs(lead=lead_truck(150.0), tf=blocker), ctx)
+    assert res.state.decided and res.action.longitudinal == "hold" and res.action.speed == pytest.approx(V)
+    assert res.state.mode == APPROACH and res.action.braking.decel == 0.0
+    # inside the braking point (60.3 m) the truck brakes itself at about plan_decel, service braking
+    res = run(res.state, obs(t=0.05, lead=lead_truck(58.0), tf=blocker), ctx)
+    assert res.state.mode == FOLLOW and res.action.longitudinal == "hold"
+    assert 2.0 < res.action.braking.decel < 2.5 and not res.action.braking.emergency
+    assert res.action.speed == pytest.approx(V - res.action.braking.decel * 0.05)
+    assert res.record["braking"] == res.action.braking.decel
+    # once at the leader's speed, or inside the following gap, SUMO's car following drives
+    matched = run(res.state, obs(t=0.1, speed=70 / 3.6 + 0.1, lead=lead_truck(45.0), tf=blocker), ctx)
+    assert matched.action.longitudinal == "cruise"
+    inside = run(res.state, obs(t=0.1, lead=lead_truck(40.0), tf=blocker), ctx)
+    assert inside.action.longitudinal == "cruise"
+
+
+def test_without_a_wanted_change_sumo_drives_the_approach():
+    ctx = context()
+    # 95 km/h ahead: the fuzzy decision does not ask for a change, SUMO's car following drives
+    res = run(PolicyState(), obs(lead=lead_truck(120.0, speed=95 / 3.6)), ctx)
+    assert not res.state.decided and res.action.longitudinal == "cruise"
+    # the paper's reading holds its own way (down to eq 6's safety distance), not this one
+    paper = context(start="paper")
+    res = run(PolicyState(), obs(lead=lead_truck(150.0)), paper)
+    assert res.action.longitudinal == "hold" and res.action.braking.decel == 0.0
+
+
+def test_alternating_causes_of_postponement_are_logged_once_each():
+    ctx = context()
+    a = Neighbour("a", -5.0, V, 0.0, 2.55, 16.5)  # alongside, now seen as the follower, now as the leader
+    s, logged = PolicyState(), []
+    for i in range(6):
+        tl, tf = (a, NONE) if i % 2 else (NONE, a)
+        res = run(s, obs(t=0.05 * i, lead=lead_truck(90.0 - i), tl=tl, tf=tf), ctx)
+        s = res.state
+        logged += [e[1]["reason"] for e in res.events if e[0] == "lane_change_postponed"]
+    assert len(logged) == 2 and "leader a" in " ".join(logged) and "follower a" in " ".join(logged)
 
 
 def test_a_leader_too_close_for_the_path_is_not_passed():

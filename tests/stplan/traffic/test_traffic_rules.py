@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stplan.path import bspline_path
-from stplan.traffic import (ENTER, KEEP, NONE, AccelTrend, Neighbour, PathProfile, PolicyConfig, assess_lane, braking_point_gap,
-                            clear_gap_needed, manoeuvre_braking, time_to_collision, travel)
+from stplan.traffic import (ENTER, KEEP, NONE, AccelTrend, Neighbour, PathProfile, PolicyConfig, approach_decel, assess_lane,
+                            braking_point_gap, clear_gap_needed, following_gap, manoeuvre_braking, time_to_collision,
+                            travel)
 
 CFG = PolicyConfig()
 
@@ -40,9 +41,50 @@ def test_time_to_collision_definition():
     assert time_to_collision(math.inf, 5.0) == math.inf
 
 
+def test_travel_ends_an_acceleration_at_the_top_speed():
+    # a truck at its 90 km/h limiter does not speed up; one below it speeds up to it, then holds
+    s, v = travel(25.0, 1.0, np.array([1.0, 3.0]), accel_time=2.0, v_max=25.0)
+    np.testing.assert_allclose(v, [25.0, 25.0])
+    np.testing.assert_allclose(s, [25.0, 75.0])
+    s, v = travel(24.0, 1.0, np.array([0.5, 1.0, 2.0]), accel_time=2.0, v_max=25.0)
+    np.testing.assert_allclose(v, [24.5, 25.0, 25.0])
+    np.testing.assert_allclose(s, [12.125, 24.5, 49.5])
+    assert travel(24.0, 1.0, 2.0, accel_time=2.0, v_max=25.0) == pytest.approx((49.5, 25.0))
+    assert travel(24.0, -1.0, 2.0, accel_time=2.0, v_max=20.0) == pytest.approx((46.0, 22.0))  # braking is not capped
+
+
+def test_a_follower_at_its_top_speed_is_not_predicted_to_close_the_gap():
+    # a 90 km/h truck 4 m behind the 100 km/h truck: assumed to speed up at 1 m/s^2 it would close
+    # in to 2.8 m; at its limiter it falls back, and a follower falling back needs the bumper gap only
+    v, t_in = 100 / 3.6, 2.0
+    limited = Neighbour("t", 4.0, 25.0, 0.0, 2.55, 16.5, max_speed=25.0)
+    free = replace(limited, max_speed=math.inf)
+    assert not assess_lane(NONE, free, v, t_in, 8.0, ENTER, CFG).ok
+    ok = assess_lane(NONE, limited, v, t_in, 8.0, ENTER, CFG)
+    # the top speed plus top_speed_margin (1 m/s): 26 m/s from 1 s on
+    assert ok.ok and ok.margins["follower_gap_m"] == pytest.approx(4.0 + v * t_in - (25.5 + 26.0))
+    off = PolicyConfig(top_speed_margin=math.inf)  # policy.predict_top_speed = false
+    assert not assess_lane(NONE, limited, v, t_in, 8.0, ENTER, off).ok
+
+
+def test_following_gap_is_the_krauss_safe_gap():
+    """At the following gap a Krauss driver (reaction tau, braking b) behind a leader braking at b_l is in equilibrium."""
+    tau, b, b_l = CFG.follow_headway_s, CFG.service_decel, CFG.leader_decel
+    for vl in (0.0, 10.0, 19.44, 25.0, 33.0):
+        g = following_gap(vl, CFG) - CFG.standstill_gap_m  # SUMO's gap excludes minGap
+        # the largest speed from which the truck, reacting after tau, stops behind the leader's stopping point
+        v_safe = -b * tau + math.sqrt((b * tau) ** 2 + 2.0 * b * (g + vl * vl / (2.0 * b_l)))
+        assert v_safe == pytest.approx(vl, abs=1e-9)
+        assert following_gap(vl, CFG) >= vl * tau + CFG.standstill_gap_m  # never less than the time headway
+    # 70 km/h: 19.4 m of headway, 21.0 m for the truck's weaker brakes, 2.5 m standstill
+    assert following_gap(70 / 3.6, CFG) == pytest.approx(42.9, abs=0.1)
+    # brakes as good as the leader's: the time headway alone
+    assert following_gap(20.0, replace(CFG, service_decel=4.5)) == pytest.approx(20.0 * tau + CFG.standstill_gap_m)
+
+
 def test_braking_point_grows_with_the_speed_difference():
     same = braking_point_gap(20.0, 20.0, CFG)
-    assert same == pytest.approx(20.0 * CFG.follow_headway_s + CFG.standstill_gap_m)
+    assert same == pytest.approx(following_gap(20.0, CFG))
     g70 = braking_point_gap(100 / 3.6, 70 / 3.6, CFG)
     g50 = braking_point_gap(100 / 3.6, 50 / 3.6, CFG)
     assert g50 > g70 > same
@@ -54,8 +96,30 @@ def test_braking_point_grows_with_the_speed_difference():
         v_next = max(v - CFG.plan_decel * dt, vl)
         gap -= (0.5 * (v + v_next) - vl) * dt
         v = v_next
-    assert gap == pytest.approx(vl * CFG.follow_headway_s + CFG.standstill_gap_m, abs=1e-3)
-    assert g70 == pytest.approx(39.3, abs=0.1)  # 17.4 m of closing + 19.4 m headway + 2.5 m
+    assert gap == pytest.approx(following_gap(vl, CFG), abs=1e-3)
+    assert g70 == pytest.approx(60.3, abs=0.1)  # 17.4 m of closing + 42.9 m following gap
+
+
+def test_approach_decel_is_the_rate_that_ends_at_the_following_gap():
+    v, vl = 100 / 3.6, 70 / 3.6
+    g70 = braking_point_gap(v, vl, CFG)
+    lead = Neighbour("l", g70, vl, 0.0)
+    assert approach_decel(v, lead, CFG) == pytest.approx(CFG.plan_decel)  # the braking point is where plan_decel is needed
+    assert approach_decel(v, replace(lead, gap=2.0 * g70), CFG) < CFG.plan_decel
+    assert approach_decel(vl, lead, CFG) == 0.0  # not faster: nothing to brake for
+    assert approach_decel(v, replace(lead, gap=following_gap(vl, CFG) - 1.0), CFG) == math.inf
+    # a braking leader counts at the speed it comes down to (2 s at -1 m/s^2: 2 m/s lower)
+    braking = approach_decel(v, replace(lead, accel=-1.0), CFG)
+    assert braking == pytest.approx((v - vl + 2.0) ** 2 / (2.0 * (g70 - following_gap(vl - 2.0, CFG))))
+    # integrated at the rate asked for every step: the truck comes down to the leader's speed at the following gap
+    dt, gap, vv = 0.05, g70, v
+    while vv > vl + 1e-6:
+        d = approach_decel(vv, replace(lead, gap=gap), CFG)
+        assert d <= CFG.plan_decel + 0.05
+        v_next = max(vv - d * dt, vl)
+        gap -= (0.5 * (vv + v_next) - vl) * dt
+        vv = v_next
+    assert gap == pytest.approx(following_gap(vl, CFG), abs=0.5)
 
 
 @pytest.fixture(scope="module")
