@@ -23,7 +23,7 @@ PLANNERS = ["stplan", "sigmoid", "sumo"]
 SWEEP = {
     "name": "paired", "base": "case1.toml", "replicates": 1, "base_seed": 7,
     "axes": {"traffic.flow_veh_h_lane": [1200], "planner.name": PLANNERS},
-    "fixed": {"traffic.warmup_s": 20.0, "simulation.duration_s": 20.0, "simulation.after_change_s": 3.0,
+    "fixed": {"traffic.warmup_s": 20.0, "simulation.duration_s": 40.0, "simulation.after_change_s": 3.0,
               "vehicles[0].offset_m": 200.0, "simulation.lateral_mode": "sublane", "outputs.fcd": True},
 }
 FCD_COLS = ["vehicle_x", "vehicle_y", "vehicle_speed", "vehicle_lane", "vehicle_acceleration"]

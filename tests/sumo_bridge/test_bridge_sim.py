@@ -152,7 +152,7 @@ def test_a_change_under_way_at_the_end_of_the_duration_is_finished(tmp_path):
 def test_fast_follower_after_the_start_aborts_on_a_roll_checked_path_then_retries(tmp_path):
     # a car at 200 km/h comes from beyond the sensing range right after the start; with a
     # stricter keep threshold on the follower's braking it is a predicted conflict: abort once
-    fast = {"id": "fast", "type": "car", "lane": 1, "offset_m": -540.0, "speed_kmh": 200.0}
+    fast = {"id": "fast", "type": "car", "lane": 1, "offset_m": -470.0, "speed_kmh": 200.0}
     sc = _quiet_case1(**{"vehicles": [LEAD, fast], "road.speed_limit_kmh": 210.0, "road.length_m": 4000.0,
                          "ego.depart_pos_m": 800.0, "policy.keep_follower_decel_mps2": 2.0,
                          "policy.enter_follower_decel_mps2": 1.5})
@@ -254,3 +254,40 @@ def test_footprint_ttc_equals_sumo_ssm_where_ssm_sees_the_following(tmp_path):
     # and where SSM stops (the truck's front-bumper centre crossed the lane line) the footprints
     # may still overlap: the run's own minimum is never above SUMO's
     assert s["min_ttc_s"] <= s["ssm_min_ttc_s"] + 0.02
+
+
+def test_the_observer_gives_each_neighbour_its_sumo_top_speed(tmp_path):
+    """Background trucks carry their 90 km/h limiter into the prediction; cars their type's top speed."""
+    from stplan.traffic.prediction import AccelTrend
+    from sumo_bridge.demand import write_routes
+    from sumo_bridge.loop import EGO_ID, _Run, ego_geometry
+    from sumo_bridge.network import build_network
+    from sumo_bridge.observe import Observer
+    from sumo_bridge.roadframe import RoadFrame
+    from sumo_bridge.runfolder import RunFolder
+    from sumo_bridge.session import SumoSession
+
+    sc = load_scenario(CASE1, {"traffic.flow_veh_h_lane": 1500.0, "traffic.truck_share": 0.5, "planner.name": "sumo"})
+    folder = RunFolder(tmp_path / "obs")
+    run = _Run(sc, folder, False, False)
+    run.net = build_network(sc.road)
+    run.geom = ego_geometry(sc.ego.payload_kg)
+    run.frame = RoadFrame(run.net)
+    routes = write_routes(folder.dir / "routes.rou.xml", sc, run.net, run.geom)
+    seen: dict[str, float] = {}
+    with SumoSession(run._sumo_args(run.net, routes), log=folder.dir / "sumo.log") as api:
+        run.api = api
+        run._warmup()
+        run._insert()
+        obs = Observer(api, run.net, EGO_ID, 200.0, trend=AccelTrend(0.05))
+        obs.subscribe()
+        for _ in range(100):
+            api.simulationStep()
+            o = obs.observe()
+            for nb in (*o.leaders, *o.followers):
+                if nb.present:
+                    assert nb.max_speed == pytest.approx(api.vehicle.getMaxSpeed(nb.id))
+                    seen[api.vehicle.getTypeID(nb.id)] = nb.max_speed
+    folder.finish({"status": "ok", "test": True})
+    assert seen.get("bg_truck") == pytest.approx(sc.traffic.truck_max_speed_kmh / 3.6)
+    assert seen.get("bg_car", 0.0) > 50.0
