@@ -1,9 +1,10 @@
 """Co-simulation step cost against plain SUMO on the same scenario, demand and lateral mode.
 
-For each lateral mode, one run of plain SUMO (the same net, route file, seed, warm-up and
-inserted vehicles; the ego is then an ordinary SUMO vehicle and the loop only calls
-``simulationStep``) and one co-simulation run (observation, decision, planning, roll model,
-pose injection, recording), over the same number of steps after the warm-up. Reported:
+For each lateral mode, one co-simulation run (observation, decision, planning, roll model,
+pose injection, recording) and one run of plain SUMO (the same net, route file, seed, warm-up
+and inserted vehicles; the ego is then an ordinary SUMO vehicle and the loop only calls
+``simulationStep``) over the same number of steps after the warm-up: as many as the
+co-simulation ran (it goes on after the change up to the road's end). Reported:
 milliseconds per step and their ratio. The planning calls (physics boundary, or surrogate) is reported apart and excluded from the
 per-step figure; so is the writing of the run folder. Each repeat runs plain SUMO and the
 co-simulation back to back and takes their ratio; the median ratio over the repeats is
@@ -14,7 +15,7 @@ instead the co-simulation on that curved road against the same co-simulation on 
 straight road (paired repeats; goal <= 1.2x): what the road frame, the steady-cornering rows
 and the curvature hand-over cost per step (the planning calls excluded, as above).
 
-Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 5] [--alignment s_curve_r800]``.
+Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 11] [--alignment s_curve_r800]``.
 Figures measured on a shared 2-core machine are pessimistic.
 """
 from __future__ import annotations
@@ -114,8 +115,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "case1.toml"))
     ap.add_argument("--flow", type=float, default=1500.0, help="background flow [veh/h/lane]")
-    ap.add_argument("--steps", type=int, default=1200, help="steps after the warm-up")
-    ap.add_argument("--repeat", type=int, default=5, help="repetitions (their median is reported)")
+    ap.add_argument("--steps", type=int, default=1200, help="duration of the co-simulation after the warm-up [steps] (it goes on after the change to the road's end; plain SUMO runs as many steps as it did)")
+    ap.add_argument("--repeat", type=int, default=11, help="repetitions (their median is reported; steps on this shared machine scatter by +-20 %%)")
     ap.add_argument("--alignment", default=None, help="measure this curved alignment against the straight road")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -131,8 +132,12 @@ def main(argv=None) -> int:
                 "simulation.step_s": 0.05})
             plains, cos, ratios, summary = [], [], [], None
             for r in range(args.repeat):
-                plain = plain_sumo(sc, args.steps, tmp, f"plain_{mode}_{r}")
                 co, summary = cosim(sc, tmp, f"co_{mode}_{r}")
+                # plain SUMO over exactly the steps the co-simulation ran: a run goes on after the
+                # change until the road's end (up to 30 s past the duration), and SUMO's step
+                # costs more later on (measured: +5-15 % fast, +15-100 % sublane in steps
+                # 1200-1700 against the first 1200), so fewer plain steps flattered plain SUMO
+                plain = plain_sumo(sc, summary["steps"], tmp, f"plain_{mode}_{r}")
                 plains.append(plain)
                 cos.append(co)
                 ratios.append(co / plain)  # paired: the two runs of a repeat see the same machine load
