@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from stplan.commands._options import no_progress_option, overwrite_option
+from stplan.commands._options import no_progress_option, overwrite_option, parse_sets
 from stplan.errors import InputError, SimulationError
 
 __all__ = ["case_studies", "batch", "report", "demo"]
@@ -127,7 +127,7 @@ def case_studies(out, planners, cases, workers, scheduler, scenario_dir, resume,
     case_list = _csv_list(cases, "--cases")
     res = run_case_studies(
         out, planners=planners, cases=case_list, workers=workers, scenario_dir=scenario_dir, resume=resume,
-        extra=_parse_sets(sets), progress=not no_progress, scheduler=scheduler, overwrite=overwrite,
+        extra=parse_sets(sets), progress=not no_progress, scheduler=scheduler, overwrite=overwrite,
         retry_failed=retry_failed,
     )
     click.echo(_outcome_line(res.outcome), err=True)
@@ -136,25 +136,6 @@ def case_studies(out, planners, cases, workers, scheduler, scenario_dir, resume,
     if res.reduction is not None:
         click.echo(res.reduction_markdown, err=True)
     _report_outcome(res.outcome, out, f"stplan case-studies --out {out}")
-
-
-def _parse_value(text: str):
-    import tomllib
-
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _parse_sets(sets) -> dict:
-    out = {}
-    for s in sets:
-        if "=" not in s:
-            raise click.BadParameter(f"--set {s!r}: expected KEY=VALUE")
-        k, v = s.split("=", 1)
-        out[k.strip()] = _parse_value(v.strip())
-    return out
 
 
 @click.command("report")

@@ -24,15 +24,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import click  # noqa: E402
+
 from analysis.sweep import load_sweep  # noqa: E402
 from analysis.tables import read_wide, to_markdown, traffic_summary, write_table  # noqa: E402
+from stplan.commands._options import parse_sets  # noqa: E402
+from stplan.errors import InputError  # noqa: E402
 
 COLUMNS = ["flow_veh_h_lane", "planner", "runs", "n_success", "n_no_change", "n_aborted", "n_collision",
            "n_wheel_lift", "n_rollover", "n_off_path", "n_invalid_scenario", "n_failed", "completed", "ltr_ge_0_9_runs",
@@ -52,10 +55,7 @@ def _axes(sweep, planners: str | None, flows: str | None):
 
 def _sweep(args):
     sweep = load_sweep(args.sweep)
-    fixed = dict(sweep.fixed)
-    for item in args.set or []:
-        key, _, text = item.partition("=")
-        fixed[key.strip()] = json.loads(text) if text[:1] in "0123456789-[{tf\"" else text
+    fixed = {**sweep.fixed, **parse_sets(args.set)}  # TOML value syntax, as `stplan --set`
     changes = {"axes": _axes(sweep, args.planners, args.flows), "fixed": fixed}
     if args.seeds:
         changes["replicates"] = args.seeds
@@ -109,6 +109,15 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, help="worker processes (default: the CPU count)")
     ap.add_argument("--resume", action="store_true", help="continue the batch in --out")
     args = ap.parse_args(argv)
+    try:
+        return _run(args, ap)
+    except (click.BadParameter, InputError, OSError) as err:  # bad input: one line, no traceback
+        msg = err.format_message() if isinstance(err, click.ClickException) else str(err)
+        print(f"eval_traffic: error: {msg}", file=sys.stderr)
+        return 2
+
+
+def _run(args, ap) -> int:
     if args.from_dir:
         out = Path(args.from_dir)
     else:

@@ -7,28 +7,12 @@ import json
 
 import click
 
-from stplan.commands._options import no_progress_option, overwrite_option
+from stplan.commands._options import no_progress_option, overwrite_option, parse_sets
 from stplan.errors import SimulationError
 
 from .scenario import LATERAL_MODES, PLANNERS
 
 __all__ = ["simulate", "replay", "scenario"]
-
-
-def _parse_sets(sets) -> dict:
-    """``--set KEY=VALUE`` options as overrides (TOML value syntax, else a bare string)."""
-    import tomllib
-
-    overrides = {}
-    for item in sets:
-        if "=" not in item:
-            raise click.BadParameter(f"{item!r} is not KEY=VALUE", param_hint="--set")
-        key, text = item.split("=", 1)
-        try:
-            overrides[key.strip()] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            overrides[key.strip()] = text  # a bare string
-    return overrides
 
 
 @click.command("simulate")
@@ -57,7 +41,7 @@ def simulate(scenario_file, out_dir, planner, lateral_mode, seed, sets, gui, as_
     """
     from . import load_scenario, run_scenario
 
-    overrides = _parse_sets(sets)
+    overrides = parse_sets(sets)
     if planner:
         overrides["planner.name"] = planner
     if lateral_mode:
@@ -111,7 +95,7 @@ def scenario(scenario_file, schema, fmt, sets):
         raise click.UsageError("--format applies to --schema")
     from .scenario import dump_toml, load_scenario, scenario_to_dict
 
-    sc = load_scenario(scenario_file, _parse_sets(sets))
+    sc = load_scenario(scenario_file, parse_sets(sets))
     click.echo(dump_toml(scenario_to_dict(sc)), nl=False)
 
 

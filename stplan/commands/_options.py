@@ -12,7 +12,7 @@ import click
 
 from stplan.limits import Limit
 
-__all__ = ["in_range", "in_limit", "no_progress_option", "overwrite_option"]
+__all__ = ["in_range", "in_limit", "no_progress_option", "overwrite_option", "parse_sets", "set_value"]
 
 
 def in_range(lo: float, hi: float, lo_open: bool = False):
@@ -50,3 +50,25 @@ def overwrite_option(f):
     return click.option("--overwrite", is_flag=True,
                         help="Replace this command's own earlier output there (built aside, swapped in only on success); "
                              "a folder or file that is not this command's output is never replaced.")(f)
+
+
+def set_value(text: str):
+    """The value of a ``--set KEY=VALUE`` option: TOML value syntax (``800``, ``true``, ``"x"``), else a bare string."""
+    import tomllib
+
+    text = text.strip()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_sets(sets) -> dict:
+    """``--set KEY=VALUE`` options as scenario overrides (:func:`set_value`); one line of error otherwise."""
+    out = {}
+    for item in sets or ():
+        if "=" not in item:
+            raise click.BadParameter(f"{item!r} is not KEY=VALUE", param_hint="--set")
+        key, text = item.split("=", 1)
+        out[key.strip()] = set_value(text)
+    return out

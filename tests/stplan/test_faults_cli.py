@@ -205,3 +205,16 @@ def test_marker_and_legacy_outputs_are_recognised(tmp_path):
     assert output_kind(run) == "batch"  # the marker decides
     with pytest.raises(InputError, match="holds the output of `stplan batch`, not of `stplan simulate`"):
         check_out_dir(run, "run", overwrite=True)
+
+
+def test_set_options_parse_toml_values_and_refuse_a_missing_equals():
+    """One parser for every --set (stplan simulate / batch / case-studies, benchmarks/eval_traffic.py)."""
+    from stplan.commands._options import parse_sets, set_value
+
+    got = parse_sets(["traffic.flow_veh_h_lane=800", "simulation.lateral_mode=fast", "outputs.fcd=true",
+                      'planner.start="paper"', " road.alignment = curve_r800 ", "vehicles[0].speed_kmh=-20.5"])
+    assert got == {"traffic.flow_veh_h_lane": 800, "simulation.lateral_mode": "fast", "outputs.fcd": True,
+                   "planner.start": "paper", "road.alignment": "curve_r800", "vehicles[0].speed_kmh": -20.5}
+    assert set_value("[1, 2]") == [1, 2] and set_value("false") is False and set_value("fastest") == "fastest"
+    with pytest.raises(click.BadParameter, match="not KEY=VALUE"):
+        parse_sets(["simulation.lateral_mode"])
