@@ -66,7 +66,7 @@ TIMESERIES_COLUMNS: dict[str, str] = {
     "brake_point_gap": "gap to the slower leader at which the truck must brake if it does not change [m]",
     "start_gap_needed": "gap the chosen path needed at the start (start row only) [m]",
     "progress": "share of the lateral offset the rear axle has covered during a manoeuvre [-]",
-    "braking": "deceleration the policy commands during a manoeuvre [m/s^2]",
+    "braking": "deceleration the policy commands: during a manoeuvre, or on the approach to the following gap once a change is wanted [m/s^2]",
     "origin_leader_gap": "bumper gap to the origin-lane leader [m] (NaN: none within the sensing range)",
     "origin_leader_speed": "[m/s]", "origin_leader_accel": "SUMO's acceleration of the step [m/s^2]",
     "origin_leader_accel_trend": "the acceleration the policy predicts it with (1-s average; braking beyond 3 m/s^2 at once) [m/s^2]",
