@@ -732,11 +732,8 @@ class _Run:
                            heading=st.heading - self.frame.to_world(st.station, st.offset)[2])
             row.update(world_x=st.x, world_y=st.y, road_curvature=self.frame.curvature(s_r))
             return row
-        try:
-            ex, ey = self._road_position(EGO_ID)
-            v = self.api.vehicle.getSpeed(EGO_ID)
-        except Exception:  # noqa: BLE001 - the ego is gone (end of the road)
-            ex, ey, v = obs.x, obs.y, obs.speed
+        now = self.observer.ego_now()  # after the step: the subscription already holds it
+        ex, ey, v = now if now is not None else (obs.x, obs.y, obs.speed)  # None: the ego is gone (end of the road)
         xr = ex - self.geom.front_to_rear_axle
         row = _straight_columns(xr, ey, ex, v)
         wx, wy, _ = self.frame.to_world(xr, ey)

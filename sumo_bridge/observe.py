@@ -184,6 +184,15 @@ class Observer:
         """(x, y) of a vehicle in the frame the policy reads: the road frame (world on the straight road)."""
         return res[tc.VAR_POSITION] if self.frame is None else _road_position(self.frame, res)
 
+    def ego_now(self) -> tuple[float, float, float] | None:
+        """The ego's (x, y, speed) from its subscription, as of the last step: in the frame of
+        :meth:`observe`, without asking SUMO again. None once it has left the simulation."""
+        own = self.api.vehicle.getSubscriptionResults(self.ego_id)
+        if not own:
+            return None
+        x, y = self._position(own)
+        return float(x), float(y), float(own[tc.VAR_SPEED])
+
     def forget(self, ids) -> None:
         """Drop cached dimensions of vehicles that left the simulation."""
         for vid in ids:
