@@ -175,7 +175,7 @@ def change_side(cond: CaseConditions, s: float) -> str:
 def curvature_ahead(cond: CaseConditions, s_path: float, speed: float) -> tuple[float, ...]:
     """The curvatures the bridge hands the planner for a change starting at ``s_path`` at ``speed``
     [m/s]: the start lane centre's over the stretch the change covers (``sumo_bridge.loop``)."""
-    from sumo_bridge.loop import change_curvatures, change_stretch
+    from sumo_bridge.controller import change_curvatures, change_stretch
     from sumo_bridge.roadframe import curvature_range
 
     lo, hi = change_stretch(s_path, speed, cond.after_change_s)

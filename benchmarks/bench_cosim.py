@@ -8,7 +8,7 @@ co-simulation ran (it goes on after the change up to the road's end). Reported:
 milliseconds per step and their ratio. The planning calls (physics boundary, or surrogate) is reported apart and excluded from the
 per-step figure; so is the writing of the run folder. Each repeat runs plain SUMO and the
 co-simulation back to back and takes their ratio; the median ratio over the repeats is
-reported (goals: <= 1.2x sublane, <= 1.6x fast).
+reported (goals: <= 1.15x sublane, <= 1.6x fast).
 
 With ``--alignment NAME`` (a shipped curved alignment, e.g. ``s_curve_r800``) it measures
 instead the co-simulation on that curved road against the same co-simulation on the
@@ -32,12 +32,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sumo_bridge import load_scenario, run_scenario  # noqa: E402
-from sumo_bridge.loop import _Run, ego_geometry  # noqa: E402
-from sumo_bridge.demand import write_routes  # noqa: E402
-from sumo_bridge.network import build_network  # noqa: E402
-from sumo_bridge.roadframe import RoadFrame  # noqa: E402
+from sumo_bridge.demand import EGO_ID  # noqa: E402
+from sumo_bridge.insertion import insert_vehicles  # noqa: E402
+from sumo_bridge.loop import warm_up  # noqa: E402
+from sumo_bridge.record import CollisionWatch, RunRecord  # noqa: E402
 from sumo_bridge.runfolder import RunFolder  # noqa: E402
 from sumo_bridge.session import SumoSession  # noqa: E402
+from sumo_bridge.setup import prepare_run  # noqa: E402
+from sumo_bridge.traffic_state import RunInputs  # noqa: E402
 
 
 def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
@@ -49,19 +51,17 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
     """
     sc = sc.replace(**{"planner.name": "sumo"})
     folder = RunFolder(tmp / name)
-    run = _Run(sc, folder, False, False)
-    run.net = build_network(sc.road)
-    run.frame = RoadFrame(run.net)
-    run.geom = ego_geometry(sc.ego.payload_kg)
-    routes = write_routes(folder.dir / "routes.rou.xml", sc, run.net, run.geom)
-    args = run._sumo_args(run.net, routes)
+    rec = RunRecord()
+    setup = prepare_run(sc, folder.dir, rec, RunInputs(shared_dir=tmp / "shared"))
+    args = list(setup.sumo_args)
     if "--lanechange.duration" in args:  # same lateral model as the co-simulation run
         i = args.index("--lanechange.duration")
         del args[i:i + 2]
-    with SumoSession(args, log=folder.dir / "sumo.log") as api:
-        run.api = api
-        run._warmup()
-        run._insert()
+    with SumoSession(args, log=setup.log) as api:
+        collisions = CollisionWatch(EGO_ID)
+        warm_up(api, setup, rec, collisions)
+        if not insert_vehicles(api, setup, rec, collisions):
+            raise SystemExit(f"plain SUMO: the scenario cannot be realised: {rec.invalid}")
         t0 = time.perf_counter()
         for _ in range(steps):
             api.simulationStep()
@@ -71,7 +71,7 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
 
 
 def cosim(sc, tmp: Path, name: str) -> tuple[float, dict]:
-    s = run_scenario(sc, tmp / name)
+    s = run_scenario(sc, tmp / name, inputs=RunInputs(shared_dir=tmp / "shared"))  # the same saved warm-up
     if s["status"] != "ok":
         raise SystemExit(f"co-simulation failed: {s.get('error')}")
     w = s["wall_s"]
@@ -147,7 +147,7 @@ def main(argv=None) -> int:
                 "cosim_ms_per_step": 1e3 * statistics.median(cos),
                 "ratio": statistics.median(ratios),
                 "ratios": ratios,
-                "goal": 1.2 if mode == "sublane" else 1.6,
+                "goal": 1.15 if mode == "sublane" else 1.6,
                 "cosim_steps": steps,
                 "plan_s": summary.get("plan_compute_s", 0.0),
                 "boundary": summary.get("boundary"),

@@ -170,6 +170,14 @@ class PathSource:
         except ImportError as exc:
             raise SimulationError(f"planner {self.name!r}: the {boundary} boundary is not available ({exc})") from None
 
+    def boundary_used(self) -> tuple[str, int] | None:
+        """Who judged the candidates of the run, and how many went to the fallback (None: no surrogate)."""
+        boundary = self.planner.boundary if self.planner is not None else None
+        used = getattr(boundary, "used", None)  # the surrogate's; the other boundaries have one judge
+        if used is None:
+            return None
+        return used(), int(boundary.judged.get("fallback", 0))
+
     def candidates(self, mu: float, speed: float, payload_kg: float,
                    road_curvature: tuple[float, ...] = (0.0,)) -> tuple[list[PathOption], dict]:
         """Feasible options (canonical frame, cheapest first) and the plan's record for the events.

@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 import sys
 import threading
-from typing import Any
+
+from .record import RunRecord
 
 __all__ = ["RunProgress", "expected_end_s"]
 
@@ -51,12 +52,12 @@ def expected_end_s(sc, t_now: float, x_front: float, speed: float, change_end_s:
 
 
 class RunProgress:
-    """A tqdm bar in simulated seconds that follows a running ``_Run`` (a context manager).
+    """A tqdm bar in simulated seconds that follows a running run (a context manager).
 
     Parameters
     ----------
-    run
-        The run object of :mod:`sumo_bridge.loop` (its ``rows``, ``events`` and
+    rec
+        The run's record (:class:`sumo_bridge.record.RunRecord`: its ``rows``, ``events`` and
         ``t_depart`` are read, never written).
     sc : Scenario
     road_end_margin : float
@@ -65,8 +66,8 @@ class RunProgress:
         False: do nothing.
     """
 
-    def __init__(self, run: Any, sc, road_end_margin: float, enabled: bool = True):
-        self.run, self.sc, self.margin, self.enabled = run, sc, road_end_margin, enabled
+    def __init__(self, rec: RunRecord, sc, road_end_margin: float, enabled: bool = True):
+        self.rec, self.sc, self.margin, self.enabled = rec, sc, road_end_margin, enabled
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.bar = None
@@ -85,9 +86,9 @@ class RunProgress:
         return self
 
     def _state(self) -> tuple[float, float, float, float | None] | None:
-        run = self.run
-        rows = getattr(run, "rows", None)
-        t0 = getattr(run, "t_depart", math.nan)
+        rec = self.rec
+        rows = rec.rows
+        t0 = rec.t_depart
         if not rows or not math.isfinite(t0):
             return None
         last = rows[-1]
@@ -95,7 +96,7 @@ class RunProgress:
         x = float(last.get("front_x", math.nan))
         v = float(last.get("speed", math.nan))
         end = None
-        for e in reversed(getattr(run, "events", ())[-50:]):
+        for e in reversed(rec.events[-50:]):
             if e.get("event") == "lane_change_end" and e.get("time") is not None:
                 end = float(e["time"]) - t0
                 break

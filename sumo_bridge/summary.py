@@ -28,8 +28,13 @@ import numpy as np
 
 from stplan.units import G, mps_to_kmh
 
+from .record import RunRecord
+from .safety import (HARD_BRAKE_MPS2, articulation_figures, brake_onsets, braking_figures, evasion_figures, min_of,
+                     ssm_figures)
+from .setup import RunSetup
+
 __all__ = ["TIMESERIES_COLUMNS", "SUMMARY_FIELDS", "OUTCOMES", "summarise", "failed_summary", "classify_outcome", "versions",
-           "brake_onsets", "HARD_BRAKE_MPS2"]
+           "brake_onsets", "HARD_BRAKE_MPS2", "timeseries_frame"]
 
 OUTCOMES = ("success", "evaded", "no_change", "aborted", "wheel_lift", "rollover", "off_path", "collision", "invalid_scenario", "failed")
 
@@ -256,20 +261,16 @@ def classify_outcome(status: str, invalid: str, collisions: int, vehicle_status:
     return "aborted" if aborts else "no_change"
 
 
-def _events(run, kind: str) -> list[dict]:
-    return [e for e in run.events if e["event"] == kind]
-
-
-def _no_change_reason(run) -> str:
-    if run.invalid:
+def _no_change_reason(rec: RunRecord) -> str:
+    if rec.invalid:
         return ""
-    if run.end_reason == "stopped":
+    if rec.end_reason == "stopped":
         return "the truck came to a stop"
-    if not _events(run, "decision"):
-        slower = any(e["event"] == "decision_cancelled" for e in run.events)
+    if not rec.events_of("decision"):
+        slower = any(e["event"] == "decision_cancelled" for e in rec.events)
         return ("the leader was no longer slower" if slower else
                 "no slower leader, or the decision never asked for a change before the truck had to follow")
-    post = _events(run, "lane_change_postponed")
+    post = rec.events_of("lane_change_postponed")
     if post:
         return f"postponed until the end of the run: {post[-1]['reason']}"
     return "the decision asked for a change, but the start window was not reached before the end of the run"
@@ -303,12 +304,7 @@ def _ltr(df, win, vehicle_status: str) -> dict[str, Any]:
     return out
 
 
-def _min_of(series) -> float:
-    s = series.dropna()
-    return float(s.min()) if len(s) else math.nan
-
-
-def _ttc(run, df, win) -> dict[str, Any]:
+def _ttc(rec: RunRecord, df, win) -> dict[str, Any]:
     """TTC figures from the time series (the project's one definition; docs/traffic_policy.md)."""
     out: dict[str, Any] = {"min_ttc_s": math.nan, "min_ttc_role": "", "min_ttc_vehicle": "", "min_ttc_time_s": math.nan,
                            "min_ttc_as_follower_s": math.nan, "min_ttc_as_leader_s": math.nan,
@@ -319,266 +315,46 @@ def _ttc(run, df, win) -> dict[str, Any]:
     if ttc.notna().any():
         i = ttc.idxmin()
         out.update(min_ttc_s=float(ttc[i]), min_ttc_role=str(df.at[i, "ttc_role"]), min_ttc_vehicle=str(df.at[i, "ttc_id"]),
-                   min_ttc_time_s=float(df.at[i, "time"]) - run.t_depart)
-    out["min_ttc_as_follower_s"] = _min_of(ttc[df["ttc_role"] == "follower"])
-    out["min_ttc_as_leader_s"] = _min_of(ttc[df["ttc_role"] == "leader"])
-    out["min_ttc_change_s"] = _min_of(win["ttc"]) if len(win) else math.nan
+                   min_ttc_time_s=float(df.at[i, "time"]) - rec.t_depart)
+    out["min_ttc_as_follower_s"] = min_of(ttc[df["ttc_role"] == "follower"])
+    out["min_ttc_as_leader_s"] = min_of(ttc[df["ttc_role"] == "leader"])
+    out["min_ttc_change_s"] = min_of(win["ttc"]) if len(win) else math.nan
     out["max_drac_mps2"] = float(df["drac"].replace(np.inf, np.nan).max()) if df["drac"].notna().any() else math.nan
     if len(win) and "ttc_id" in win:
         # the target-lane follower closing in on the truck: the same TTC, restricted to it
         w = win[(win["ttc_role"] == "leader") & (win["ttc_id"] == win["target_follower_id"]) & (win["ttc_id"] != "")]
-        out["min_ttc_target_follower_s"] = _min_of(w["ttc"])
+        out["min_ttc_target_follower_s"] = min_of(w["ttc"])
     return out
 
 
-def _ssm(run) -> dict[str, Any]:
-    path = run.folder.dir / "ssm.parquet"
-    if not path.is_file():
-        return {}
-    import pandas as pd
-
-    s = pd.read_parquet(path)
-    return {"ssm_min_ttc_s": _min_of(s["min_ttc_s"]) if len(s) else math.nan,
-            "ssm_max_drac_mps2": float(s["max_drac_mps2"].max()) if len(s) and s["max_drac_mps2"].notna().any() else math.nan,
-            "ssm_min_pet_s": _min_of(s["pet_s"]) if len(s) else math.nan, "ssm_conflicts": int(len(s))}
-
-
-HARD_BRAKE_MPS2 = 4.0  # deceleration that counts as hard braking [m/s^2] (SUMO's default car decel is 4.5)
-CAUSED_AFTER_S = 5.0  # braking this long after the manoeuvre still counts as caused by it [s]
-CAUSED_HEADWAY_S = 3.0  # a follower farther behind the truck than this time headway is not braking for it [s]
-BRAKE_MERGE_S = 1.0  # a vehicle's hard-braking steps closer than this are one braking episode [s]
-
-
-def brake_onsets(ids, accel, threshold: float = HARD_BRAKE_MPS2) -> int:
-    """Number of times a vehicle starts braking harder than ``threshold`` [m/s^2].
-
-    ``ids`` and ``accel`` are per step (one vehicle per step, e.g. the current follower);
-    an onset is a step below ``-threshold`` whose previous step was not, or had another
-    vehicle, so a long braking counts once and a new follower counts anew.
-    """
-    return int(np.sum(_onsets(ids, accel, threshold)))
-
-
-def _onsets(ids, accel, threshold: float = HARD_BRAKE_MPS2, time=None, merge_s: float = 0.0) -> np.ndarray:
-    """Per step: True where a hard-braking onset of :func:`brake_onsets` happens.
-
-    With ``time`` and ``merge_s``, an onset less than ``merge_s`` after a hard step of the
-    same vehicle continues that episode (SUMO's Krauss drivers brake in pulses of a few
-    steps at their maximum deceleration while they settle into a gap).
-    """
-    ids = np.asarray(ids, dtype=object)
-    a = np.asarray(accel, dtype=float)
-    hard = (a < -threshold) & np.array([bool(i) for i in ids], dtype=bool)
-    prev_hard = np.r_[False, hard[:-1]]
-    same = np.r_[False, ids[1:] == ids[:-1]]
-    onset = hard & ~(prev_hard & same)
-    if time is None or merge_s <= 0.0:
-        return onset
-    t = np.asarray(time, dtype=float)
-    last: dict = {}
-    for i in np.flatnonzero(hard):
-        if onset[i] and t[i] - last.get(ids[i], -np.inf) < merge_s + 1e-9:
-            onset[i] = False
-        last[ids[i]] = t[i]
-    return onset
-
-
-def _brakes_caused(run, df) -> float:
-    """Hard-braking onsets of the truck's followers while its footprint is in the target lane.
-
-    From the first step the truck's SUMO footprint occupies the target lane until
-    :data:`CAUSED_AFTER_S` after the manoeuvre that brought it there ended (the change, or
-    the abort back), by followers less than :data:`CAUSED_HEADWAY_S` behind it (one 116 m
-    behind at 30 m/s braked in pulses for reasons of its own), one episode per vehicle while
-    its hard steps are less than :data:`BRAKE_MERGE_S` apart (SUMO's drivers brake in pulses:
-    one follower gave twelve onsets in 3 s). The target lane's followers count throughout; the origin lane's only
-    while the footprint still overlaps that lane (once the truck has left it, the origin
-    lane's follower brakes for the slower leader ahead of it, not for the truck: seen in a
-    sweep, six onsets 80 m behind a truck that had completed its change). A run in which the
-    truck never entered the target lane caused none: the target lane's own braking around a
-    truck that stays in its lane is not the truck's doing.
-    """
-    if not len(df) or "target_follower_accel" not in df:
-        return 0.0
-    y0 = run.net.lane_centres_y[run.sc.ego.lane]
-    reach = run.net.lane_widths[run.sc.ego.lane] / 2.0 - run.geom.width / 2.0
-    inside = ((df["obs_y"] - y0).abs() > reach).to_numpy()
-    if not inside.any():
-        return 0.0
-    t = df["time"].to_numpy(float)
-    t_in = t[inside.argmax()]
-    ends = sorted(e["time"] for e in run.events if e["event"] in ("lane_change_end", "abort_end") and e["time"] >= t_in)
-    t_out = (ends[0] if ends else t[-1]) + CAUSED_AFTER_S
-    window = (df["time"] >= t_in) & (df["time"] <= t_out)
-    w = df[window]
-    in_origin = ((w["obs_y"] - y0).abs() < run.net.lane_widths[run.sc.ego.lane] / 2.0 + run.geom.width / 2.0).to_numpy()
-    n = 0
-    for tag, where in (("origin", in_origin), ("target", np.ones(len(w), dtype=bool))):
-        gap, v_f = w[f"{tag}_follower_gap"].to_numpy(float), w[f"{tag}_follower_speed"].to_numpy(float)
-        near = gap <= np.maximum(CAUSED_HEADWAY_S * v_f, 10.0)
-        ids = w[f"{tag}_follower_id"].fillna("").astype(str)
-        n += int(np.sum(_onsets(ids, w[f"{tag}_follower_accel"], time=w["time"], merge_s=BRAKE_MERGE_S) & where & near))
-    return float(n)
-
-
-def _truck_accel(run, df) -> np.ndarray:
-    """The truck's acceleration per step [m/s^2]: SUMO's, or on a curve the roll model's where it drives.
-
-    On a curved edge SUMO measures speeds in each lane's own positions, which run up to 1.2 %
-    apart between lanes on the shipped curves (docs/sumo_notes.md#curved-roads): the step in
-    which the truck's front crosses into the next lane shows a speed change of ~0.2 m/s that
-    the truck does not make (a "deceleration" of 3-4 m/s^2). Where the roll model drives, its
-    own speed is the truck's.
-    """
-    acc = df["obs_accel"].to_numpy(float)
-    frame = getattr(run, "frame", None)
-    if frame is None or frame.straight or len(df) < 2:
-        return acc[1:]
-    model = df["state"].isin(["changing", "aborting", "done"]).to_numpy() & ~np.isnan(df["ref_y"].to_numpy(float))
-    own = np.diff(df["speed"].to_numpy(float), prepend=np.nan) / run.sc.simulation.step_s
-    both = model & np.roll(model, 1)  # the model drove this step and the one before
-    return np.where(both, own, acc)[1:]
-
-
-BRAKING_MPS2 = 0.5  # the truck counts as braking while it decelerates harder than this [m/s^2]
-LEADER_STOP_DECEL = 4.5  # the stopping margin's leader brakes to a stop at this (stplan.traffic's leader_decel) [m/s^2]
-
-
-def _braking(run, df) -> dict[str, Any]:
-    """The truck's braking: peak and mean deceleration, time above the service braking, the
-    stopping margin at its capacity, and the hard braking it caused behind it."""
-    acc = _truck_accel(run, df) if len(df) > 1 else np.array([])
-    dt = run.sc.simulation.step_s
-    dec = -acc
-    braking = dec > BRAKING_MPS2
-    service = float(run.sc.policy.service_decel_mps2)
-    cap = _capacity(run)
-    out = {"max_decel_mps2": float(max(0.0, np.nanmax(dec))) if acc.size else math.nan,
-           "mean_decel_mps2": float(np.mean(dec[braking])) if braking.any() else (0.0 if acc.size else math.nan),
-           "braking_time_s": float(np.sum(braking) * dt) if acc.size else math.nan,
-           "time_above_service_s": float(np.sum(dec > service + 0.05) * dt) if acc.size else math.nan,
-           "brake_capacity_mps2": cap,
-           "emergency_brakes": len(_events(run, "emergency_braking")), "hard_brakes_caused": _brakes_caused(run, df),
-           "hard_brakes_caused_braking": _brakes_caused_braking(run, df, acc, service)}
-    out["decel_over_capacity"] = out["max_decel_mps2"] / cap if cap > 0 and acc.size else math.nan
-    out.update(_stopping_margin(run, df, cap))
-    return out
-
-
-def _capacity(run) -> float:
-    from .demand import truck_brake_capacity
-
-    return float(truck_brake_capacity(run.sc))
-
-
-def _own_leader(run, df) -> tuple[np.ndarray, np.ndarray]:
-    """Gap to and speed of the leader in the lane of the truck's front, per row (NaN: none)."""
-    lane = df["lane"].to_numpy()
-    gap = np.full(len(df), np.nan)
-    speed = np.full(len(df), np.nan)
-    for tag, idx in (("origin", run.sc.ego.lane), ("target", run.sc.target_lane)):
-        m = lane == idx
-        gap[m] = df[f"{tag}_leader_gap"].to_numpy(float)[m]
-        speed[m] = df[f"{tag}_leader_speed"].to_numpy(float)[m]
-    return gap, speed
-
-
-def _stopping_margin(run, df, cap: float) -> dict[str, Any]:
-    """The smallest distance that would be left to the leader if the truck braked to a stop at its
-    capacity from any step (its leader braking to a stop at LEADER_STOP_DECEL), and the gap left
-    at an actual stop. Negative: from that step on no braking could have avoided the leader."""
-    out: dict[str, Any] = {"min_stopping_margin_m": math.nan, "min_stopping_margin_time_s": math.nan,
-                           "stop_gap_m": math.nan}
-    if not len(df) or "origin_leader_gap" not in df or cap <= 0:
-        return out
-    gap, v_l = _own_leader(run, df)
-    v = df["obs_speed"].to_numpy(float)
-    margin = gap + np.nan_to_num(v_l) ** 2 / (2.0 * LEADER_STOP_DECEL) - v * v / (2.0 * cap)
-    if np.isfinite(margin).any():
-        i = int(np.nanargmin(margin))
-        out.update(min_stopping_margin_m=float(margin[i]), min_stopping_margin_time_s=float(df["time"].iloc[i]) - run.t_depart)
-    stopped = np.flatnonzero((df["speed"].to_numpy(float) < 0.1) & np.isfinite(gap))
-    if stopped.size:
-        out["stop_gap_m"] = float(gap[stopped[0]])
-    return out
-
-
-def _brakes_caused_braking(run, df, acc, service: float) -> float:
-    """Hard-braking onsets of the truck's follower in its own lane while the truck brakes harder than its
-    service braking and for CAUSED_AFTER_S after, by followers less than CAUSED_HEADWAY_S behind it."""
-    if not len(df) or acc.size == 0 or "origin_follower_accel" not in df:
-        return 0.0
-    t = df["time"].to_numpy(float)
-    hard = np.r_[False, -acc > service + 0.05]
-    if not hard.any():
-        return 0.0
-    window = np.zeros(len(df), dtype=bool)
-    for th in t[hard]:
-        window |= (t >= th) & (t <= th + CAUSED_AFTER_S)
-    gap, v_f = df["origin_follower_gap"].to_numpy(float), df["origin_follower_speed"].to_numpy(float)
-    near = gap <= np.maximum(CAUSED_HEADWAY_S * v_f, 10.0)
-    ids = df["origin_follower_id"].fillna("").astype(str)
-    on = _onsets(ids, df["origin_follower_accel"], time=df["time"], merge_s=BRAKE_MERGE_S)
-    return float(np.sum(on & window & near))
-
-
-def _articulation(run, df) -> dict[str, Any]:
-    """Peak articulation angle and rate (jackknife): the roll model's, 0 while it rests on a straight road."""
-    if not len(df) or "articulation" not in df:
-        return {"max_articulation_deg": math.nan, "max_articulation_rate_deg_s": math.nan}
-    a = df["articulation"].to_numpy(float)
-    rate = np.diff(a) / run.sc.simulation.step_s if len(a) > 1 else np.array([0.0])
-    return {"max_articulation_deg": float(np.degrees(np.nanmax(np.abs(a)))),
-            "max_articulation_rate_deg_s": float(np.degrees(np.nanmax(np.abs(rate)))) if rate.size else 0.0}
-
-
-def _evasions(run, df) -> dict[str, Any]:
-    """Evasive manoeuvres (events evasion_start / evasion_end of the policy) and their LTR_max."""
-    starts = _events(run, "evasion_start")
-    ends = _events(run, "evasion_end")
-    out: dict[str, Any] = {"evasions": len(starts), "evasion_ltr_max": math.nan}
-    if not starts or not len(df):
-        return out
-    cols = ["ltr_tractor", "ltr_trailer", "ltr_total"]
-    worst = math.nan
-    t_last = float(df["time"].iloc[-1])
-    for st in starts:
-        t_e = next((e["time"] for e in ends if e["time"] >= st["time"]), t_last)
-        w = df[(df["time"] >= st["time"]) & (df["time"] <= t_e)]
-        if len(w):
-            worst = float(np.nanmax([worst, min(float(w[cols].abs().max().max()), 1.0)]))
-    out["evasion_ltr_max"] = worst
-    return out
-
-
-def _collision(run) -> dict[str, Any]:
+def _collision(rec: RunRecord) -> dict[str, Any]:
     """The truck's first collision: when, who, how fast (the run ends with it)."""
-    if not run.collisions:
+    if not rec.collisions:
         return {"collision_time_s": math.nan, "collision_type": "", "collision_collider": "", "collision_victim": "",
                 "collision_other": "", "impact_speed_mps": math.nan, "collision_other_speed_mps": math.nan,
                 "relative_speed_mps": math.nan}
-    c = run.collisions[0]
+    c = rec.collisions[0]
     ego = c["collider"] == "ego"
-    return {"collision_time_s": c["time"] - run.t_depart, "collision_type": str(c["type"]),
+    return {"collision_time_s": c["time"] - rec.t_depart, "collision_type": str(c["type"]),
             "collision_collider": c["collider"], "collision_victim": c["victim"], "collision_other": c["other"],
             "impact_speed_mps": float(c["ego_speed"]),
             "collision_other_speed_mps": float(c["victim_speed"] if ego else c["collider_speed"]),
             "relative_speed_mps": float(c["relative_speed"])}
 
 
-def _speed_reduction(run) -> dict[str, Any]:
+def _speed_reduction(rec: RunRecord) -> dict[str, Any]:
     """The last speed the roll boundary asked the truck to slow to before a change, and why."""
-    red = _events(run, "speed_reduction")
+    red = rec.events_of("speed_reduction")
     if not red:
         return {"speed_reduction_to_kmh": math.nan, "speed_reduction_reason": ""}
     return {"speed_reduction_to_kmh": mps_to_kmh(red[-1]["to"]), "speed_reduction_reason": str(red[-1].get("reason", ""))}
 
 
-def _lane_change(run) -> dict[str, Any]:
+def _lane_change(rec: RunRecord) -> tuple[dict[str, Any], dict | None, dict | None]:
     """Decision, start and end figures (the start of the attempt that completed, else the first)."""
-    t0 = run.t_depart
-    dec = _events(run, "decision")
-    starts, ends = _events(run, "lane_change_start"), _events(run, "lane_change_end")
+    t0 = rec.t_depart
+    dec = rec.events_of("decision")
+    starts, ends = rec.events_of("lane_change_start"), rec.events_of("lane_change_end")
     end = ends[0] if ends else None
     start = ([s for s in starts if s["time"] <= end["time"]][-1] if end else starts[0]) if starts else None
     d = dec[0] if dec else None
@@ -597,26 +373,25 @@ def _lane_change(run) -> dict[str, Any]:
         "lane_change_duration_s": end["time"] - start["time"] if start and end else nan,
         "lane_change_distance_m": end["x"] - start.get("rear_x", nan) if start and end else nan,
         "decision_to_end_s": end["time"] - d["time"] if end and d else nan,
-        "attempts": len(starts), "aborted": len(_events(run, "lane_change_abort")),
-        "cancelled": len(_events(run, "lane_change_cancelled")),
-        "postponed": len(_events(run, "lane_change_postponed")),
-        "lane_conflicts": len(_events(run, "lane_conflict")),
+        "attempts": len(starts), "aborted": len(rec.events_of("lane_change_abort")),
+        "cancelled": len(rec.events_of("lane_change_cancelled")),
+        "postponed": len(rec.events_of("lane_change_postponed")),
+        "lane_conflicts": len(rec.events_of("lane_conflict")),
     }
-    out.update(_speed_reduction(run))
-    post = _events(run, "lane_change_postponed")
-    t_stop = start["time"] if start else run.t_end
+    out.update(_speed_reduction(rec))
+    post = rec.events_of("lane_change_postponed")
+    t_stop = start["time"] if start else rec.t_end
     out["postponed_s"] = (t_stop - post[0]["time"]) if post and post[0]["time"] <= t_stop else 0.0
     out["target_lane_closed"] = out["lane_conflicts"]
-    settled = [e for e in _events(run, "settled") if e.get("manoeuvre") == "lane_change"]
+    settled = [e for e in rec.events_of("settled") if e.get("manoeuvre") == "lane_change"]
     out["settle_time_s"] = settled[0]["time"] - end["time"] if settled and end else nan
     return out, start, end
 
 
-def _plan(run, start) -> dict[str, Any]:
-    plans = _events(run, "plan")
-    out: dict[str, Any] = {"plan_calls": getattr(getattr(run, "plans", None), "calls", 0),
-                           "plan_compute_s": getattr(getattr(run, "plans", None), "compute_s", 0.0),
-                           "abort_checks": len(getattr(getattr(run, "aborts", None), "checked", []))}
+def _plan(rec: RunRecord, start) -> dict[str, Any]:
+    plans = rec.events_of("plan")
+    out: dict[str, Any] = {"plan_calls": rec.plan_calls, "plan_compute_s": rec.plan_compute_s,
+                           "abort_checks": rec.abort_checks}
     plan = [p for p in plans if start is not None and p["time"] <= start["time"]]
     if not plan:
         return out
@@ -635,30 +410,30 @@ def _plan(run, start) -> dict[str, Any]:
     return out
 
 
-def _path_curvature(run, start, end, executed: bool) -> float:
+def _path_curvature(setup: RunSetup, rec: RunRecord, start, end, executed: bool) -> float:
     """Mean |curvature| of the planned path over its stations: on a curve that of the world curve,
     road and manoeuvre together (docs/road.md); the path's own in the road frame on the straight road."""
-    curved = not getattr(getattr(run, "frame", None), "straight", True)
-    if run.sc.planner.name == "sumo":
-        rp = getattr(run, "replay_path", None)
+    curved = not setup.frame.straight
+    if setup.sc.planner.name == "sumo":
+        rp = rec.replay_path
         if rp is None or not executed:
             return math.nan
         xs = np.linspace(start["rear_x"], end["x"], 400)
         if curved:
             from stplan.frenet import FrenetPath
 
-            return float(np.mean(np.abs(FrenetPath(run.net.reference, rp).at(xs).curvature)))
+            return float(np.mean(np.abs(FrenetPath(setup.net.reference, rp).at(xs).curvature)))
         return float(np.mean(np.abs(rp.curvature_at(xs))))
     if curved:
-        return float(getattr(run, "path_world_curvature", math.nan)) if start else math.nan
+        return float(rec.path_world_curvature) if start else math.nan
     path = (start or {}).get("path") or {}
     return float(path.get("mean_abs_curvature", math.nan))
 
 
-def _path_curvature_u(run, start) -> float:
+def _path_curvature_u(sc, start) -> float:
     """The B-spline's u-average of |curvature| (the PSO fitness term; stplan.vehicle.metrics)."""
     params = ((start or {}).get("path") or {}).get("params") or {}
-    if run.sc.planner.name == "sumo" or "k1" not in params or "k2" not in params:
+    if sc.planner.name == "sumo" or "k1" not in params or "k2" not in params:
         return math.nan
     from stplan.path import bspline_metrics
 
@@ -672,63 +447,70 @@ def _vehicle_params(sc):
     return make_params(sc.ego.payload_kg, payload_cg_m=sc.ego.payload_cg_m or None)
 
 
-def summarise(run) -> dict[str, Any]:
-    """The summary of a finished run (everything but ``status`` and the wall-clock extras)."""
+def timeseries_frame(rows: list[dict[str, Any]]):
+    """The run's rows as ``timeseries.parquet``'s table: the documented columns first, in their order."""
     import pandas as pd
 
-    sc = run.sc
-    df = pd.DataFrame(run.rows)
+    df = pd.DataFrame(rows)
     if len(df):
         df = df[[c for c in TIMESERIES_COLUMNS if c in df] + [c for c in df if c not in TIMESERIES_COLUMNS]]
-    run.df = df
-    lc, start, end = _lane_change(run)
+    return df
+
+
+def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
+    """The summary of a finished run (everything but ``status`` and the wall-clock extras).
+
+    ``df``: the run's time series (:func:`timeseries_frame` of ``rec.rows``).
+    """
+    sc = setup.sc
+    lc, start, end = _lane_change(rec)
     executed = lc["lane_change_executed"]
     t_s = start["time"] if start else math.nan
     win = _window(df, t_s, end["time"] if end else math.nan)
-    ltr = _ltr(df, win, run.vehicle_status)
-    dist = (run.x_end - run.x_depart) if math.isfinite(run.x_end) else math.nan
-    travel = run.t_end - run.t_depart
+    ltr = _ltr(df, win, rec.vehicle_status)
+    dist = (rec.x_end - rec.x_depart) if math.isfinite(rec.x_end) else math.nan
+    travel = rec.t_end - rec.t_depart
     out: dict[str, Any] = {
-        "planner": sc.planner.name, "boundary": run.paths.boundary_name if run.paths is not None else "none",
+        "planner": sc.planner.name, "boundary": rec.paths.boundary_name if rec.paths is not None else "none",
         "start_mode": sc.planner.start if sc.planner.name != "sumo" else "sumo",
         "lateral_mode": sc.simulation.lateral_mode, "seed": sc.simulation.seed,
         "mu": sc.ego.mu, "payload_t": sc.ego.payload_t, "speed_kmh": sc.ego.speed_kmh,
         "flow_veh_h_lane": sc.traffic.flow_veh_h_lane, **lc,
-        "collisions": len(run.collisions), "collisions_other": run.other_collisions, **_collision(run),
-        **ltr, "vehicle_status": run.vehicle_status,
-        "avg_curvature": _path_curvature(run, start, end, executed),
-        "avg_curvature_u": _path_curvature_u(run, start),
+        "collisions": len(rec.collisions), "collisions_other": rec.other_collisions, **_collision(rec),
+        **ltr, "vehicle_status": rec.vehicle_status,
+        "avg_curvature": _path_curvature(setup, rec, start, end, executed),
+        "avg_curvature_u": _path_curvature_u(sc, start),
         "payload_cg_m": float(_vehicle_params(sc).payload_cg_m),
         "avg_steer_deg": _mean_abs(win, "steer_wheel_deg"),
         "avg_yaw_rate_deg_s": _mean_abs(win, "yaw_rate", 180.0 / math.pi),
         "avg_lat_acc_g": _mean_abs(win, "lat_acc", 1.0 / G),
         "max_cross_track_m": float(np.abs(win["cross_track"]).max()) if len(win) else math.nan,
-        "min_gap_m": _min_of(df["min_gap"]) if len(df) else math.nan,
-        **_ttc(run, df, win), **_ssm(run), **_braking(run, df), **_articulation(run, df), **_evasions(run, df),
+        "min_gap_m": min_of(df["min_gap"]) if len(df) else math.nan,
+        **_ttc(rec, df, win), **ssm_figures(setup.run_dir), **braking_figures(setup, rec, df),
+        **articulation_figures(sc, df), **evasion_figures(rec, df),
         "time_loss_s": travel - dist / sc.ego.speed_mps if math.isfinite(dist) else math.nan,
-        "simulated_s": travel, "steps": len(df), "end_reason": run.end_reason, "t_depart_s": run.t_depart,
-        **(_plan(run, start) if sc.planner.name != "sumo" else {}),
+        "simulated_s": travel, "steps": len(df), "end_reason": rec.end_reason, "t_depart_s": rec.t_depart,
+        **(_plan(rec, start) if sc.planner.name != "sumo" else {}),
     }
-    out["lane_change_success"] = bool(executed and run.vehicle_status == "ok" and not run.collisions)
-    out["outcome"] = classify_outcome("ok", run.invalid, len(run.collisions), run.vehicle_status, ltr["wheel_lift"],
-                                      executed, lc["aborted"], evaded=bool(_events(run, "evasion_end")))
-    out["no_change_reason"] = _no_change_reason(run) if out["outcome"] == "no_change" else ""
-    if run.invalid:
-        out["invalid_reason"] = run.invalid
-    out["wall_s"] = dict(run.wall)
-    out.update(getattr(run, "extra", {}))  # the run's inputs: net, saved warm-up state (loop._input_keys)
+    out["lane_change_success"] = bool(executed and rec.vehicle_status == "ok" and not rec.collisions)
+    out["outcome"] = classify_outcome("ok", rec.invalid, len(rec.collisions), rec.vehicle_status, ltr["wheel_lift"],
+                                      executed, lc["aborted"], evaded=bool(rec.events_of("evasion_end")))
+    out["no_change_reason"] = _no_change_reason(rec) if out["outcome"] == "no_change" else ""
+    if rec.invalid:
+        out["invalid_reason"] = rec.invalid
+    out["wall_s"] = dict(rec.wall)
+    out.update(rec.inputs)  # the run's inputs: net, saved warm-up state (sumo_bridge.setup.input_keys)
     return out
 
 
-def failed_summary(run, error: str, kind: str) -> dict[str, Any]:
+def failed_summary(sc, rec: RunRecord, error: str, kind: str) -> dict[str, Any]:
     """Summary of a run whose software failed; what the run had recorded until then is kept."""
-    sc = run.sc
     out = {"planner": sc.planner.name, "lateral_mode": sc.simulation.lateral_mode, "seed": sc.simulation.seed,
-           "status": "failed", "outcome": "collision" if run.collisions else "failed", "error": error, "error_type": kind, "lane_change_executed": False,
-           "collisions": len(run.collisions), "ltr_max": None, "avg_curvature": None, "avg_steer_deg": None,
-           "avg_yaw_rate_deg_s": None, "avg_lat_acc_g": None, "min_gap_m": None}
-    if run.collisions:
-        out["collision_times_s"] = [c["time"] for c in run.collisions]
-        out.update(_collision(run))
-    out.update(getattr(run, "extra", {}))
+           "status": "failed", "outcome": "collision" if rec.collisions else "failed", "error": error, "error_type": kind,
+           "lane_change_executed": False, "collisions": len(rec.collisions), "ltr_max": None, "avg_curvature": None,
+           "avg_steer_deg": None, "avg_yaw_rate_deg_s": None, "avg_lat_acc_g": None, "min_gap_m": None}
+    if rec.collisions:
+        out["collision_times_s"] = [c["time"] for c in rec.collisions]
+        out.update(_collision(rec))
+    out.update(rec.inputs)
     return out

@@ -42,7 +42,7 @@ def runs(tmp_path_factory):
         raise SimulationError("netconvert failed: injected fault (test)")
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("sumo_bridge.loop.place_network", netconvert_fails)
+        mp.setattr("sumo_bridge.setup.place_network", netconvert_fails)
         assert main(["simulate", str(CASE1), "--out", str(bad), *QUIET]) == 1
     return ok, bad
 

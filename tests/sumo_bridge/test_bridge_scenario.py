@@ -105,7 +105,7 @@ def test_payload_cg_is_a_scenario_input_with_the_default_rule_as_zero():
 
 def test_policy_section_maps_onto_the_policy_config():
     from stplan.traffic import ENTER, KEEP, PolicyConfig
-    from sumo_bridge.loop import policy_config
+    from sumo_bridge.controller import policy_config
 
     assert policy_config(load_scenario(CASES[0])) == PolicyConfig()  # the file's defaults are the policy's
     sc = load_scenario(CASES[0], {"policy.enter_ttc_s": 4.0, "policy.keep_follower_decel_mps2": 5.0, "planner.start": "paper"})

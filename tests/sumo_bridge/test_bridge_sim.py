@@ -267,27 +267,24 @@ def test_footprint_ttc_equals_sumo_ssm_where_ssm_sees_the_following(tmp_path):
 def test_the_observer_gives_each_neighbour_its_sumo_top_speed(tmp_path):
     """Background trucks carry their 90 km/h limiter into the prediction; cars their type's top speed."""
     from stplan.traffic.prediction import AccelTrend
-    from sumo_bridge.demand import write_routes
-    from sumo_bridge.loop import EGO_ID, _Run, ego_geometry
-    from sumo_bridge.network import build_network
+    from sumo_bridge.demand import EGO_ID
+    from sumo_bridge.insertion import insert_vehicles
+    from sumo_bridge.loop import warm_up
     from sumo_bridge.observe import Observer
-    from sumo_bridge.roadframe import RoadFrame
+    from sumo_bridge.record import CollisionWatch, RunRecord
     from sumo_bridge.runfolder import RunFolder
     from sumo_bridge.session import SumoSession
+    from sumo_bridge.setup import prepare_run
 
     sc = load_scenario(CASE1, {"traffic.flow_veh_h_lane": 1500.0, "traffic.truck_share": 0.5, "planner.name": "sumo"})
     folder = RunFolder(tmp_path / "obs")
-    run = _Run(sc, folder, False, False)
-    run.net = build_network(sc.road)
-    run.geom = ego_geometry(sc.ego.payload_kg)
-    run.frame = RoadFrame(run.net)
-    routes = write_routes(folder.dir / "routes.rou.xml", sc, run.net, run.geom)
+    rec = RunRecord()
+    setup = prepare_run(sc, folder.dir, rec)
     seen: dict[str, float] = {}
-    with SumoSession(run._sumo_args(run.net, routes), log=folder.dir / "sumo.log") as api:
-        run.api = api
-        run._warmup()
-        run._insert()
-        obs = Observer(api, run.net, EGO_ID, 200.0, trend=AccelTrend(0.05))
+    with SumoSession(list(setup.sumo_args), log=setup.log) as api:
+        warm_up(api, setup, rec, CollisionWatch(EGO_ID))
+        assert insert_vehicles(api, setup, rec, CollisionWatch(EGO_ID)), rec.invalid
+        obs = Observer(api, setup.net, EGO_ID, 200.0, trend=AccelTrend(0.05))
         obs.subscribe()
         for _ in range(100):
             api.simulationStep()

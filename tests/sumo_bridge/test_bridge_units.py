@@ -88,7 +88,8 @@ def test_hard_brakes_caused_count_the_origin_lane_only_while_the_truck_overlaps_
 
     import pandas as pd
 
-    from sumo_bridge.summary import _brakes_caused
+    from sumo_bridge.record import RunRecord
+    from sumo_bridge.safety import brakes_caused
 
     # the truck (2.55 m wide) moves from lane 0 (y -9.375) to lane 1 (y -5.625) from 10 s to 15 s
     t = np.round(np.arange(0.0, 30.0, 0.05), 2)
@@ -106,19 +107,19 @@ def test_hard_brakes_caused_count_the_origin_lane_only_while_the_truck_overlaps_
     pulse("origin", 17.0)  # the origin-lane follower after the truck has left its lane: its own braking
     pulse("target", 19.0)  # the target-lane follower 4 s after the end: caused
     pulse("target", 25.0)  # ... 10 s after the end: not
-    run = SimpleNamespace(net=NET, sc=SimpleNamespace(ego=SimpleNamespace(lane=0)), geom=SimpleNamespace(width=2.55),
-                          events=[{"event": "lane_change_end", "time": 15.0}])
-    assert _brakes_caused(run, df) == 3.0
+    setup = SimpleNamespace(net=NET, sc=SimpleNamespace(ego=SimpleNamespace(lane=0)), geom=SimpleNamespace(width=2.55))
+    rec = RunRecord(events=[{"event": "lane_change_end", "time": 15.0}])
+    assert brakes_caused(setup, rec, df) == 3.0
     # pulses of one vehicle less than 1 s apart are one episode
     pulse("target", 12.5)
     pulse("target", 13.2)
-    assert _brakes_caused(run, df) == 3.0
+    assert brakes_caused(setup, rec, df) == 3.0
     pulse("target", 14.6)  # 1.1 s after the last hard step: a new episode
-    assert _brakes_caused(run, df) == 4.0
+    assert brakes_caused(setup, rec, df) == 4.0
     # a follower more than 3 s behind the truck brakes for reasons of its own
-    assert _brakes_caused(run, df.assign(target_follower_gap=80.0, origin_follower_gap=80.0)) == 0.0
+    assert brakes_caused(setup, rec, df.assign(target_follower_gap=80.0, origin_follower_gap=80.0)) == 0.0
     # a truck that never leaves its lane caused none
-    assert _brakes_caused(run, df.assign(obs_y=-9.375)) == 0.0
+    assert brakes_caused(setup, rec, df.assign(obs_y=-9.375)) == 0.0
 
 
 def test_a_run_records_the_surrogate_it_used():

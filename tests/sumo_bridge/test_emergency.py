@@ -15,7 +15,7 @@ import pytest
 
 from sumo_bridge import load_scenario, run_scenario
 from sumo_bridge.demand import ego_vtype_xml, truck_brake_capacity, EgoGeometry
-from sumo_bridge.loop import insertion_gap_needed
+from sumo_bridge.insertion import insertion_gap_needed
 from sumo_bridge.summary import SUMMARY_FIELDS
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -134,7 +134,7 @@ def test_failed_rerun_never_replaces_a_good_run(file_tree, one_error, good_run, 
     def netconvert_fails(*args, **kwargs):  # a failure inside the run, after its pre-flight
         raise SimulationError("netconvert failed: injected fault (test)")
 
-    monkeypatch.setattr("sumo_bridge.loop.place_network", netconvert_fails)
+    monkeypatch.setattr("sumo_bridge.setup.place_network", netconvert_fails)
     assert main(["simulate", str(CASE1), "--out", str(run), "--overwrite", *SHORT]) == 1
     msg = one_error()
     assert "injected fault" in msg and "run.failed" in msg and "is unchanged" in msg

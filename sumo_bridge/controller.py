@@ -1,0 +1,315 @@
+"""One controlled truck: its roll model, policy state, planning services and actions.
+
+A controller turns the observation of a step into what happens to its truck before SUMO's
+next step, and records its events in the run's :class:`~sumo_bridge.record.RunRecord`:
+
+* :class:`PolicyTruck` (the stplan planner, its unconstrained variant and the path baselines)
+  asks the pure policy :func:`stplan.traffic.step` (``docs/traffic_policy.md``) and applies
+  its action: SUMO's own longitudinal control for ``cruise`` / ``hold``
+  (:class:`~sumo_bridge.control.EgoControl`), the roll model for ``manoeuvre`` and ``brake``
+  (:class:`~sumo_bridge.drive.ModelDrive`), whose tractor front-bumper pose goes back to SUMO.
+  The policy calls back into the planner (:class:`~sumo_bridge.planning.PlanService`), the
+  abort check (:class:`~sumo_bridge.planning.AbortPaths`) and the evasion check
+  (:class:`~sumo_bridge.evasion.EvasionPaths`).
+* :class:`SumoTruck` (the ``sumo`` planner) has no policy: SUMO's own lane-change model moves
+  the truck; the controller follows its lateral motion (:mod:`sumo_bridge.sumo_changes`) and,
+  after the run, replays SUMO's rear-axle trajectory through the same driver and roll model
+  to obtain its LTR.
+
+Both have the same face to the runner loop: ``act`` (before SUMO's step: go on?, the policy's
+record), ``after_step``, ``under_way``, ``path`` (being driven, for the rows) and ``finish``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from stplan.errors import SimulationError
+from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow
+from stplan.traffic import step as policy_step
+
+from .control import EgoControl
+from .demand import EGO_ID, truck_brake_capacity
+from .drive import ModelDrive
+from .evasion import EvasionPaths
+from .insertion import road_position
+from .paths import replay_path
+from .planning import AbortPaths, PathSource, PlanService
+from .record import RunRecord
+from .roadframe import lane_curvature
+from .setup import RunSetup
+from .sumo_changes import SumoChangeTracker
+
+__all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config", "change_stretch", "change_curvatures"]
+
+CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
+
+
+def change_stretch(s_path: float, speed: float, after_change_s: float) -> tuple[float, float]:
+    """Stations a change whose path starts at ``s_path`` covers at ``speed``: the longest candidate and the settling."""
+    return s_path, s_path + CHANGE_REACH_M + speed * after_change_s
+
+
+def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
+    """The curvatures the planner judges a change at: the origin lane centre's over the stretch.
+
+    ``reference_range``: (smallest, largest) curvature of the road's reference line there. The
+    boundary lays each candidate on an arc from the origin lane's centre, so it is that line's
+    curvature (the reference line is the road's left edge: a lane's centre is tighter than it in a
+    right-hand curve); both ends of a range that changes (a clothoid).
+    """
+    k_lo, k_hi = (lane_curvature(k, origin_offset) for k in reference_range)
+    return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
+
+
+def policy_config(sc) -> PolicyConfig:
+    """The :class:`stplan.traffic.PolicyConfig` of a scenario (its ``planner.start`` and ``[policy]``)."""
+    import dataclasses
+
+    p = sc.policy
+    base = PolicyConfig()
+    return PolicyConfig(
+        start=sc.planner.start, clear_margin_s=p.clear_margin_s, service_decel=p.service_decel_mps2,
+        enter=dataclasses.replace(base.enter, ttc_s=p.enter_ttc_s, follower_decel=p.enter_follower_decel_mps2,
+                                  follower_safe_decel=p.enter_follower_safe_decel_mps2),
+        keep=dataclasses.replace(base.keep, ttc_s=p.keep_ttc_s, follower_decel=p.keep_follower_decel_mps2),
+        max_attempts=p.max_attempts, top_speed_margin=base.top_speed_margin if p.predict_top_speed else math.inf)
+
+
+def _truck_model(sc):
+    from stplan.vehicle import TruckModel
+
+    return TruckModel(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu, payload_cg_m=sc.ego.payload_cg_m or None)
+
+
+def make_truck(api, setup: RunSetup, rec: RunRecord, paths: PathSource | None) -> "PolicyTruck | SumoTruck":
+    """The controller of the scenario's truck (its planner's kind), with its SUMO control set up."""
+    sc = setup.sc
+    control = EgoControl(api, EGO_ID, sc.simulation.lateral_mode, sc.simulation.step_s,
+                         sumo_driven=paths is None, frame=setup.frame)
+    control.setup()
+    control.cruise(sc.ego.speed_mps)
+    if paths is None:
+        return SumoTruck(api, setup, rec)
+    return PolicyTruck(api, setup, rec, paths, control)
+
+
+class PolicyTruck:
+    """A truck driven by the stplan policy (see the module docstring)."""
+
+    def __init__(self, api, setup: RunSetup, rec: RunRecord, paths: PathSource, control: EgoControl):
+        from stplan.boundary import LTR_THRESHOLD, TRACKING_LIMIT_M
+        from stplan.decision import decide
+
+        sc, net = setup.sc, setup.net
+        self.api, self.setup, self.rec, self.control = api, setup, rec, control
+        cfg = policy_config(sc)
+        self.drive = ModelDrive(setup, _truck_model(sc))
+        road = None if setup.frame.straight else net.reference
+        self.plans = PlanService(paths, sc.ego.mu, sc.ego.payload_kg, cfg.plan_speed_step, self.drive.truck.driver)
+        self.aborts = AbortPaths(self.drive.truck, LTR_THRESHOLD, TRACKING_LIMIT_M, road=road)
+        self.evasions = EvasionPaths(LTR_THRESHOLD, TRACKING_LIMIT_M, sc.simulation.step_s, road=road)
+        geom = LaneGeometry(net.lane_centres_y[sc.ego.lane], net.lane_centres_y[sc.target_lane],
+                            net.lane_widths[sc.ego.lane], setup.geom.width, setup.geom.length, setup.geom.front_to_rear_axle)
+        rec.event("policy", rec.t_depart, **cfg.to_json())
+        self.ctx = PolicyContext(cfg, geom, sc.ego.mu, sc.ego.speed_mps, sc.simulation.step_s, decide, self.plans,
+                                 self.aborts, origin=sc.ego.lane, target=sc.target_lane,
+                                 max_decel=truck_brake_capacity(sc), evade=self._evade)
+        self.pstate = PolicyState()
+        self.t_done = math.nan  # SUMO time the last manoeuvre ended (its after_change_s runs from there)
+
+    @property
+    def path(self):
+        """The manoeuvre path being driven (None: none)."""
+        man = self.pstate.man
+        return man.path if man is not None else None
+
+    def under_way(self) -> bool:
+        """A lane change or abort is being driven, or its after_change_s after the end is running."""
+        return math.isfinite(self.t_done) or self.drive.active
+
+    def _evade(self, now: TruckNow, lane: int, decel: float):
+        """The policy's evasion service: roll-checked evasive paths from the truck's state into ``lane``.
+
+        A copy of the roll model in the truck's state (set at rest where SUMO has the truck when
+        the model is not driving) drives each candidate with the brake demand ``decel`` held.
+        """
+        twin = self.drive.truck.copy()
+        if not self.drive.active:
+            self.drive.reset(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin)
+        return self.evasions(twin, float(self.setup.net.lane_centres_y[lane]), float(decel), t=self.api.simulation.getTime())
+
+    def _curvature_ahead(self, now: TruckNow) -> tuple[float, ...]:
+        """The road's curvature range over the stretch a change started now would cover.
+
+        From the path's start (the run-in ahead of the rear axle) over the longest candidate
+        plus the settling after it, of the origin lane's centre line; a curvature that changes
+        there (a clothoid) is judged at both ends of its range.
+        """
+        from stplan.vehicle import lead_in
+
+        sc = self.setup.sc
+        v = max(now.speed, 1.0)
+        lo, hi = change_stretch(now.x_rear + lead_in(v, self.drive.truck.driver), v, sc.simulation.after_change_s)
+        return change_curvatures(self.setup.frame.curvature_range(lo, hi), self.setup.net.lane_centres_y[sc.ego.lane])
+
+    def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
+        """The policy's step and its action applied; (go on?, the policy's record of the step)."""
+        now = self.drive.truck_now(obs)
+        if not self.setup.frame.straight:
+            self.plans.road_curvature = self._curvature_ahead(now)
+        res = policy_step(self.pstate, StepInput(t, obs, now), self.ctx)
+        self.pstate = res.state
+        for kind, data in res.events:
+            checked = self.aborts.checked
+            if kind in ("lane_change_abort", "lane_conflict") and checked and checked[-1]["time"] == t:
+                data = {**data, "abort_candidates": checked[-1]["tried"]}
+            tried = self.evasions.checked
+            if kind == "evasion_start" and tried and tried[-1]["time"] == t:  # the roll model's verdicts
+                data = {**data, "evasion_candidates": tried[-1]["tried"]}
+            self.rec.event(kind, t, **data)
+            if kind in ("lane_change_end", "evasion_end"):
+                self.t_done = t
+        return self._apply(res.action, obs, t), res.record
+
+    def _apply(self, action, obs, t: float) -> bool:
+        """Apply the policy's action for the next step; False when the roll model ended the run.
+
+        SUMO moves the truck for ``cruise`` / ``hold``, the roll model for ``manoeuvre`` and
+        ``brake`` (an in-lane brake is driven on a lane-keeping path); an unknown kind is an error.
+        """
+        if action.start is not None:
+            curvature = self.drive.begin(action.start, obs)
+            if not math.isnan(curvature):
+                self.rec.path_world_curvature = curvature
+        if action.longitudinal == "cruise":
+            self.drive.release()
+            self.control.cruise(action.speed)
+            return True
+        if action.longitudinal == "hold":
+            self.drive.release()
+            self.control.hold(action.speed)
+            return True
+        if action.longitudinal == "brake" and not self.drive.active:
+            self.drive.begin_braking(obs)
+        elif action.longitudinal not in ("brake", "manoeuvre"):  # a new kind must be applied, not driven as a cruise
+            raise SimulationError(f"the runner cannot apply the policy's longitudinal action {action.longitudinal!r}")
+        return self._drive_model(action, obs, t)
+
+    def _drive_model(self, action, obs, t: float) -> bool:
+        """The roll model drives the truck for one step; its pose goes to SUMO."""
+        dt = self.setup.sc.simulation.step_s
+        st = self.drive.advance(dt, action.speed, action.braking.decel, brake=action.longitudinal == "brake")
+        if st.status != "ok":
+            # rollover / jackknife / loss of path: a result of the run, not a failure of it
+            self.rec.event("vehicle_model_terminal", t + dt, status=st.status, x=st.x, y=st.y)
+            self.rec.vehicle_status = st.status
+            self.rec.end_reason = f"vehicle_{st.status}"
+            return False
+        if self.setup.frame.straight:
+            self.control.put_pose(obs.x, obs.y, st.front_x, st.front_y, st.heading)
+        else:
+            s_f, d_f = self.drive.front_road(st)
+            self.control.put_pose(obs.x, obs.y, s_f, d_f, st.heading, lane=obs.lane, world=(st.front_x, st.front_y))
+        man = self.pstate.man
+        if self.drive.check_settled(man):
+            self.rec.event("settled", t + dt, manoeuvre=man.kind, after_s=t + dt - man.t_start)
+        return True
+
+    def after_step(self, t: float) -> None:
+        """Nothing to follow after SUMO's step: the policy drove the truck."""
+
+    def finish(self) -> None:
+        """What the planning services did, into the record."""
+        self.rec.plan_calls = self.plans.calls
+        self.rec.plan_compute_s = self.plans.compute_s
+        self.rec.abort_checks = len(self.aborts.checked)
+
+
+class SumoTruck:
+    """A truck driven by SUMO's own lane-change model (the ``sumo`` planner; see the module docstring)."""
+
+    def __init__(self, api, setup: RunSetup, rec: RunRecord):
+        sc = setup.sc
+        self.api, self.setup, self.rec = api, setup, rec
+        self.drive = ModelDrive(setup, None)  # the roll model rests during the run and replays SUMO's path after it
+        self.changes = SumoChangeTracker(setup.net.lane_centres_y, sc.ego.lane, sc.target_lane)
+        self.trajectory: list[tuple[float, float, float, float, float]] = []  # t, x, y, angle [deg], speed
+        self.started = False
+        self.t_done = math.nan
+        self.path = None
+
+    def under_way(self) -> bool:
+        """SUMO's lane change has started and its after_change_s has not run out."""
+        return math.isfinite(self.t_done) or self.started
+
+    def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
+        return True, {"policy_mode": "sumo"}
+
+    def after_step(self, t: float) -> None:
+        """Follow SUMO's lateral motion of the step that ended at ``t``: its lane changes."""
+        ex, ey = road_position(self.api, self.setup, EGO_ID)
+        self.trajectory.append((t, ex, ey, self._angle(ex, ey), self.api.vehicle.getSpeed(EGO_ID)))
+        self._detect_change(t, ex, ey)
+
+    def _angle(self, s_front: float, d_front: float) -> float:
+        """SUMO's angle of the ego [deg], relative to the road on a curve.
+
+        SUMO's angle is the direction from the rear bumper to the front bumper; on a curve it is
+        taken relative to the road's heading at the middle of that chord (docs/sumo_notes.md#curved-roads).
+        """
+        ang = self.api.vehicle.getAngle(EGO_ID)
+        if self.setup.frame.straight:
+            return ang
+        road = self.setup.frame.to_world(s_front - 0.5 * self.setup.geom.length, d_front)[2]
+        return (ang + math.degrees(road)) % 360.0
+
+    def _detect_change(self, t: float, x: float, y: float) -> None:
+        """The ``sumo`` planner's lane changes from SUMO's lateral motion (sumo_bridge/sumo_changes.py)."""
+        step = self.changes.update(t, x, y)
+        sc, rec, d_fr = self.setup.sc, self.rec, self.setup.geom.front_to_rear_axle
+        if step.lc_mode is not None:  # to the requested side only, and only one change
+            self.api.vehicle.setLaneChangeMode(EGO_ID, step.lc_mode)
+        if step.start:
+            self.started = True
+            lead = rec.rows[-1].get("origin_leader_gap", math.nan) if rec.rows else math.nan
+            rec.event("lane_change_start", t, x=x, rear_x=x - d_fr, y=y, by="sumo", speed=self.trajectory[-1][4],
+                      gap_leader=lead, lane=sc.ego.lane, target_lane=sc.target_lane)
+        if step.finished is not None:
+            rec.event("sumo_lane_change", t, by="sumo", **step.finished.as_event())
+        if step.abort:
+            rec.event("lane_change_abort", t, x=x, y=y, by="sumo", reason="SUMO moved back (or past the target lane)")
+        if step.end:
+            f = step.finished
+            rec.event("lane_change_end", t, x=x - d_fr, front_x=x, y=y, by="sumo", duration=f.t_end - f.t_start,
+                      distance=f.x_end - f.x_start)
+            self.t_done = t
+
+    def finish(self) -> None:
+        """Track SUMO's own lane change with the driver + roll model: the rows get its values."""
+        if len(self.trajectory) < 8 or self.rec.invalid:
+            return
+        import numpy as np
+
+        sc, rec, drive = self.setup.sc, self.rec, self.drive
+        d_fr = self.setup.geom.front_to_rear_axle
+        t, xf, yf, ang, v = np.array(self.trajectory).T
+        heading = np.radians(90.0 - ang)
+        xr = xf - d_fr * np.cos(heading)
+        yr = yf - d_fr * np.sin(heading)
+        # run-in: straight line before the first sample so the preview has something to see
+        pre_x = np.linspace(xr[0] - 60.0, xr[0] - 0.5, 30)
+        path = replay_path(np.concatenate([pre_x, xr]), np.concatenate([np.full(30, yr[0]), yr]))
+        drive.truck = _truck_model(sc)
+        drive.reset(float(xr[0]), float(yr[0]), max(float(v[0]), 1.0))
+        drive.truck.set_path(path, road=drive.road)
+        rec.replay_path = path
+        drive.active = True
+        for i, row in enumerate(rec.rows[:len(t)]):
+            drive.st = st = drive.truck.advance(sc.simulation.step_s, max(float(v[i]), 1.0))
+            if st.status != "ok":
+                rec.vehicle_status = st.status
+                break
+            row.update(drive.columns(None, (math.nan, math.nan, math.nan)))
+            row.update(ref_y=float(path.y_at(drive.station(st))), sumo_x=xf[i], sumo_y=yf[i], sumo_angle=ang[i])
+        drive.release()
