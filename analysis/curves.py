@@ -12,7 +12,7 @@ on the road the empty-road runs of the case put their lane change:
   steady cornering, and the change and its settling lie on the arc (the shipped arcs are
   600 m long; a change with its run-in and settling covers at most about 300 m at 100 km/h);
 - :func:`curvature_ahead`: the road's curvature range over the stretch a change would cover,
-  by the bridge's own rule (``sumo_bridge.loop``: from the path's start over the longest
+  by the bridge's own rule (:func:`stplan.transitions.change_stretch`: from the path's start over the longest
   candidate plus the settling after it), so the planner here sees what it sees in SUMO;
 - the runs drive the real alignment: the road's reference line (its left edge) with the
   path laid at the start lane's offset, so the lane's own curvature ``kappa / (1 - kappa d)``
@@ -63,7 +63,7 @@ class CaseConditions:
     mu: float  # tyre-road friction [-]
     payload_t: float  # semitrailer payload [t]
     speed_kmh: float  # the truck's cruise speed [km/h]
-    alignment: str = "straight"  # road.alignment (sumo_bridge/alignments.py, or "custom")
+    alignment: str = "straight"  # road.alignment (stplan/alignments.py, or "custom")
     segments: tuple = ()  # stplan.road.Segment of a custom alignment
     road_length_m: float = 2500.0  # length of the road's reference line [m]
     lanes: int = 3
@@ -93,12 +93,12 @@ class CaseConditions:
         return -(self.lanes - self.lane - 0.5) * self.lane_width_m
 
     def road_alignment(self):
-        """The road's alignment from its entry to its end (:func:`sumo_bridge.alignments.road_alignment`)."""
+        """The road's alignment from its entry to its end (:func:`stplan.alignments.road_alignment`)."""
         return _alignment(self.alignment, float(self.road_length_m), tuple(self.segments))
 
     @property
     def curved(self) -> bool:
-        from sumo_bridge.alignments import is_straight
+        from stplan.alignments import is_straight
 
         return not is_straight(self.road_alignment())
 
@@ -109,7 +109,7 @@ class CaseConditions:
 
 @functools.lru_cache(maxsize=32)
 def _alignment(name: str, length_m: float, segments: tuple):
-    from sumo_bridge.alignments import road_alignment
+    from stplan.alignments import road_alignment
 
     return road_alignment(name, length_m, segments)
 
@@ -174,9 +174,9 @@ def change_side(cond: CaseConditions, s: float) -> str:
 
 def curvature_ahead(cond: CaseConditions, s_path: float, speed: float) -> tuple[float, ...]:
     """The curvatures the bridge hands the planner for a change starting at ``s_path`` at ``speed``
-    [m/s]: the start lane centre's over the stretch the change covers (``sumo_bridge.loop``)."""
-    from sumo_bridge.loop import change_curvatures, change_stretch
-    from sumo_bridge.roadframe import curvature_range
+    [m/s]: the start lane centre's over the stretch the change covers (:mod:`stplan.transitions`)."""
+    from stplan.road import curvature_range
+    from stplan.transitions import change_curvatures, change_stretch
 
     lo, hi = change_stretch(s_path, speed, cond.after_change_s)
     return change_curvatures(curvature_range(cond.reference(), lo, hi), cond.lane_offset_m)
@@ -187,7 +187,7 @@ def place_path(path, cond: CaseConditions, s_path: float, road_curvature=(0.0,))
     it: from station ``s_path`` at the start lane's offset, scaled to the lane width, stretched to the
     reference line's stations for the start lane's curvatures ``road_curvature``."""
     from stplan.path import ReferencePath
-    from sumo_bridge.planning import lane_stretch, stretched
+    from stplan.transitions import lane_stretch, stretched
 
     scale = cond.lane_width_m / abs(float(path.lateral_offset))
     if not math.isclose(scale, 1.0, rel_tol=1e-9):

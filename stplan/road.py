@@ -42,7 +42,7 @@ import numpy as np
 from stplan.errors import InputError
 
 __all__ = ["RoadReference", "RoadPoint", "RoadPose", "FrenetPoint", "ROAD_SPACING", "Segment", "Alignment",
-           "SEGMENT_KINDS"]
+           "SEGMENT_KINDS", "curvature_range", "lane_curvature"]
 
 ROAD_SPACING = 0.5  # default sample spacing of a reference line [m]
 
@@ -449,3 +449,18 @@ class Alignment:
         """The alignment's line as a :class:`RoadReference` starting at ``origin``."""
         return RoadReference.from_curvature(self.length, self.curvature_at, origin, heading, 0.0, ds, name=self.name,
                                             params={"segments": [vars(seg) for seg in self.segments]})
+
+
+# ----------------------------------------------------------------------------- curvature queries
+def curvature_range(reference: RoadReference, s0: float, s1: float) -> tuple[float, float]:
+    """(smallest, largest) curvature [1/m] of a :class:`RoadReference` over stations ``[s0, s1]``."""
+    k = np.asarray(reference.curvature)
+    i0 = max(int((s0 - reference.s0) / reference.ds), 0)
+    i1 = min(int(math.ceil((s1 - reference.s0) / reference.ds)) + 1, k.size)
+    seg = k[i0:i1] if i1 > i0 else k[-1:]
+    return float(seg.min()), float(seg.max())
+
+
+def lane_curvature(kappa: float, offset: float) -> float:
+    """Curvature [1/m] of the line ``offset`` [m] to the left of a line of curvature ``kappa``."""
+    return kappa / (1.0 - kappa * offset)

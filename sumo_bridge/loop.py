@@ -8,8 +8,8 @@ The runner is thin on purpose. Every SUMO step (default 0.05 s) it
 2. asks the **policy** (:func:`stplan.traffic.step`, a pure state machine without SUMO;
    ``docs/traffic_policy.md``) what to do: cruise (SUMO drives at the set speed), hold the
    speed exactly (approaching a slower leader), or drive a manoeuvre path. The policy calls
-   back into the planner (:class:`sumo_bridge.planning.PlanService`: the path cluster and
-   the roll-stability boundary) and, for an abort, into :class:`sumo_bridge.planning.AbortPaths`
+   back into the planner (:class:`stplan.services.PlanService`: the path cluster and
+   the roll-stability boundary) and, for an abort, into :class:`stplan.services.AbortPaths`
    (an abort path is simulated by the roll model from the truck's current state first);
 3. **applies** it: SUMO's own longitudinal control, or the roll model
    (:meth:`stplan.vehicle.TruckModel.advance`, 5 ms substeps) whose tractor front-bumper
@@ -40,9 +40,13 @@ from pathlib import Path
 from typing import Any
 
 from stplan.errors import EnvironmentFault, InputError, SimulationError, StplanError
+from stplan.evasion import EvasionPaths
 from stplan.outdir import describe_os_error, is_environment_error
+from stplan.road import lane_curvature
+from stplan.services import AbortPaths, PathSource, PlanService
 from stplan.traffic import (AccelTrend, LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow,
                             step as policy_step)
+from stplan.transitions import change_curvatures, change_stretch, replay_path, with_straight_tail
 from stplan.units import rad_to_deg
 
 from .control import EgoControl
@@ -51,10 +55,7 @@ from .demand import EGO_ID, EGO_TYPE, ROUTE_ID, EgoGeometry, scripted_type_id, t
 from .network import Network, place_network
 from .observe import Observer
 from .outputs import sumo_output_args, write_sumo_outputs
-from .paths import replay_path, with_straight_tail
-from .evasion import EvasionPaths
-from .planning import AbortPaths, PathSource, PlanService
-from .roadframe import RoadFrame, lane_curvature
+from .roadframe import RoadFrame
 from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import GUI_VIEW, GuiOptions, SumoSession, first_error_line
@@ -80,7 +81,6 @@ GUI_ZOOM = 500.0  # sumo-gui zoom that shows about 500 m of road around the truc
 POSITION_TOL = 1.0  # inserted vehicles within this of where the scenario puts them [m]
 SPEED_TOL = 1.0  # ... and of their speed [m/s]
 CORNERING_MIN_SPEED = 3.0  # slowest speed whose steady cornering the rows take on a curve [m/s]
-CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 
 
 INSERT_MIN_GAP_M = 2.5  # the gap left at the stop behind the leader: the truck's minGap [m]
@@ -96,23 +96,6 @@ def insertion_gap_needed(speed: float, decel: float, leader_speed: float, leader
     """
     need = speed * speed / (2.0 * decel) - leader_speed * leader_speed / (2.0 * leader_decel)
     return max(need, 0.0) + INSERT_MIN_GAP_M
-
-
-def change_stretch(s_path: float, speed: float, after_change_s: float) -> tuple[float, float]:
-    """Stations a change whose path starts at ``s_path`` covers at ``speed``: the longest candidate and the settling."""
-    return s_path, s_path + CHANGE_REACH_M + speed * after_change_s
-
-
-def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
-    """The curvatures the planner judges a change at: the origin lane centre's over the stretch.
-
-    ``reference_range``: (smallest, largest) curvature of the road's reference line there. The
-    boundary lays each candidate on an arc from the origin lane's centre, so it is that line's
-    curvature (the reference line is the road's left edge: a lane's centre is tighter than it in a
-    right-hand curve); both ends of a range that changes (a clothoid).
-    """
-    k_lo, k_hi = (lane_curvature(k, origin_offset) for k in reference_range)
-    return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
 
 
 def lead_in(speed: float, driver) -> float:
@@ -480,7 +463,7 @@ class _Run:
 
         A copy of the roll model in the truck's state (set at rest where SUMO has the truck when
         the model is not driving) drives each candidate with the brake demand ``decel`` held
-        (:class:`sumo_bridge.evasion.EvasionPaths`); the policy gets the feasible ones.
+        (:class:`stplan.evasion.EvasionPaths`); the policy gets the feasible ones.
         """
         twin = self.truck.copy()
         if not self.active:

@@ -2,7 +2,7 @@
 
 One edge ``hw`` from node A to node B, N lanes of the given width, lane 0 rightmost. Its
 reference line (the node line, which netconvert's default ``spreadType="right"`` makes the
-road's left edge) is the road's alignment (:mod:`sumo_bridge.alignments`) starting at A =
+road's left edge) is the road's alignment (:mod:`stplan.alignments`) starting at A =
 (0, 0) heading along +x; lane i's centre is that line offset by
 ``-(N - i - 1/2) * width`` (+ = left), so the straight road is exactly the net of before:
 B at (length, 0), lane centres at y = -9.375, -5.625, -1.875 m for three 3.75 m lanes.
@@ -66,10 +66,10 @@ from pathlib import Path
 
 import numpy as np
 
+from stplan.alignments import is_straight
 from stplan.errors import InputError, SimulationError
 from stplan.road import ROAD_SPACING, Alignment, RoadReference
 
-from .alignments import is_straight
 from .scenario import RoadConfig
 
 __all__ = ["EDGE_ID", "NETS_DIR", "Network", "build_network", "place_network", "read_network", "check_network",

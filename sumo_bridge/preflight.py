@@ -105,7 +105,7 @@ def check_sumo(gui: bool = False) -> None:
 def check_road(sc: Scenario) -> None:
     """The road can be built: netconvert runs on a curved road now (the net is cached; about 1 s the first time),
     so that an alignment netconvert cannot build as asked is an :class:`InputError` before any folder exists."""
-    from .alignments import is_straight
+    from stplan.alignments import is_straight
 
     if not is_straight(sc.road.road_alignment()):
         why = _road_problem(sc.road)

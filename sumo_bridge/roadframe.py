@@ -22,9 +22,11 @@ import math
 
 import numpy as np
 
+from stplan.road import curvature_range
+
 from .network import Network
 
-__all__ = ["RoadFrame", "curvature_range", "lane_curvature"]
+__all__ = ["RoadFrame"]
 
 LANE_TABLE_STEP = 1.0  # lane-position grid of the per-lane tables [m]
 _NEWTON = 3  # Newton steps of a world -> road projection from a nearby hint
@@ -136,16 +138,3 @@ class RoadFrame:
     def _range(self, s0: float, s1: float) -> tuple[float, float]:
         return curvature_range(self.reference, s0, s1)
 
-
-def curvature_range(reference, s0: float, s1: float) -> tuple[float, float]:
-    """(smallest, largest) curvature [1/m] of a :class:`stplan.road.RoadReference` over stations ``[s0, s1]``."""
-    k = np.asarray(reference.curvature)
-    i0 = max(int((s0 - reference.s0) / reference.ds), 0)
-    i1 = min(int(math.ceil((s1 - reference.s0) / reference.ds)) + 1, k.size)
-    seg = k[i0:i1] if i1 > i0 else k[-1:]
-    return float(seg.min()), float(seg.max())
-
-
-def lane_curvature(kappa: float, offset: float) -> float:
-    """Curvature [1/m] of the line ``offset`` [m] to the left of a line of curvature ``kappa``."""
-    return kappa / (1.0 - kappa * offset)

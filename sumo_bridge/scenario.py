@@ -35,12 +35,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from stplan.alignments import ALIGNMENTS, CUSTOM, STRAIGHT, road_alignment, total_turn
 from stplan.errors import InputError
 from stplan.limits import MU, OTHER_SPEED, PAYLOAD, PAYLOAD_CG, SCRIPTED_SPEED_SHARE, TRUCK_SPEED
 from stplan.road import SEGMENT_KINDS, Alignment, Segment
 from stplan.units import kmh_to_mps, t_to_kg
-
-from .alignments import ALIGNMENTS, CUSTOM, STRAIGHT, road_alignment, total_turn
 
 __all__ = [
     "PLANNERS",
@@ -558,7 +557,7 @@ def _check_self_intersection(road: RoadConfig, alignment: Alignment) -> None:
     import numpy as np
     from scipy.spatial import cKDTree
 
-    from .alignments import is_straight
+    from stplan.alignments import is_straight
 
     if is_straight(alignment):
         return

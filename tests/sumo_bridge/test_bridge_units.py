@@ -1,4 +1,4 @@
-"""Pure parts of the bridge: lane sorting of neighbours, abort and replay paths, run folders."""
+"""Pure parts of the bridge: lane sorting of neighbours, run folders."""
 from __future__ import annotations
 
 import json
@@ -10,7 +10,6 @@ import pytest
 
 from sumo_bridge.network import Network
 from sumo_bridge.observe import sort_into_lanes
-from sumo_bridge.paths import quintic_transition, replay_path
 from sumo_bridge.runfolder import RunFolder
 
 NET = Network(net_file=Path("x"), edge_id="hw", length=2000.0, lane_centres_y=(-9.375, -5.625, -1.875),
@@ -53,23 +52,6 @@ def test_a_vehicle_about_to_enter_a_lane_counts_there_only_when_announced():
     assert lead_a[1].id == "e" and lead_a[1].gap == pytest.approx(15.5)
     assert lead_a[2].id == "e" and lead_a[0].id == "g"  # each still counts where it is
     assert all(lead_a[i].id != x for i in range(3) for x in ("f",) if i != 2)
-
-
-def test_quintic_transition_matches_start_state_and_ends_flat():
-    p = quintic_transition(100.0, 1.2, 0.05, 0.002, 0.0, 80.0)
-    assert p.y[0] == pytest.approx(1.2) and math.tan(p.heading[0]) == pytest.approx(0.05)
-    assert p.curvature[0] == pytest.approx(0.002 / (1 + 0.05**2) ** 1.5, rel=1e-6)
-    assert p.y[-1] == pytest.approx(0.0, abs=1e-9) and abs(p.heading[-1]) < 1e-9 and abs(p.curvature[-1]) < 1e-9
-    assert p.x[-1] == pytest.approx(180.0)
-
-
-def test_replay_path_smooths_a_ramp_and_keeps_its_ends():
-    x = np.linspace(0.0, 300.0, 601)
-    y = np.clip((x - 100.0) / 100.0, 0.0, 1.0) * 3.75  # constant lateral speed: kinks at 100 and 200 m
-    p = replay_path(x, y, smooth_m=10.0)
-    assert p.y_at(20.0) == pytest.approx(0.0, abs=1e-6) and p.y_at(290.0) == pytest.approx(3.75, abs=1e-6)
-    # the kink becomes a finite curvature, about slope / window
-    assert 0.0 < p.max_abs_curvature < 0.1
 
 
 def test_failed_run_folder_is_complete_and_says_why(tmp_path):
@@ -127,7 +109,7 @@ def test_a_run_records_the_surrogate_it_used():
 
     from stplan.stability.artefact import default_model_dir
     from sumo_bridge import load_scenario
-    from sumo_bridge.planning import PathSource
+    from stplan.services import PathSource
 
     sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "case1.toml", {"planner.boundary": "surrogate"})
     with warnings.catch_warnings():

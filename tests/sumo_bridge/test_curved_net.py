@@ -14,7 +14,7 @@ import pytest
 
 from stplan.errors import SimulationError
 from sumo_bridge import load_scenario
-from sumo_bridge.alignments import ALIGNMENTS, total_turn
+from stplan.alignments import ALIGNMENTS, total_turn
 from sumo_bridge.network import (CURVATURE_TOL, POSITION_TOL_M, _net_key, _netconvert_version, build_network,
                                  check_network, place_network, read_network, sumo_binary)
 from sumo_bridge.scenario import RoadConfig, RoadSegment

@@ -12,13 +12,12 @@
   LTR below the boundary and the rear axle within the tracking limit: an abort is a plan
   like any other (``docs/traffic_policy.md``).
 
-None of this imports SUMO.
+None of this imports SUMO: the co-simulation (``sumo_bridge``) only constructs them, with
+the scenario's planner settings and the road it built.
 """
 from __future__ import annotations
 
 import math
-
-import numpy as np
 import time as _time
 import warnings
 from pathlib import Path
@@ -26,10 +25,9 @@ from typing import Any
 
 from stplan.errors import InputError, SimulationError
 from stplan.traffic import PathOption, PlanResult
+from stplan.transitions import lane_stretch, quintic_transition, stretched, with_straight_tail
 
-from .paths import quintic_transition, with_straight_tail
-
-__all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available", "lane_stretch", "stretched"]
+__all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available"]
 
 
 def surrogate_available(path: str) -> bool:
@@ -55,34 +53,13 @@ def _surrogate_record(model, path) -> dict:
             "q": model.q, "failure_threshold": model.failure_threshold, "threshold": model.threshold}
 
 
-def lane_stretch(road_curvature, origin_offset: float) -> float:
-    """Stations of the road's reference line per metre along the origin lane's centre.
-
-    ``road_curvature``: the origin lane centre's curvature(s) over the change [1/m];
-    ``origin_offset``: that centre's offset from the reference line [m] (docs/road.md).
-    """
-    k = [float(v) for v in np.atleast_1d(road_curvature)]
-    return 1.0 + (sum(k) / len(k)) * float(origin_offset) if k else 1.0
-
-
-def stretched(path, factor: float):
-    """``path`` stretched along x by ``factor`` about x = 0 (exact derivatives; itself when factor is 1)."""
-    if factor == 1.0:
-        return path
-    from stplan.path import ReferencePath
-
-    slope = np.tan(np.asarray(path.heading, dtype=float))
-    d2 = np.asarray(path.curvature, dtype=float) * (1.0 + slope * slope) ** 1.5
-    return ReferencePath.from_function(np.asarray(path.x) * factor, np.asarray(path.y), slope / factor, d2 / factor ** 2,
-                                       name=path.name, params={**path.params, "station_stretch": factor})
-
-
 class PathSource:
     """The scenario planner's candidates at one speed.
 
     Parameters
     ----------
     planner : sumo_bridge.scenario.PlannerConfig
+        (or any object with its fields: name, cluster, boundary, surrogate)
     lateral_offset : float
         Signed offset of the target-lane centre from the origin-lane centre [m].
     """

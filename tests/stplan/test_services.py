@@ -1,4 +1,4 @@
-"""Planning services on a curve without SUMO: roll-checked aborts on the road, stretched paths, cached curvatures."""
+"""Planning services on a curve (stplan.services, no SUMO): roll-checked aborts on the road, cached curvatures."""
 from __future__ import annotations
 
 import math
@@ -10,7 +10,8 @@ from stplan.path import bspline_path
 from stplan.road import RoadReference
 from stplan.traffic import Manoeuvre, PathProfile
 from stplan.vehicle import TruckModel
-from sumo_bridge.planning import AbortPaths, _quantised, lane_stretch, stretched
+from stplan.services import AbortPaths, _quantised
+from stplan.transitions import lane_stretch, stretched
 
 V = 90 / 3.6
 D_ORIGIN = -9.375  # lane 0's centre, right of the road's reference line (its left edge)
@@ -46,18 +47,6 @@ def test_an_abort_on_a_curve_is_planned_from_the_road_state_and_checked_on_the_r
     # the what-if run drove the curve: steady cornering keeps LTR well above zero, yet below the boundary
     assert 0.1 < tried[-1]["ltr_max"] < LTR_THRESHOLD and tried[-1]["cross_track_m"] <= TRACKING_LIMIT_M
     assert truck.state().station == st.station  # the truck itself is not moved by the check
-
-
-def test_paths_are_stretched_to_the_reference_line_stations():
-    # lane 0 is the outer lane of a left curve (its centre is longer than the left edge): fewer stations
-    k_left = (1 / 800) / (1 + 9.375 / 800)
-    assert lane_stretch((k_left,), D_ORIGIN) == pytest.approx(1 - 9.375 / 809.375)
-    assert lane_stretch((0.0,), D_ORIGIN) == 1.0
-    p = bspline_path(30.0, 60.0, 3.75)
-    q = stretched(p, 1.012)
-    assert q.x[-1] == pytest.approx(1.012 * p.x[-1]) and q.y[-1] == pytest.approx(p.y[-1])
-    assert q.max_abs_curvature == pytest.approx(p.max_abs_curvature / 1.012**2, rel=2e-3)
-    assert stretched(p, 1.0) is p
 
 
 def test_curvature_ranges_are_cached_widened_outwards():

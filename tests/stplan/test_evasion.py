@@ -7,8 +7,8 @@ import pytest
 
 from stplan.boundary import LTR_THRESHOLD, TRACKING_LIMIT_M
 from stplan.vehicle import TruckModel
-from sumo_bridge.evasion import EVASION_DURATIONS_S, EvasionPaths
-from sumo_bridge.paths import with_straight_tail
+from stplan.evasion import EVASION_DURATIONS_S, EvasionPaths
+from stplan.transitions import with_straight_tail
 
 V = 100 / 3.6
 LANE = 3.75

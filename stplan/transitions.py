@@ -1,19 +1,30 @@
-"""Reference paths the loop builds itself: abort manoeuvres and the replay of SUMO's lane change.
+"""Transition paths built outside the cluster, and the stretch of road a lane change covers.
 
-Both are plain geometry (no SUMO): an abort path is a quintic y(x) that starts where the
-truck's reference is (position, slope and curvature continuous, so the driver sees no
-step) and ends on the origin-lane centre with zero slope and curvature — the
-Werling-style lateral polynomial, here with non-zero start conditions, which no library
-call gives directly. The replay path turns the trajectory SUMO's lane-change model
-produced into a smooth reference the driver model can track.
+Plain geometry, no simulator:
+
+* :func:`quintic_transition`: a quintic ``y(x)`` that starts where the truck's reference is
+  (position, slope and curvature continuous, so the driver sees no step) and ends on a lane
+  centre with zero slope and curvature -- the Werling-style lateral polynomial, here with
+  non-zero start conditions, which no library call gives directly. Abort and evasive paths
+  are made of it (:mod:`stplan.services`, :mod:`stplan.evasion`).
+* :func:`replay_path` turns a recorded trajectory (SUMO's lane-change model) into a smooth
+  reference the driver model can track; :func:`with_straight_tail` ends a path on a straight.
+* :func:`change_stretch` and :func:`change_curvatures`: the stations a change covers and the
+  curvatures the planner judges it at; :func:`lane_stretch` and :func:`stretched` lay a path
+  planned along the origin lane's centre over the stations of the road's reference line
+  (docs/road.md).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from stplan.path import ReferencePath
+from stplan.road import lane_curvature
 
-__all__ = ["quintic_transition", "replay_path", "with_straight_tail"]
+__all__ = ["CHANGE_REACH_M", "change_curvatures", "change_stretch", "lane_stretch", "quintic_transition", "replay_path",
+           "stretched", "with_straight_tail"]
+
+CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
 
 
 def with_straight_tail(path: ReferencePath, tail: float = 1500.0) -> ReferencePath:
@@ -116,3 +127,40 @@ def replay_path(x: np.ndarray, y: np.ndarray, smooth_m: float = 10.0, spacing: f
         padded = np.concatenate([np.full(pad, yg[0]), yg, np.full(w - 1 - pad, yg[-1])])
         yg = np.convolve(padded, np.ones(w) / w, mode="valid")
     return ReferencePath.from_xy(grid, yg, name="sumo", params={"smooth_m": smooth_m, "spacing": spacing})
+
+
+def change_stretch(s_path: float, speed: float, after_change_s: float) -> tuple[float, float]:
+    """Stations a change whose path starts at ``s_path`` covers at ``speed``: the longest candidate and the settling."""
+    return s_path, s_path + CHANGE_REACH_M + speed * after_change_s
+
+
+def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
+    """The curvatures the planner judges a change at: the origin lane centre's over the stretch.
+
+    ``reference_range``: (smallest, largest) curvature of the road's reference line there. The
+    boundary lays each candidate on an arc from the origin lane's centre, so it is that line's
+    curvature (the reference line is the road's left edge: a lane's centre is tighter than it in a
+    right-hand curve); both ends of a range that changes (a clothoid).
+    """
+    k_lo, k_hi = (lane_curvature(k, origin_offset) for k in reference_range)
+    return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
+
+
+def lane_stretch(road_curvature, origin_offset: float) -> float:
+    """Stations of the road's reference line per metre along the origin lane's centre.
+
+    ``road_curvature``: the origin lane centre's curvature(s) over the change [1/m];
+    ``origin_offset``: that centre's offset from the reference line [m] (docs/road.md).
+    """
+    k = [float(v) for v in np.atleast_1d(road_curvature)]
+    return 1.0 + (sum(k) / len(k)) * float(origin_offset) if k else 1.0
+
+
+def stretched(path: ReferencePath, factor: float) -> ReferencePath:
+    """``path`` stretched along x by ``factor`` about x = 0 (exact derivatives; itself when factor is 1)."""
+    if factor == 1.0:
+        return path
+    slope = np.tan(np.asarray(path.heading, dtype=float))
+    d2 = np.asarray(path.curvature, dtype=float) * (1.0 + slope * slope) ** 1.5
+    return ReferencePath.from_function(np.asarray(path.x) * factor, np.asarray(path.y), slope / factor, d2 / factor ** 2,
+                                       name=path.name, params={**path.params, "station_stretch": factor})

@@ -3,7 +3,7 @@
 An evasion is planned from the truck's state at the moment braking alone is found not to
 be enough: the truck is at speed ``v`` and braking (or about to brake) at the deceleration
 demand ``decel``. Each candidate is a quintic lateral transition (the Werling-style
-polynomial of :func:`sumo_bridge.paths.quintic_transition`) from the truck's current lateral
+polynomial of :func:`stplan.transitions.quintic_transition`) from the truck's current lateral
 state to the centre of the adjacent lane, over a few short durations of travel; each is
 driven by a copy of the roll model with the same brake demand held throughout (its speed
 falls as it would in the manoeuvre), and admitted only if every LTR stays below the
@@ -23,7 +23,7 @@ from typing import Any
 
 from stplan.traffic import PathOption, PlanResult
 
-from .paths import quintic_transition, with_straight_tail
+from stplan.transitions import quintic_transition, with_straight_tail
 
 __all__ = ["EVASION_DURATIONS_S", "EvasionCheck", "EvasionPaths"]
 
