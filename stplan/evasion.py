@@ -77,15 +77,16 @@ class EvasionPaths:
         self.step = float(step)
         self.road = road
         self.durations = tuple(durations)
-        self.checked: list[dict[str, Any]] = []  # every call: time, goal, the candidates tried
 
-    def __call__(self, model, y_goal: float, decel: float, t: float = math.nan) -> PlanResult:
+    def __call__(self, model, y_goal: float, decel: float) -> PlanResult:
         """Every feasible evasive path from ``model``'s state to the offset ``y_goal`` [m], shortest first.
 
         ``model`` is a :class:`stplan.vehicle.TruckModel` in the truck's current state (never
         changed: each check drives a copy); ``decel`` the brake demand held through the
         manoeuvre [m/s^2]. The options' paths are in the world (road) frame, starting at the
-        rear axle's current station; their ``cost`` is the duration.
+        rear axle's current station; their ``cost`` is the duration. The result's
+        ``info["evasion_candidates"]`` holds the verdict on every candidate tried (feasible or
+        not), which the policy puts into its ``evasion_start`` event.
         """
         st = model.state()
         x0 = st.x if self.road is None else st.station
@@ -100,7 +101,6 @@ class EvasionPaths:
             tried.append(check.to_dict())
             if check.feasible:
                 options.append(PathOption.of(len(options), path, dur))
-        self.checked.append({"time": t, "y_goal": y_goal, "decel": decel, "tried": tried})
         reason = "" if options else "no evasive path inside the roll-stability boundary"
         return PlanResult(v, 0.0, tuple(options), reason, {"evasion_candidates": tried})
 

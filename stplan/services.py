@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from stplan.errors import InputError, SimulationError
-from stplan.traffic import PathOption, PlanResult
+from stplan.traffic import AbortResult, PathOption, PlanResult
 from stplan.transitions import lane_stretch, quintic_transition, stretched, with_straight_tail
 
 __all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available"]
@@ -218,13 +218,10 @@ def _quantised(road_curvature) -> tuple[float, ...]:
 
 
 class PlanService:
-    """Callable ``speed -> PlanResult`` for the policy, with a cache per rounded-up speed."""
+    """Callable ``(speed, road_curvature) -> PlanResult`` for the policy, cached per rounded-up speed and curvature."""
 
     def __init__(self, source: PathSource, mu: float, payload_kg: float, step: float, driver):
         self.source, self.mu, self.payload_kg = source, float(mu), float(payload_kg)
-        #: the road's curvatures over the stretch a change starting now would cover [1/m] (the
-        #: caller updates it as the truck moves; plans are cached per speed and curvature)
-        self.road_curvature: tuple[float, ...] = (0.0,)
         self.step = float(step)
         self.driver = driver
         self._cache: dict[tuple, tuple[list[PathOption], dict, str, float]] = {}
@@ -234,11 +231,16 @@ class PlanService:
     def planned_speed(self, speed: float) -> float:
         return math.ceil(speed / self.step - 1e-9) * self.step if self.step > 0 else float(speed)
 
-    def __call__(self, speed: float) -> PlanResult:
+    def __call__(self, speed: float, road_curvature: tuple[float, ...]) -> PlanResult:
+        """The plan at ``speed`` [m/s] for a change judged at ``road_curvature`` [1/m].
+
+        ``road_curvature``: the road's curvatures over the stretch a change starting now would
+        cover (:attr:`stplan.traffic.StepInput.road_curvature`; ``(0.0,)`` on the straight road).
+        """
         from stplan.vehicle import lead_in
 
         v_plan = round(self.planned_speed(speed), 6)
-        kappa = _quantised(self.road_curvature)
+        kappa = _quantised(road_curvature)
         hit = self._cache.get((v_plan, kappa))
         if hit is None:
             t0 = _time.perf_counter()
@@ -292,14 +294,18 @@ class AbortPaths:
         self.truck = truck
         self.road = road  # the road reference on a curved road (paths are offsets over its stations); None: straight
         self.step = float(step)
-        self.last: list[dict] = []
         self.threshold = float(threshold)
         self.tracking_limit = float(tracking_limit)
         self.durations = tuple(durations)
         self.settle_s = float(settle_s)
-        self.checked: list[dict] = []
 
-    def __call__(self, man, truck_now, t: float):
+    def __call__(self, man, truck_now, t: float) -> AbortResult:
+        """The abort path from the truck's state back to ``man``'s origin lane, and every candidate tried.
+
+        The durations are tried shortest first until one is inside the boundary; the result's
+        path is None when none is. ``truck_now`` and ``t`` are the policy's (unused: the roll
+        model's own state is the start).
+        """
         st = self.truck.state()
         x0, v = (st.x if self.road is None else st.station), max(man.speed, 1.0)
         y0 = float(man.path.y_at(x0))
@@ -313,9 +319,7 @@ class AbortPaths:
             tried.append({"duration_s": dur, "length_m": length, **rec})
             if rec["feasible"]:
                 break
-        self.checked.append({"time": t, "tried": tried})
-        self.last = tried
-        return back if tried and tried[-1]["feasible"] else None
+        return AbortResult(back if tried and tried[-1]["feasible"] else None, tuple(tried))
 
     def _simulate(self, back, v: float, horizon: float) -> dict:
         """Drive a copy of the truck along ``back`` for ``horizon`` seconds; its extremes and verdict.

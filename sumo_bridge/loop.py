@@ -468,7 +468,7 @@ class _Run:
         twin = self.truck.copy()
         if not self.active:
             self._reset_truck(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin)
-        return self.evasions(twin, float(self.net.lane_centres_y[lane]), float(decel), t=self.api.simulation.getTime())
+        return self.evasions(twin, float(self.net.lane_centres_y[lane]), float(decel))
 
     def _loop(self, bridge: bool) -> None:
         sc = self.sc
@@ -590,17 +590,10 @@ class _Run:
             return False
         self._watch_braking(t, obs)
         now = self._truck_now(obs)
-        if not self.frame.straight:
-            self.plans.road_curvature = self._curvature_ahead(now)
-        res = policy_step(self.pstate, StepInput(t, obs, now), self.ctx)
+        kappa = (0.0,) if self.frame.straight else self._curvature_ahead(now)
+        res = policy_step(self.pstate, StepInput(t, obs, now, kappa), self.ctx)
         self.pstate = res.state
         for kind, data in res.events:
-            checked = self.aborts.checked
-            if kind in ("lane_change_abort", "lane_conflict") and checked and checked[-1]["time"] == t:
-                data = {**data, "abort_candidates": checked[-1]["tried"]}
-            tried = self.evasions.checked
-            if kind == "evasion_start" and tried and tried[-1]["time"] == t:  # the roll model's verdicts
-                data = {**data, "evasion_candidates": tried[-1]["tried"]}
             self.event(kind, t, **data)
             if kind in ("lane_change_end", "evasion_end"):
                 self.t_done = t

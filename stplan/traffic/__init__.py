@@ -12,8 +12,8 @@ and applies the action; ``docs/traffic_policy.md`` explains the rules and their 
 """
 from .braking import leader_braking, min_gap, needed_decel, smooth_decel, stopping_distance
 from .config import EMERGENCY, ENTER, KEEP, START_MODES, GapThresholds, PolicyConfig
-from .machine import (ABORTING, APPROACH, CHANGING, CRUISE, DONE, EVADING, FOLLOW, MODES, Action, LaneGeometry, Manoeuvre,
-                      PathOption, PlanResult, PolicyContext, PolicyState, StepInput, StepResult, TruckNow, step)
+from .machine import (ABORTING, APPROACH, CHANGING, CRUISE, DONE, EVADING, FOLLOW, MODES, AbortResult, Action, LaneGeometry,
+                      Manoeuvre, PathOption, PlanResult, PolicyContext, PolicyState, StepInput, StepResult, TruckNow, step)
 from .observation import NONE, Neighbour, Observation
 from .prediction import AccelTrend, PathProfile, time_to_collision, travel
 from .rules import (Braking, LaneVerdict, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, following_gap,
@@ -22,7 +22,8 @@ from .rules import (Braking, LaneVerdict, approach_decel, assess_lane, braking_p
 __all__ = [
     "leader_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance",
     "EMERGENCY", "ENTER", "KEEP", "START_MODES", "GapThresholds", "PolicyConfig",
-    "ABORTING", "APPROACH", "CHANGING", "CRUISE", "DONE", "EVADING", "FOLLOW", "MODES", "Action", "LaneGeometry", "Manoeuvre",
+    "ABORTING", "APPROACH", "CHANGING", "CRUISE", "DONE", "EVADING", "FOLLOW", "MODES", "AbortResult", "Action", "LaneGeometry",
+    "Manoeuvre",
     "PathOption", "PlanResult", "PolicyContext", "PolicyState", "StepInput", "StepResult", "TruckNow", "step",
     "NONE", "Neighbour", "Observation", "AccelTrend", "PathProfile", "time_to_collision", "travel",
     "Braking", "LaneVerdict", "approach_decel", "assess_lane", "braking_point_gap", "clear_gap_needed", "following_gap",

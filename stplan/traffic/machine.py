@@ -41,8 +41,12 @@ Transitions, each a rule of :mod:`stplan.traffic.rules`::
     any pre-change state -> cruise       the leader is no longer slower
 
 :func:`step` is a pure function of the state, one step's input and the context (settings,
-lane geometry and three services the caller provides: the fuzzy decision, the planner and
-the abort-path check). It returns the next state, the action to apply and the events to log.
+lane geometry and the services the caller provides: the fuzzy decision, the planner, the
+abort-path check and the evasive paths). Everything a service needs comes in as an argument
+(the planner gets the road curvature of the :class:`StepInput`), and what it tried comes back
+in its answer and goes out in the events (``abort_candidates``, ``evasion_candidates``): the
+caller never reads state back from its services. It returns the next state, the action to
+apply and the events to log.
 """
 from __future__ import annotations
 
@@ -57,7 +61,7 @@ from .braking import needed_decel, smooth_decel
 from .rules import Braking, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance, manoeuvre_braking
 
 __all__ = ["CRUISE", "APPROACH", "FOLLOW", "CHANGING", "ABORTING", "DONE", "EVADING", "MODES", "LaneGeometry", "PathOption",
-           "PlanResult", "Manoeuvre", "PolicyState", "TruckNow", "StepInput", "Action", "PolicyContext", "StepResult",
+           "PlanResult", "AbortResult", "Manoeuvre", "PolicyState", "TruckNow", "StepInput", "Action", "PolicyContext", "StepResult",
            "step"]
 
 CRUISE, APPROACH, FOLLOW, CHANGING, ABORTING, DONE = "cruise", "approach", "follow", "changing", "aborting", "done"
@@ -118,6 +122,18 @@ class PlanResult:
     reason: str = ""  # why there is no option
     info: dict = field(default_factory=dict)  # for the plan event
     slow_to: float = math.nan  # no option at this speed: the highest lower speed at which there is one [m/s]; nan: none known
+
+
+@dataclass(frozen=True, eq=False)
+class AbortResult:
+    """The abort service's answer: an abort path inside the roll boundary, or None, and what it tried.
+
+    ``candidates`` are the roll model's verdicts on every abort path tried, shortest first; the
+    policy puts them into its ``lane_change_abort`` / ``lane_conflict`` event (``abort_candidates``).
+    """
+
+    path: Any  # world-frame ReferencePath back to the origin lane, or None: no candidate is inside the boundary
+    candidates: tuple[dict, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,6 +198,10 @@ class StepInput:
     t: float  # [s]
     obs: Observation
     truck: TruckNow
+    # the road's curvatures [1/m] a change starting now is judged at (the origin lane centre's over the stretch
+    # the change would cover, stplan.transitions.change_curvatures; both ends of a range that changes); the
+    # policy hands them to every plan it asks for. (0.0,): the straight road
+    road_curvature: tuple[float, ...] = (0.0,)
 
 
 @dataclass(frozen=True)
@@ -207,15 +227,17 @@ class PolicyContext:
     v_set: float  # set (cruise) speed [m/s]
     dt: float  # step [s]
     decide: Callable[..., Any]  # stplan.decision.decide
-    plan: Callable[[float], PlanResult]  # speed -> plan
-    abort_path: Callable[[Manoeuvre, TruckNow, float], Any]  # -> world abort path inside the boundary, or None
+    plan: Callable[[float, tuple[float, ...]], PlanResult]  # (speed, StepInput.road_curvature) -> plan
+    abort_path: Callable[[Manoeuvre, TruckNow, float], AbortResult]  # (manoeuvre, truck, time) -> abort path and tries
     origin: int = 0
     target: int = 1
     # the truck's braking capacity on this road (stplan.vehicle.braking.max_decel(mu, payload)); nan:
     # cfg.emergency_decel. The policy never commands more [m/s^2]
     max_decel: float = math.nan
     # (truck, lane index, deceleration) -> PlanResult of world-frame evasion paths from the truck's current
-    # state into that lane, roll-checked at its falling speed with that braking; None: no evasion offered
+    # state into that lane, roll-checked at its falling speed with that braking (its info's
+    # "evasion_candidates", the verdicts on every path tried, go into the evasion_start event); None: no
+    # evasion offered
     evade: Callable[[TruckNow, int, float], PlanResult | None] | None = None
 
     @property
@@ -391,7 +413,7 @@ def _speed_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, ev
     as soon as the decision wants the change, so that the truck slows on its approach rather
     than inside the start window.
     """
-    plan = ctx.plan(inp.truck.speed)
+    plan = ctx.plan(inp.truck.speed, inp.road_curvature)
     if plan.options or not math.isfinite(plan.slow_to) or plan.slow_to >= min(state.speed_cap, ctx.v_set):
         return state
     events.append(("speed_reduction", {"speed": inp.truck.speed, "to": plan.slow_to, "planned_speed": plan.speed,
@@ -405,7 +427,7 @@ def _slow_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, lea
     The speeds below the truck's are tried every 2 m/s down to ``min_plan_speed``: braking at
     the service deceleration (after the lag and the jerk-limited rise) down to ``v_k`` closes the
     gap by ``v (lag + service / (2 jerk)) + (v^2 - v_k^2) / (2 service)`` less the obstacle's
-    travel; the first ``v_k`` whose plan (``ctx.plan(v_k)``) has a path that clears the obstacle
+    travel; the first ``v_k`` whose plan (``ctx.plan(v_k, road_curvature)``) has a path that clears the obstacle
     from that gap is kept, and the truck brakes down to it (:func:`_guard`). The start itself is
     checked again at every step at the truck's actual speed, with its gap; the truck does not
     wait for the gap a path needs at its original speed.
@@ -417,7 +439,7 @@ def _slow_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, lea
         lag = cfg.brake_lag_s + svc / (2.0 * cfg.brake_jerk)
         t_b = lag + (v - vk) / svc
         gap = lead.gap - v * lag - (v * v - vk * vk) / (2.0 * svc) + max(lead.speed, 0.0) * t_b
-        plan = ctx.plan(vk)
+        plan = ctx.plan(vk, inp.road_curvature)
         x_front = g.front_to_rear_axle - plan.lead_in
         if any(gap >= clear_gap_needed(o.profile, x_front, vk, replace(lead, gap=gap), g.ego_width, cfg,
                                        margin_s=_clear_margin(lead, ctx)) for o in plan.options):
@@ -482,7 +504,7 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
     window_hi = _window_top(gap_brake, v, cfg) if cfg.start == "path" else d_sp
     if lead.gap > window_hi:
         return None, None
-    plan = ctx.plan(v)
+    plan = ctx.plan(v, inp.road_curvature)
     choice, reason, details = _choose_path(plan, inp, ctx, lead, d_sp)
     if choice is None:
         reason = reason or plan.reason or "no usable path"
@@ -654,21 +676,23 @@ def _maybe_abort(state, inp, ctx, verdict, progress, events) -> StepResult | Non
         why = "abort already used in this attempt"
     elif progress >= cfg.abort_before_progress:
         why = f"progress {progress:.2f} past {cfg.abort_before_progress:.2f}"
-    back = None
+    back, tried = None, None
     if not why:
-        why, back = _abort_checks(state, inp, ctx)
+        why, back, tried = _abort_checks(state, inp, ctx)
     if back is not None and verdict.conflict_with == "follower":
         why = _abort_too_slow(back, inp, ctx, verdict)
         back = None if why else back
     info = {"progress": progress, "target_lane": verdict.to_dict()}
+    # the roll model's verdicts on the abort paths, whenever they were asked for
+    tries = {} if tried is None else {"abort_candidates": list(tried)}
     if back is None:
         lane = "target" if man.kind == "lane_change" else "origin"
-        events.append(("lane_conflict", {**info, "lane": lane, "action": "continue", "why_not_abort": why}))
+        events.append(("lane_conflict", {**info, "lane": lane, "action": "continue", "why_not_abort": why, **tries}))
         return None
     g = ctx.geom
     ab = Manoeuvre("abort", back, PathProfile.of(back, inp.truck.y_rear), man.speed, inp.truck.y_rear, g.y_origin,
                    inp.t, inp.truck.x_rear)
-    events.append(("lane_change_abort", {**info, "x": inp.obs.x, "speed": man.speed, "path": back.summary()}))
+    events.append(("lane_change_abort", {**info, "x": inp.obs.x, "speed": man.speed, "path": back.summary(), **tries}))
     new = replace(state, mode=ABORTING, man=ab, aborts=state.aborts + 1, conflict_logged=False)
     return StepResult(new, Action("manoeuvre", man.speed, start=ab), tuple(events),
                       {"policy_mode": ABORTING, "progress": progress})
@@ -685,20 +709,24 @@ def _braking_for(v: float, leaders: list[Neighbour], ctx: PolicyContext) -> Brak
     return manoeuvre_braking(v, leaders, ctx.cfg, (), ctx.dt, 0.0, ctx.capacity)
 
 
-def _abort_checks(state, inp, ctx) -> tuple[str, Any]:
-    """("", path) when the origin lane is safe to return to and an abort path is inside the roll boundary."""
+def _abort_checks(state, inp, ctx) -> tuple[str, Any, tuple[dict, ...] | None]:
+    """(why not, abort path or None, the abort candidates tried or None when none were asked for).
+
+    ``("", path, tried)`` when the origin lane is safe to return to and an abort path is inside the
+    roll boundary; the abort service is asked only once the origin lane is found safe.
+    """
     cfg, man = ctx.cfg, state.man
     of = inp.obs.follower(ctx.origin)
     v_origin = assess_lane(Neighbour("", math.inf, math.nan, math.nan), of, man.speed, 0.0, 0.0, cfg.keep, cfg)
     if not v_origin.ok:
-        return f"origin lane: {v_origin.reason}", None
+        return f"origin lane: {v_origin.reason}", None, None
     br = _braking_for(man.speed, [inp.obs.leader(ctx.origin)], ctx)
     if br.emergency:
-        return f"returning behind {inp.obs.leader(ctx.origin).id} would need {br.decel:.1f} m/s^2", None
-    back = ctx.abort_path(man, inp.truck, inp.t)
-    if back is None:
-        return "no abort path inside the roll-stability boundary", None
-    return "", back
+        return f"returning behind {inp.obs.leader(ctx.origin).id} would need {br.decel:.1f} m/s^2", None, None
+    res = ctx.abort_path(man, inp.truck, inp.t)
+    if res.path is None:
+        return "no abort path inside the roll-stability boundary", None, res.candidates
+    return "", res.path, res.candidates
 
 
 def _abort_too_slow(back, inp: StepInput, ctx: PolicyContext, verdict) -> str:
@@ -867,12 +895,13 @@ def _try_evade(res: StepResult, before: PolicyState, inp: StepInput, ctx: Policy
             t_out = max(prof.x_end - t.x_rear, 0.0) / max(t.speed, 1e-6) + cfg.after_change_s
             verdict = assess_lane(inp.obs.leader(ln), inp.obs.follower(ln), v_in, t_in, t_out, thr, cfg)
             if verdict.ok:
-                return _evasion_start(res, before, inp, ctx, ln, opt, prof, lead, need, decel, need_gap, verdict)
+                tried = plan.info.get("evasion_candidates")  # the roll model's verdicts, for the event
+                return _evasion_start(res, before, inp, ctx, ln, opt, prof, lead, need, decel, need_gap, verdict, tried)
             break  # the other options enter the lane at about the same time
     return None
 
 
-def _evasion_start(res, before, inp, ctx, lane, opt, prof, lead, need, decel, need_gap, verdict) -> StepResult:
+def _evasion_start(res, before, inp, ctx, lane, opt, prof, lead, need, decel, need_gap, verdict, tried) -> StepResult:
     t = inp.truck
     man = Manoeuvre("evasion", opt.path, prof, t.speed, t.y_rear, ctx.lane_y(lane), inp.t, t.x_rear, opt.index,
                     decel=decel, lane=lane)
@@ -887,7 +916,8 @@ def _evasion_start(res, before, inp, ctx, lane, opt, prof, lead, need, decel, ne
                                              "by": "policy", "speed": t.speed, "leader": lead.id, "gap": lead.gap}))
     events.append(("evasion_start", {"lane": lane, "path": opt.path.summary(), "candidate": opt.index, "speed": t.speed,
                                      "decel": decel, "needed": need, "capacity": ctx.capacity, "obstacle": lead.id,
-                                     "gap_obstacle": lead.gap, "gap_needed": need_gap, "lane_gaps": verdict.to_dict()}))
+                                     "gap_obstacle": lead.gap, "gap_needed": need_gap, "lane_gaps": verdict.to_dict(),
+                                     **({} if tried is None else {"evasion_candidates": tried})}))
     state = replace(res.state, mode=EVADING, man=man, braking=False, emergency=True)
     action = Action("manoeuvre", max(t.speed - cmd * ctx.dt, 0.0), start=man, braking=Braking(cmd, True, cause, need))
     return StepResult(state, action, tuple(events), {**res.record, "policy_mode": EVADING, "braking": cmd,

@@ -36,7 +36,7 @@ def _drive(truck: TruckModel, path, decel: float, seconds: float) -> tuple[float
 def test_evasive_paths_are_feasible_short_first_and_end_in_the_next_lane():
     truck = _truck(40_000.0, 0.9)
     before = truck.state()
-    plan = EvasionPaths(LTR_THRESHOLD, TRACKING_LIMIT_M)(truck, LANE, 3.0, t=1.0)
+    plan = EvasionPaths(LTR_THRESHOLD, TRACKING_LIMIT_M)(truck, LANE, 3.0)
     assert plan.options, plan.reason
     costs = [o.cost for o in plan.options]
     assert costs == sorted(costs) and set(costs) <= set(EVASION_DURATIONS_S)

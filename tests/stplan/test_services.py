@@ -37,8 +37,8 @@ def test_an_abort_on_a_curve_is_planned_from_the_road_state_and_checked_on_the_r
     road, truck, st, man = _on_curve(kappa)
     assert 0.2 < (st.offset - D_ORIGIN) / 3.75 < 0.6 and abs(st.cross_track) < 0.05
     aborts = AbortPaths(truck, LTR_THRESHOLD, TRACKING_LIMIT_M, road=road)
-    back = aborts(man, None, 3.6)
-    tried = aborts.checked[-1]["tried"]
+    res = aborts(man, None, 3.6)
+    back, tried = res.path, res.candidates
     assert back is not None and tried[-1]["feasible"], tried
     # planned in the road frame from where the rear axle is: its station and offset, back to the origin lane
     assert back.x[0] == pytest.approx(st.station, abs=1e-9)

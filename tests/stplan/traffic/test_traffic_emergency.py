@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from stplan.baselines import quintic_path
 from stplan.decision import decide
 from stplan.path import bspline_path
-from stplan.traffic import (CHANGING, DONE, EVADING, NONE, AccelTrend, LaneGeometry, Neighbour, Observation, PathOption,
+from stplan.traffic import (CHANGING, DONE, EVADING, NONE, AbortResult, AccelTrend, LaneGeometry, Neighbour, Observation, PathOption,
                             PlanResult, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow, needed_decel,
                             smooth_decel, step)
 
@@ -30,7 +30,7 @@ LANES = (0, 1, 2)
 CFG = PolicyConfig()
 
 
-def no_plan(speed: float) -> PlanResult:
+def no_plan(speed: float, road_curvature=(0.0,)) -> PlanResult:
     return PlanResult(speed, speed + 10.0, (), reason="no candidate inside the roll-stability boundary")
 
 
@@ -41,7 +41,9 @@ def evade_into(asked: list | None = None, duration_s: float = 2.5):
             asked.append((lane, decel))
         dy = CTX_Y[lane] - truck.y_rear
         path = quintic_path(speed=max(truck.speed, 5.0), lateral_offset=dy, duration_s=duration_s)
-        return PlanResult(truck.speed, 0.0, (PathOption.of(0, path.translated(truck.x_rear, truck.y_rear), 1.0),))
+        tried = [{"duration_s": duration_s, "lane": lane, "feasible": True}]  # the roll model's verdicts (fake)
+        return PlanResult(truck.speed, 0.0, (PathOption.of(0, path.translated(truck.x_rear, truck.y_rear), 1.0),),
+                          info={"evasion_candidates": tried})
     return evade
 
 
@@ -49,8 +51,8 @@ CTX_Y = {0: -9.375, 1: -5.625, 2: -1.875}
 
 
 def context(max_decel=math.nan, evade=None, plan=no_plan, **cfg) -> PolicyContext:
-    return PolicyContext(PolicyConfig(**cfg), GEOM, 0.6, V, DT, decide, plan, lambda *a: None, origin=1, target=2,
-                         max_decel=max_decel, evade=evade)
+    return PolicyContext(PolicyConfig(**cfg), GEOM, 0.6, V, DT, decide, plan, lambda *a: AbortResult(None),
+                         origin=1, target=2, max_decel=max_decel, evade=evade)
 
 
 def obs(t, x_front, speed, accel=0.0, lead=NONE, left=(NONE, NONE), right=(NONE, NONE)) -> Observation:
@@ -262,6 +264,8 @@ def test_an_evasion_brakes_on_and_ends_in_its_lane():
     s, man = res.state, res.state.man
     ev = dict(res.events)["evasion_start"]
     assert {"lane", "path", "speed", "decel", "lane_gaps", "gap_obstacle"} <= set(ev)
+    # the candidates the evasion service tried come back in its answer and go out in the event
+    assert ev["evasion_candidates"] == [{"duration_s": 2.5, "lane": ev["lane"], "feasible": True}]
     mid = step(s, StepInput(0.5, obs(0.5, 314.0, V - 1.0, lead=car(66.0)),
                             TruckNow(307.0, GEOM.y_origin + 0.3, 314.0, V - 1.0, False)), ctx)
     assert mid.state.mode == EVADING and mid.action.longitudinal == "manoeuvre"
@@ -271,14 +275,14 @@ def test_an_evasion_brakes_on_and_ends_in_its_lane():
     assert end.state.mode == DONE and dict(end.events)["evasion_end"]["lane"] == 2
 
 
-def _plan_by_speed(speed: float) -> PlanResult:
+def _plan_by_speed(speed: float, road_curvature=(0.0,)) -> PlanResult:
     """Nothing inside the roll boundary above 20 m/s; below, a short path with a short run-in (synthetic)."""
     if speed > 20.0:
         return PlanResult(speed, speed + 10.0, (), reason="no candidate inside the roll-stability boundary", slow_to=20.0)
     return PlanResult(speed, 0.5 * speed + 5.0, (PathOption.of(0, bspline_path(10.0, 15.0, 3.75), 1.0),))
 
 
-def _plan_at(speed: float) -> PlanResult:
+def _plan_at(speed: float, road_curvature=(0.0,)) -> PlanResult:
     return PlanResult(speed, speed * 1.0 + 10.0, (PathOption.of(22, bspline_path(30.0, 60.0, 3.75), 1.0),))
 
 

@@ -2,7 +2,7 @@
 
 The planner service is a real cluster path at a fixed cost (the boundary's work is tested
 elsewhere); the decision is the real fuzzy decision; the abort service returns a real
-quintic path or None, as the bridge's roll-checked one does.
+quintic path or None with the candidates it tried, as the roll-checked one of stplan.services does.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from stplan.baselines import quintic_path
 from stplan.decision import decide
 from stplan.path import bspline_path
-from stplan.traffic import (ABORTING, APPROACH, CHANGING, CRUISE, DONE, FOLLOW, NONE, LaneGeometry, Neighbour,
+from stplan.traffic import (ABORTING, APPROACH, CHANGING, CRUISE, DONE, FOLLOW, NONE, AbortResult, LaneGeometry, Neighbour,
                             Observation, PathOption, PlanResult, PolicyConfig, PolicyContext, PolicyState, StepInput,
                             TruckNow, step)
 
@@ -23,16 +23,24 @@ GEOM = LaneGeometry(y_origin=-9.375, y_target=-5.625, lane_width=3.75, ego_width
 PATH = bspline_path(30.0, 60.0, 3.75)  # the shipped cluster's longest path, 120 m
 
 
-def plan_at(speed: float) -> PlanResult:
+def plan_at(speed: float, road_curvature=(0.0,)) -> PlanResult:
     return PlanResult(speed, speed * 1.0 + 10.0, (PathOption.of(22, PATH, 1.0),), info={"boundary": "test"})
 
 
-def no_plan(speed: float) -> PlanResult:
+def no_plan(speed: float, road_curvature=(0.0,)) -> PlanResult:
     return PlanResult(speed, speed + 10.0, (), reason="no candidate inside the roll-stability boundary")
 
 
+TRIED = ({"duration_s": 3.0, "ltr_max": 0.95, "feasible": False}, {"duration_s": 4.0, "ltr_max": 0.6, "feasible": True})
+
+
 def abort_ok(man, truck, t):
-    return quintic_path(speed=man.speed, lateral_offset=man.y_from - truck.y_rear).translated(truck.x_rear, truck.y_rear)
+    back = quintic_path(speed=man.speed, lateral_offset=man.y_from - truck.y_rear).translated(truck.x_rear, truck.y_rear)
+    return AbortResult(back, TRIED)
+
+
+def abort_none(man, truck, t):
+    return AbortResult(None, TRIED[:1])
 
 
 def context(plan=plan_at, abort=abort_ok, **cfg) -> PolicyContext:
@@ -190,6 +198,7 @@ def test_follower_conflict_aborts_once_with_a_checked_path():
     assert res.state.mode == ABORTING and kinds(res) == ["lane_change_abort"]
     ab = res.action.start
     assert ab.kind == "abort" and ab.path.y[-1] == pytest.approx(GEOM.y_origin) and res.state.aborts == 1
+    assert dict(res.events)["lane_change_abort"]["abort_candidates"] == list(TRIED)  # what the abort service tried
     # a second conflict in the same attempt does not abort again
     o2, kw2 = during(s, 1.0, t=2.5, tf=fast)
     res2 = run(res.state, o2, ctx, **{**kw2, "y": kw["y"] - 0.1})
@@ -198,16 +207,20 @@ def test_follower_conflict_aborts_once_with_a_checked_path():
 
 def test_no_abort_without_a_roll_feasible_abort_path_or_late_in_the_change():
     fast = Neighbour("f", 8.0, V + 12.0, 0.0, 1.8, 4.5)
-    ctx = context(abort=lambda *a: None)
+    ctx = context(abort=abort_none)
     s = _changing(ctx)
     o, kw = during(s, 0.8, tf=fast)
     res = run(s, o, ctx, **kw)
-    assert res.state.mode == CHANGING and dict(res.events)["lane_conflict"]["why_not_abort"].startswith("no abort path")
+    conflict = dict(res.events)["lane_conflict"]
+    assert res.state.mode == CHANGING and conflict["why_not_abort"].startswith("no abort path")
+    assert conflict["abort_candidates"] == list(TRIED[:1])  # the refused candidates are in the event
     ctx = context()
     s = _changing(ctx)
     o, kw = during(s, 2.8, tf=fast)
     res = run(s, o, ctx, **kw)
-    assert res.state.mode == CHANGING and "progress" in dict(res.events)["lane_conflict"]["why_not_abort"]
+    conflict = dict(res.events)["lane_conflict"]
+    assert res.state.mode == CHANGING and "progress" in conflict["why_not_abort"]
+    assert "abort_candidates" not in conflict  # no abort path was asked for
 
 
 def test_no_abort_that_would_leave_the_truck_in_the_followers_lane_past_its_ttc():
@@ -315,7 +328,7 @@ def test_a_change_feasible_only_slower_slows_the_truck_then_starts():
     """Speed as part of the plan: no option at 100 km/h, one at 80 km/h -> cruise at 80, then change."""
     slow = 80 / 3.6
 
-    def plan(speed):
+    def plan(speed, road_curvature):
         if speed <= slow + 1e-9:
             return plan_at(speed)
         return PlanResult(speed, speed + 10.0, (), reason="no candidate inside the roll-stability boundary", slow_to=slow)
@@ -335,7 +348,7 @@ def test_a_change_feasible_only_slower_slows_the_truck_then_starts():
 
 def test_the_speed_cap_is_lifted_when_the_slower_leader_is_gone():
     slow = 80 / 3.6
-    ctx = context(plan=lambda v: PlanResult(v, v + 10.0, (), reason="none at this speed", slow_to=slow))
+    ctx = context(plan=lambda v, k: PlanResult(v, v + 10.0, (), reason="none at this speed", slow_to=slow))
     res = run(PolicyState(), obs(lead=lead_truck(200.0, speed=60 / 3.6)), ctx)
     assert res.action.speed == pytest.approx(slow)
     gone = run(res.state, obs(t=1.0, lead=NONE), ctx)
@@ -346,3 +359,21 @@ def test_no_speed_known_keeps_the_set_speed():
     res = run(PolicyState(), obs(lead=lead_truck(200.0, speed=60 / 3.6)), context(plan=no_plan))
     assert res.state.speed_cap == float("inf") and res.action.speed == pytest.approx(V)
     assert "speed_reduction" not in kinds(res)
+
+
+def test_the_plan_service_is_asked_at_the_road_curvature_of_the_step_input():
+    """The road's curvature reaches the planner only through the StepInput, on every plan asked for."""
+    asked = []
+
+    def plan(speed, road_curvature):
+        asked.append((speed, road_curvature))
+        return plan_at(speed)
+
+    ctx = context(plan=plan)
+    kappa = (1.2e-3, 1.25e-3)  # a clothoid ahead: both ends of the range
+    o = obs(lead=lead_truck(90.0))
+    res = step(PolicyState(), StepInput(o.time, o, truck_at(o), kappa), ctx)
+    assert res.state.mode == CHANGING and asked and all(k == kappa for _, k in asked)
+    asked.clear()
+    step(PolicyState(), StepInput(o.time, o, truck_at(o)), ctx)  # the default: the straight road
+    assert asked and all(k == (0.0,) for _, k in asked)
