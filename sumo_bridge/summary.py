@@ -616,7 +616,8 @@ def _plan(run, start) -> dict[str, Any]:
     plans = _events(run, "plan")
     out: dict[str, Any] = {"plan_calls": getattr(getattr(run, "plans", None), "calls", 0),
                            "plan_compute_s": getattr(getattr(run, "plans", None), "compute_s", 0.0),
-                           "abort_checks": len(getattr(getattr(run, "aborts", None), "checked", []))}
+                           # one event carries the candidates of each abort check (the policy's events)
+                           "abort_checks": sum("abort_candidates" in e for e in run.events)}
     plan = [p for p in plans if start is not None and p["time"] <= start["time"]]
     if not plan:
         return out
