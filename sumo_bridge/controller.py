@@ -8,9 +8,9 @@ next step, and records its events in the run's :class:`~sumo_bridge.record.RunRe
   its action: SUMO's own longitudinal control for ``cruise`` / ``hold``
   (:class:`~sumo_bridge.control.EgoControl`), the roll model for ``manoeuvre`` and ``brake``
   (:class:`~sumo_bridge.drive.ModelDrive`), whose tractor front-bumper pose goes back to SUMO.
-  The policy calls back into the planner (:class:`~sumo_bridge.planning.PlanService`), the
-  abort check (:class:`~sumo_bridge.planning.AbortPaths`) and the evasion check
-  (:class:`~sumo_bridge.evasion.EvasionPaths`).
+  The policy calls back into the planner (:class:`stplan.services.PlanService`), the
+  abort check (:class:`stplan.services.AbortPaths`) and the evasion check
+  (:class:`stplan.evasion.EvasionPaths`): what they tried comes back in the policy's events.
 * :class:`SumoTruck` (the ``sumo`` planner) has no policy: SUMO's own lane-change model moves
   the truck; the controller follows its lateral motion (:mod:`sumo_bridge.sumo_changes`) and,
   after the run, replays SUMO's rear-axle trajectory through the same driver and roll model
@@ -28,39 +28,19 @@ from stplan.errors import SimulationError
 from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow
 from stplan.traffic import step as policy_step
 
+from stplan.evasion import EvasionPaths
+from stplan.services import AbortPaths, PathSource, PlanService
+from stplan.transitions import change_curvatures, change_stretch, replay_path
+
 from .control import EgoControl
 from .demand import EGO_ID, truck_brake_capacity
 from .drive import ModelDrive
-from .evasion import EvasionPaths
 from .insertion import road_position
-from .paths import replay_path
-from .planning import AbortPaths, PathSource, PlanService
 from .record import RunRecord
-from .roadframe import lane_curvature
 from .setup import RunSetup
 from .sumo_changes import SumoChangeTracker
 
-__all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config", "change_stretch", "change_curvatures"]
-
-CHANGE_REACH_M = 130.0  # longest lane-change path of the shipped cluster (120 m) and a margin [m]
-
-
-def change_stretch(s_path: float, speed: float, after_change_s: float) -> tuple[float, float]:
-    """Stations a change whose path starts at ``s_path`` covers at ``speed``: the longest candidate and the settling."""
-    return s_path, s_path + CHANGE_REACH_M + speed * after_change_s
-
-
-def change_curvatures(reference_range: tuple[float, float], origin_offset: float) -> tuple[float, ...]:
-    """The curvatures the planner judges a change at: the origin lane centre's over the stretch.
-
-    ``reference_range``: (smallest, largest) curvature of the road's reference line there. The
-    boundary lays each candidate on an arc from the origin lane's centre, so it is that line's
-    curvature (the reference line is the road's left edge: a lane's centre is tighter than it in a
-    right-hand curve); both ends of a range that changes (a clothoid).
-    """
-    k_lo, k_hi = (lane_curvature(k, origin_offset) for k in reference_range)
-    return (k_lo,) if k_lo == k_hi else (k_lo, k_hi)
-
+__all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config"]
 
 def policy_config(sc) -> PolicyConfig:
     """The :class:`stplan.traffic.PolicyConfig` of a scenario (its ``planner.start`` and ``[policy]``)."""
@@ -137,7 +117,7 @@ class PolicyTruck:
         twin = self.drive.truck.copy()
         if not self.drive.active:
             self.drive.reset(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin)
-        return self.evasions(twin, float(self.setup.net.lane_centres_y[lane]), float(decel), t=self.api.simulation.getTime())
+        return self.evasions(twin, float(self.setup.net.lane_centres_y[lane]), float(decel))
 
     def _curvature_ahead(self, now: TruckNow) -> tuple[float, ...]:
         """The road's curvature range over the stretch a change started now would cover.
@@ -156,17 +136,10 @@ class PolicyTruck:
     def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
         """The policy's step and its action applied; (go on?, the policy's record of the step)."""
         now = self.drive.truck_now(obs)
-        if not self.setup.frame.straight:
-            self.plans.road_curvature = self._curvature_ahead(now)
-        res = policy_step(self.pstate, StepInput(t, obs, now), self.ctx)
+        kappa = (0.0,) if self.setup.frame.straight else self._curvature_ahead(now)
+        res = policy_step(self.pstate, StepInput(t, obs, now, kappa), self.ctx)
         self.pstate = res.state
         for kind, data in res.events:
-            checked = self.aborts.checked
-            if kind in ("lane_change_abort", "lane_conflict") and checked and checked[-1]["time"] == t:
-                data = {**data, "abort_candidates": checked[-1]["tried"]}
-            tried = self.evasions.checked
-            if kind == "evasion_start" and tried and tried[-1]["time"] == t:  # the roll model's verdicts
-                data = {**data, "evasion_candidates": tried[-1]["tried"]}
             self.rec.event(kind, t, **data)
             if kind in ("lane_change_end", "evasion_end"):
                 self.t_done = t
@@ -223,7 +196,6 @@ class PolicyTruck:
         """What the planning services did, into the record."""
         self.rec.plan_calls = self.plans.calls
         self.rec.plan_compute_s = self.plans.compute_s
-        self.rec.abort_checks = len(self.aborts.checked)
 
 
 class SumoTruck:

@@ -13,12 +13,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from stplan.road import lane_curvature
 from stplan.traffic import TruckNow
+from stplan.transitions import with_straight_tail
 from stplan.units import rad_to_deg
 
 from .cornering import Cornering
-from .paths import with_straight_tail
-from .roadframe import lane_curvature
 from .setup import RunSetup
 
 __all__ = ["ModelDrive", "SETTLED", "SETTLED_CURVE"]

@@ -33,13 +33,13 @@ from typing import Any
 
 from stplan.errors import EnvironmentFault, InputError, SimulationError, StplanError
 from stplan.outdir import describe_os_error, is_environment_error
+from stplan.services import PathSource
 
 from .controller import PolicyTruck, SumoTruck, make_truck
 from .demand import EGO_ID
 from .insertion import ScriptQueue, insert_vehicles, road_position
 from .observe import Observer
 from .outputs import write_sumo_outputs
-from .planning import PathSource
 from .record import CollisionWatch, RunRecord
 from .rows import step_row
 from .runfolder import RunFolder

@@ -47,10 +47,9 @@ class RunRecord:
     vehicle_status: str = "ok"  # the roll model's terminal status (rollover, jackknife, ...) or ok
     wall: dict[str, float] = field(default_factory=dict)  # wall-clock seconds per phase (setup, warm-up, loop)
     inputs: dict[str, Any] = field(default_factory=dict)  # summary keys naming the run's net and saved state
-    paths: Any = None  # the lane-change path source planned with (sumo_bridge.planning.PathSource), None: sumo planner
+    paths: Any = None  # the lane-change path source planned with (stplan.services.PathSource), None: sumo planner
     plan_calls: int = 0  # plans the policy asked for
     plan_compute_s: float = 0.0  # wall-clock seconds spent making them
-    abort_checks: int = 0  # abort paths checked by the roll model
     path_world_curvature: float = math.nan  # mean |curvature| of the started change's world curve (curved road) [1/m]
     replay_path: Any = None  # the sumo planner: SUMO's rear-axle path the roll model replayed (a ReferencePath)
 

@@ -391,7 +391,8 @@ def _lane_change(rec: RunRecord) -> tuple[dict[str, Any], dict | None, dict | No
 def _plan(rec: RunRecord, start) -> dict[str, Any]:
     plans = rec.events_of("plan")
     out: dict[str, Any] = {"plan_calls": rec.plan_calls, "plan_compute_s": rec.plan_compute_s,
-                           "abort_checks": rec.abort_checks}
+                           # one event carries the candidates of each abort check (the policy's events)
+                           "abort_checks": sum("abort_candidates" in e for e in rec.events)}
     plan = [p for p in plans if start is not None and p["time"] <= start["time"]]
     if not plan:
         return out

@@ -12,24 +12,22 @@
   LTR below the boundary and the rear axle within the tracking limit: an abort is a plan
   like any other (``docs/traffic_policy.md``).
 
-None of this imports SUMO.
+None of this imports SUMO: the co-simulation (``sumo_bridge``) only constructs them, with
+the scenario's planner settings and the road it built.
 """
 from __future__ import annotations
 
 import math
-
-import numpy as np
 import time as _time
 import warnings
 from pathlib import Path
 from typing import Any
 
 from stplan.errors import InputError, SimulationError
-from stplan.traffic import PathOption, PlanResult
+from stplan.traffic import AbortResult, PathOption, PlanResult
+from stplan.transitions import lane_stretch, quintic_transition, stretched, with_straight_tail
 
-from .paths import quintic_transition, with_straight_tail
-
-__all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available", "lane_stretch", "stretched"]
+__all__ = ["PathSource", "PlanService", "AbortPaths", "surrogate_available"]
 
 
 def surrogate_available(path: str) -> bool:
@@ -55,34 +53,13 @@ def _surrogate_record(model, path) -> dict:
             "q": model.q, "failure_threshold": model.failure_threshold, "threshold": model.threshold}
 
 
-def lane_stretch(road_curvature, origin_offset: float) -> float:
-    """Stations of the road's reference line per metre along the origin lane's centre.
-
-    ``road_curvature``: the origin lane centre's curvature(s) over the change [1/m];
-    ``origin_offset``: that centre's offset from the reference line [m] (docs/road.md).
-    """
-    k = [float(v) for v in np.atleast_1d(road_curvature)]
-    return 1.0 + (sum(k) / len(k)) * float(origin_offset) if k else 1.0
-
-
-def stretched(path, factor: float):
-    """``path`` stretched along x by ``factor`` about x = 0 (exact derivatives; itself when factor is 1)."""
-    if factor == 1.0:
-        return path
-    from stplan.path import ReferencePath
-
-    slope = np.tan(np.asarray(path.heading, dtype=float))
-    d2 = np.asarray(path.curvature, dtype=float) * (1.0 + slope * slope) ** 1.5
-    return ReferencePath.from_function(np.asarray(path.x) * factor, np.asarray(path.y), slope / factor, d2 / factor ** 2,
-                                       name=path.name, params={**path.params, "station_stretch": factor})
-
-
 class PathSource:
     """The scenario planner's candidates at one speed.
 
     Parameters
     ----------
     planner : sumo_bridge.scenario.PlannerConfig
+        (or any object with its fields: name, cluster, boundary, surrogate)
     lateral_offset : float
         Signed offset of the target-lane centre from the origin-lane centre [m].
     """
@@ -249,13 +226,10 @@ def _quantised(road_curvature) -> tuple[float, ...]:
 
 
 class PlanService:
-    """Callable ``speed -> PlanResult`` for the policy, with a cache per rounded-up speed."""
+    """Callable ``(speed, road_curvature) -> PlanResult`` for the policy, cached per rounded-up speed and curvature."""
 
     def __init__(self, source: PathSource, mu: float, payload_kg: float, step: float, driver):
         self.source, self.mu, self.payload_kg = source, float(mu), float(payload_kg)
-        #: the road's curvatures over the stretch a change starting now would cover [1/m] (the
-        #: caller updates it as the truck moves; plans are cached per speed and curvature)
-        self.road_curvature: tuple[float, ...] = (0.0,)
         self.step = float(step)
         self.driver = driver
         self._cache: dict[tuple, tuple[list[PathOption], dict, str, float]] = {}
@@ -265,11 +239,16 @@ class PlanService:
     def planned_speed(self, speed: float) -> float:
         return math.ceil(speed / self.step - 1e-9) * self.step if self.step > 0 else float(speed)
 
-    def __call__(self, speed: float) -> PlanResult:
+    def __call__(self, speed: float, road_curvature: tuple[float, ...]) -> PlanResult:
+        """The plan at ``speed`` [m/s] for a change judged at ``road_curvature`` [1/m].
+
+        ``road_curvature``: the road's curvatures over the stretch a change starting now would
+        cover (:attr:`stplan.traffic.StepInput.road_curvature`; ``(0.0,)`` on the straight road).
+        """
         from stplan.vehicle import lead_in
 
         v_plan = round(self.planned_speed(speed), 6)
-        kappa = _quantised(self.road_curvature)
+        kappa = _quantised(road_curvature)
         hit = self._cache.get((v_plan, kappa))
         if hit is None:
             t0 = _time.perf_counter()
@@ -323,14 +302,18 @@ class AbortPaths:
         self.truck = truck
         self.road = road  # the road reference on a curved road (paths are offsets over its stations); None: straight
         self.step = float(step)
-        self.last: list[dict] = []
         self.threshold = float(threshold)
         self.tracking_limit = float(tracking_limit)
         self.durations = tuple(durations)
         self.settle_s = float(settle_s)
-        self.checked: list[dict] = []
 
-    def __call__(self, man, truck_now, t: float):
+    def __call__(self, man, truck_now, t: float) -> AbortResult:
+        """The abort path from the truck's state back to ``man``'s origin lane, and every candidate tried.
+
+        The durations are tried shortest first until one is inside the boundary; the result's
+        path is None when none is. ``truck_now`` and ``t`` are the policy's (unused: the roll
+        model's own state is the start).
+        """
         st = self.truck.state()
         x0, v = (st.x if self.road is None else st.station), max(man.speed, 1.0)
         y0 = float(man.path.y_at(x0))
@@ -344,9 +327,7 @@ class AbortPaths:
             tried.append({"duration_s": dur, "length_m": length, **rec})
             if rec["feasible"]:
                 break
-        self.checked.append({"time": t, "tried": tried})
-        self.last = tried
-        return back if tried and tried[-1]["feasible"] else None
+        return AbortResult(back if tried and tried[-1]["feasible"] else None, tuple(tried))
 
     def _simulate(self, back, v: float, horizon: float) -> dict:
         """Drive a copy of the truck along ``back`` for ``horizon`` seconds; its extremes and verdict.

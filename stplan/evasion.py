@@ -3,7 +3,7 @@
 An evasion is planned from the truck's state at the moment braking alone is found not to
 be enough: the truck is at speed ``v`` and braking (or about to brake) at the deceleration
 demand ``decel``. Each candidate is a quintic lateral transition (the Werling-style
-polynomial of :func:`sumo_bridge.paths.quintic_transition`) from the truck's current lateral
+polynomial of :func:`stplan.transitions.quintic_transition`) from the truck's current lateral
 state to the centre of the adjacent lane, over a few short durations of travel; each is
 driven by a copy of the roll model with the same brake demand held throughout (its speed
 falls as it would in the manoeuvre), and admitted only if every LTR stays below the
@@ -23,7 +23,7 @@ from typing import Any
 
 from stplan.traffic import PathOption, PlanResult
 
-from .paths import quintic_transition, with_straight_tail
+from stplan.transitions import quintic_transition, with_straight_tail
 
 __all__ = ["EVASION_DURATIONS_S", "EvasionCheck", "EvasionPaths"]
 
@@ -77,15 +77,16 @@ class EvasionPaths:
         self.step = float(step)
         self.road = road
         self.durations = tuple(durations)
-        self.checked: list[dict[str, Any]] = []  # every call: time, goal, the candidates tried
 
-    def __call__(self, model, y_goal: float, decel: float, t: float = math.nan) -> PlanResult:
+    def __call__(self, model, y_goal: float, decel: float) -> PlanResult:
         """Every feasible evasive path from ``model``'s state to the offset ``y_goal`` [m], shortest first.
 
         ``model`` is a :class:`stplan.vehicle.TruckModel` in the truck's current state (never
         changed: each check drives a copy); ``decel`` the brake demand held through the
         manoeuvre [m/s^2]. The options' paths are in the world (road) frame, starting at the
-        rear axle's current station; their ``cost`` is the duration.
+        rear axle's current station; their ``cost`` is the duration. The result's
+        ``info["evasion_candidates"]`` holds the verdict on every candidate tried (feasible or
+        not), which the policy puts into its ``evasion_start`` event.
         """
         st = model.state()
         x0 = st.x if self.road is None else st.station
@@ -100,7 +101,6 @@ class EvasionPaths:
             tried.append(check.to_dict())
             if check.feasible:
                 options.append(PathOption.of(len(options), path, dur))
-        self.checked.append({"time": t, "y_goal": y_goal, "decel": decel, "tried": tried})
         reason = "" if options else "no evasive path inside the roll-stability boundary"
         return PlanResult(v, 0.0, tuple(options), reason, {"evasion_candidates": tried})
 
