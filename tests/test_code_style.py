@@ -17,7 +17,6 @@ MAX_LINES = 80
 
 # file::function -> why it is still exempt (from length, from complexity, or both)
 LEGACY = {
-    "stplan/vehicle/_kernels.py::_update_summary": "numba kernel, one pass over the per-axle outputs",
     "stplan/decision.py::evaluate_scalar": "scalar Mamdani engine unrolled for the 20 Hz loop (bench_decision.py)",
     "stplan/pso.py::pso_minimize": "vectorised PSO with its bookkeeping in one loop",
     "analysis/batch.py::_run_local": "supervised process pool",

@@ -1092,43 +1092,29 @@ def _check(mode, y, aux):
 
 
 @njit(cache=True)
-def _update_summary(summ, y, aux, t):  # noqa: C901 - legacy, see tests/test_code_style.py
-    a = abs(aux[X_LTR1])
-    if a > summ[M_LTR1]:
-        summ[M_LTR1] = a
-    a = abs(aux[X_LTR2])
-    if a > summ[M_LTR2]:
-        summ[M_LTR2] = a
-    a = abs(aux[X_LTRT])
-    if a > summ[M_LTRT]:
-        summ[M_LTRT] = a
-    a = abs(aux[X_LTRA + NAX - 1])
-    if a > summ[M_LTRREAR]:
-        summ[M_LTRREAR] = a
-    a = abs(aux[X_LTRNS])
-    if a > summ[M_LTRNS]:
-        summ[M_LTRNS] = a
-    a = abs(aux[X_XT])
-    if a > summ[M_XT]:
-        summ[M_XT] = a
-    a = abs(aux[X_AY1])
-    if a > summ[M_AY1]:
-        summ[M_AY1] = a
-    a = abs(aux[X_AY2])
-    if a > summ[M_AY2]:
-        summ[M_AY2] = a
-    a = abs(y[S_GAM])
-    if a > summ[M_GAM]:
-        summ[M_GAM] = a
-    a = abs(aux[X_DEL])
-    if a > summ[M_DEL]:
-        summ[M_DEL] = a
-    if aux[X_UTIL] > summ[M_UTIL]:
-        summ[M_UTIL] = aux[X_UTIL]
+def _keep_max(summ, m, value):
+    """``summ[m] = max(summ[m], value)``: one running maximum of the run summary."""
+    if value > summ[m]:
+        summ[m] = value
+
+
+@njit(cache=True)
+def _update_summary(summ, y, aux, t):
+    """Fold the outputs of one step at time ``t`` into the run's maxima and event flags."""
+    _keep_max(summ, M_LTR1, abs(aux[X_LTR1]))
+    _keep_max(summ, M_LTR2, abs(aux[X_LTR2]))
+    _keep_max(summ, M_LTRT, abs(aux[X_LTRT]))
+    _keep_max(summ, M_LTRREAR, abs(aux[X_LTRA + NAX - 1]))
+    _keep_max(summ, M_LTRNS, abs(aux[X_LTRNS]))
+    _keep_max(summ, M_XT, abs(aux[X_XT]))
+    _keep_max(summ, M_AY1, abs(aux[X_AY1]))
+    _keep_max(summ, M_AY2, abs(aux[X_AY2]))
+    _keep_max(summ, M_GAM, abs(y[S_GAM]))
+    _keep_max(summ, M_DEL, abs(aux[X_DEL]))
+    _keep_max(summ, M_UTIL, aux[X_UTIL])
+    _keep_max(summ, M_DEC, -aux[X_AX])
     if aux[X_UTIL] >= SAT_UTIL:
         summ[M_SAT] = 1.0
-    if -aux[X_AX] > summ[M_DEC]:
-        summ[M_DEC] = -aux[X_AX]
     if summ[M_LIFT] == 0.0:
         for i in range(NAX):
             if abs(aux[X_LTRA + i]) >= LIFT_LTR:
