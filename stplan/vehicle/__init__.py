@@ -4,18 +4,20 @@ preview driver, batched and single-vehicle simulation, physics stability boundar
 The model is documented in ``docs/roll_model.md`` (equations per sub-model, parameters and
 their sources, numerics, validation, driver). Public API (``docs/architecture.md``):
 
-* :func:`make_params`, :func:`params_hash`, :data:`MODEL_HASH`, :class:`VehicleParams`;
+* :func:`make_params`, :func:`params_hash`, :class:`VehicleParams`;
+* :data:`MODEL_HASH` (``stplan.vehicle.modelhash``: the hash of the model family);
 * :class:`DriverConfig` (:data:`DEFAULT_DRIVER`: LQ optimal preview on the model's own
   linearisation, steering lag 0.15 s; single-point preview available);
 * :func:`simulate_lane_changes` -> :class:`BatchResult`; :func:`simulate_open_loop`;
 * :class:`TruckModel` / :class:`TruckState` for the SUMO loop;
-* :class:`PhysicsBoundary` (``stplan.vehicle.boundary``, imported lazily: it needs the planner);
+* :class:`PhysicsBoundary` (``stplan.vehicle.boundary``);
 * :func:`static_rollover_threshold`;
 * :func:`linearise` -> :class:`LinearModel` (modes, roll mode, RA and LTR per g against
   frequency: ``stplan vehicle frf``).
 """
 from __future__ import annotations
 
+from stplan.vehicle.boundary import PhysicsBoundary
 from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, gain_table, steady_gain
 from stplan.vehicle.params import (
     AXLE_NAMES,
@@ -23,7 +25,6 @@ from stplan.vehicle.params import (
     DEFAULT_PAYLOAD_DENSITY,
     BrakeConfig,
     brake_config,
-    MODEL_HASH,
     MODEL_VERSION,
     Geometry,
     VehicleParams,
@@ -31,6 +32,7 @@ from stplan.vehicle.params import (
     params_hash,
     payload_cg_range,
 )
+from stplan.vehicle.modelhash import MODEL_HASH
 from stplan.vehicle.simulate import (
     DT,
     lead_in,
@@ -73,10 +75,3 @@ __all__ = [
     "payload_cg_range",
 ]
 
-
-def __getattr__(name):
-    if name == "PhysicsBoundary":
-        from stplan.vehicle.boundary import PhysicsBoundary
-
-        return PhysicsBoundary
-    raise AttributeError(name)

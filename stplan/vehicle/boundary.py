@@ -1,6 +1,6 @@
 """Physics roll-stability boundary: simulate every candidate path closed-loop with the yaw-roll model.
 
-:class:`PhysicsBoundary` implements :class:`stplan.planner.StabilityBoundary`. For each
+:class:`PhysicsBoundary` implements :class:`stplan.boundary.StabilityBoundary`. For each
 candidate it runs the default preview driver along the path at the given friction, speed and
 payload (one batched call, :func:`stplan.vehicle.simulate_lane_changes`) and takes the run's
 ``ltr_max`` = largest of the tractor, trailer and whole-vehicle max |LTR| (docs/paper_readings.md#r9-ltr: the
@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from stplan.planner import LTR_THRESHOLD, BoundaryVerdict
+from stplan.boundary import LTR_THRESHOLD, BoundaryVerdict
 from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig
 from stplan.vehicle.simulate import DT, BatchResult, simulate_lane_changes
 

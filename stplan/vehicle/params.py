@@ -61,7 +61,7 @@ figures as those of this overloaded 3-S2, not of a legal 40-t-payload combinatio
 have a tri-axle trailer).
 
 :func:`params_hash` is a sha256 of the canonical JSON of the parameters plus
-:data:`MODEL_VERSION`; :data:`MODEL_HASH` hashes the default family (several payloads) so any
+:data:`MODEL_VERSION`; :data:`stplan.vehicle.modelhash.MODEL_HASH` hashes the default family (several payloads) so any
 change of physics (bump ``MODEL_VERSION``) or of a parameter changes it. The stability
 surrogate records it and refuses a model it was not trained on.
 """
@@ -84,7 +84,6 @@ __all__ = [
     "DEFAULT_PAYLOAD_DENSITY",
     "ROLL_STIFFNESS_REF_PAYLOAD_KG",
     "payload_cg_range",
-    "MODEL_HASH",  # noqa: F822 - computed on first use by the module __getattr__
     "PAYLOAD_MAX_KG",
     "AXLE_NAMES",
     "Geometry",
@@ -94,7 +93,7 @@ __all__ = [
     "brake_config",
     "make_params",
     "params_hash",
-    "model_hash",
+    "canonical_json",
 ]
 
 # Bump on any change of the equations (dynamics, tyre, load model, driver law) so that
@@ -485,7 +484,9 @@ def brake_config(lock: str = "none", base: BrakeConfig = DEFAULT_BRAKES) -> Brak
     return dataclasses.replace(base, abs=flags)
 
 
-def _canonical(obj) -> str:
+def canonical_json(obj) -> str:
+    """``obj`` as JSON that is the same text in every process: floats by ``repr``, keys sorted, no spaces."""
+
     def norm(v):
         if isinstance(v, float):
             return float(repr(v)) if math.isfinite(v) else str(v)
@@ -507,42 +508,5 @@ def params_hash(params: VehicleParams) -> str:
 
     Stable across processes and platforms (floats are written with ``repr``, keys sorted).
     """
-    payload = _canonical({"model_version": MODEL_VERSION, "params": params.to_dict()})
+    payload = canonical_json({"model_version": MODEL_VERSION, "params": params.to_dict()})
     return hashlib.sha256(payload.encode("utf-8")).hexdigest()
-
-
-def model_hash(geometry: Geometry | None = None) -> str:
-    """Hash of the model family the LTR artefacts depend on.
-
-    Covers the parameters at 0/10/20/30/40 t payload (default payload CG rule),
-    :data:`MODEL_VERSION`, the default driver and its gain policy, the integration step and
-    the state layout.
-    """
-    from stplan.vehicle import _kernels as K  # noqa: PLC0415 - avoid an import cycle
-    from stplan.vehicle import driver as D  # noqa: PLC0415
-    from stplan.vehicle import simulate as S  # noqa: PLC0415
-
-    hashes = [params_hash(make_params(m, geometry)) for m in (0.0, 10_000.0, 20_000.0, 30_000.0, 40_000.0)]
-    doc = {
-        "model_version": MODEL_VERSION,
-        "family": hashes,
-        "driver": dataclasses.asdict(D.DEFAULT_DRIVER),
-        "brakes": dataclasses.asdict(DEFAULT_BRAKES),
-        "gain_policy": [D.GAIN_DELTA, D.GAIN_MU, D.GAIN_SPEEDS.tolist()],
-        "numerics": {"dt": S.DT, "states": K.NS, "start_gap": S.START_GAP_M, "settle": S.SETTLE_S},
-        "tracking_limit_m": S.TRACKING_LIMIT_M,
-    }
-    return hashlib.sha256(_canonical(doc).encode()).hexdigest()
-
-
-@functools.lru_cache(maxsize=1)
-def _default_model_hash() -> str:
-    return model_hash()
-
-
-def __getattr__(name):
-    # MODEL_HASH is computed on first use: it needs the driver and simulation modules, which
-    # import this one.
-    if name == "MODEL_HASH":
-        return _default_model_hash()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -7,7 +7,8 @@ import pytest
 
 from stplan.errors import InputError
 from stplan.units import G
-from stplan.vehicle.params import MODEL_HASH, Geometry, make_params, model_hash, params_hash, payload_cg_range
+from stplan.vehicle.modelhash import MODEL_HASH, model_hash
+from stplan.vehicle.params import Geometry, make_params, params_hash, payload_cg_range
 
 # docs/roll_model.md#parameters, payload table: payload -> (h_cg2, h_s2, I_xs2, I_z2, W_k [t], axle loads [t], GCW [t])
 TABLE = {
@@ -58,7 +59,7 @@ def test_payload_out_of_range_is_an_input_error(bad):
 
 
 def test_hash_is_stable_across_processes_and_sensitive():
-    code = "from stplan.vehicle.params import make_params, params_hash, MODEL_HASH; print(params_hash(make_params(12345.0)), MODEL_HASH)"
+    code = "from stplan.vehicle.params import make_params, params_hash; from stplan.vehicle import MODEL_HASH; print(params_hash(make_params(12345.0)), MODEL_HASH)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == [params_hash(make_params(12345.0)), MODEL_HASH]
     assert params_hash(make_params(12345.0)) != params_hash(make_params(12346.0))
