@@ -290,7 +290,7 @@ def curve_choice_table(conditions, straight_boundary: str | None = None, cluster
     conditions : sequence of CaseConditions
     straight_boundary : str, optional
         Boundary of the straight-road plan; default the planner's on a straight road
-        (:func:`stplan.planner.default_boundary_name`: the shipped surrogate). The curve-aware
+        (:func:`stplan.boundaries.default_boundary_name`: the shipped surrogate). The curve-aware
         plan always uses the physics boundary, as ``planner.boundary = "auto"`` does on a curve
         until the surrogate has a curvature input.
     cluster : PathCluster, optional
@@ -302,7 +302,8 @@ def curve_choice_table(conditions, straight_boundary: str | None = None, cluster
         Columns of :data:`CHOICE_LABELS` after ``case``; ``curve_speed_choice`` says why in words.
     """
     from stplan.cluster import load_cluster
-    from stplan.planner import Planner, default_boundary_name
+    from stplan.boundaries import default_boundary_name
+    from stplan.planner import Planner
 
     curved = [c for c in conditions if c.curved]
     if not curved:

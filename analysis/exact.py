@@ -69,7 +69,8 @@ def paper_conditions(case: int):
 def _straight_paths(mu: float, v: float, m: float, boundary: str | None):
     from stplan import baselines
     from stplan.cluster import load_cluster
-    from stplan.planner import Planner, default_boundary_name, make_boundary
+    from stplan.boundaries import default_boundary_name, make_boundary
+    from stplan.planner import Planner
 
     cluster = load_cluster()
     paths, notes = {}, {}

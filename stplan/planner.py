@@ -6,23 +6,18 @@ a stability verdict from a pluggable :class:`StabilityBoundary` for the current 
 friction, speed and payload, the infeasible ones are dropped, and the feasible one with
 the lowest cost J (eq 33, :mod:`stplan.cost`) is chosen.
 
-Boundaries (``make_boundary(name)``):
-
-* ``surrogate`` - the Transformer surrogate of LTR_max with a conformal upper bound
-  (:mod:`stplan.stability`), the paper's method;
-* ``physics`` - every candidate simulated closed loop by the embedded roll model
-  (:mod:`stplan.vehicle.boundary`), exact but slower;
-* ``unconstrained`` - no roll boundary at all (the ablation ``stplan-unconstrained``);
-  reported as such in every plan.
+Boundaries by name (``surrogate``, ``physics``, ``unconstrained``): :mod:`stplan.boundaries`
+(re-exported here: :func:`make_boundary`, :func:`default_boundary_name`); an unconstrained
+plan is reported as such.
 """
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from stplan.boundaries import BOUNDARIES, default_boundary_name, make_boundary
 from stplan.boundary import LTR_THRESHOLD, BoundaryVerdict, StabilityBoundary, UnconstrainedBoundary
 from stplan.cost import TERMS, CostWeights, cost_terms, normalise_terms, path_integrals, total_cost
 from stplan.errors import InputError
@@ -35,6 +30,7 @@ __all__ = [
     "UnconstrainedBoundary",
     "BOUNDARIES",
     "make_boundary",
+    "default_boundary_name",
     "Candidate",
     "Plan",
     "Planner",
@@ -43,26 +39,6 @@ __all__ = [
     "plan",
     "validate_conditions",
 ]
-
-# name -> "module:factory"; imported lazily so that the planner does not pull torch in
-# unless the surrogate is asked for.
-BOUNDARIES: dict[str, str] = {
-    "surrogate": "stplan.stability.boundary:SurrogateBoundary",
-    "physics": "stplan.vehicle.boundary:PhysicsBoundary",
-    "unconstrained": "stplan.boundary:UnconstrainedBoundary",
-}
-
-
-def make_boundary(name: str, **kwargs) -> StabilityBoundary:
-    """Build a boundary by name (``surrogate``, ``physics`` or ``unconstrained``)."""
-    try:
-        target = BOUNDARIES[name]
-    except KeyError:
-        raise InputError(f"unknown boundary {name!r}; choose one of {', '.join(BOUNDARIES)}") from None
-    module_name, attr = target.split(":")
-    factory = getattr(importlib.import_module(module_name), attr)
-    return factory(**kwargs)
-
 
 @dataclass(frozen=True)
 class Candidate:
@@ -440,12 +416,3 @@ def plan(mu: float, speed: float, payload_kg: float, cluster=None, boundary: Sta
     """One-shot planning call (builds a :class:`Planner`; reuse a Planner in loops)."""
     return Planner(cluster=cluster, boundary=boundary, weights=weights).plan(
         mu, speed, payload_kg, lateral_offset=lateral_offset, road_curvature=road_curvature)
-
-
-def default_boundary_name() -> str:
-    """``surrogate`` when a trained surrogate ships with the package, else ``unconstrained``."""
-    try:
-        from stplan.stability import shipped_model_available  # noqa: PLC0415 - optional, heavy
-    except ImportError:
-        return "unconstrained"
-    return "surrogate" if shipped_model_available() else "unconstrained"

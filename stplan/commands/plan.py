@@ -52,7 +52,8 @@ def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_s
     from stplan.cluster import load_cluster
     from stplan.cost import CostWeights
     from stplan.errors import InputError
-    from stplan.planner import Planner, default_boundary_name, make_boundary
+    from stplan.boundaries import default_boundary_name, make_boundary
+    from stplan.planner import Planner
 
     try:
         weights = CostWeights(w_comfort, w_speed, w_offset, w_efficiency)

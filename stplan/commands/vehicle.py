@@ -97,7 +97,8 @@ def _bspline_path(ratio, mu, speed, payload_kg, boundary, cluster_path=None, pay
     if ratio is not None:
         i = cluster.nearest(ratio)
         return cluster.path(i), {"source": "cluster", "index": int(i), "ratio": float(cluster.ratios[i])}
-    from stplan.planner import Planner, default_boundary_name, make_boundary
+    from stplan.boundaries import default_boundary_name, make_boundary
+    from stplan.planner import Planner
 
     name = boundary or default_boundary_name()
     bnd = name

@@ -16,35 +16,25 @@ Attributes are imported lazily so that ``import stplan.stability`` does not load
 """
 from __future__ import annotations
 
-import importlib
-
 __all__ = ["SurrogateBoundary", "load_surrogate", "SurrogateModel", "load_model", "save_model",
            "shipped_model_available", "generate_dataset", "train_surrogate", "evaluate_model"]
 
-_LAZY = {
-    "SurrogateBoundary": "stplan.stability.boundary",
-    "load_surrogate": "stplan.stability.boundary",
-    "OutOfDomainWarning": "stplan.stability.boundary",
-    "SurrogateModel": "stplan.stability.artefact",
-    "load_model": "stplan.stability.artefact",
-    "save_model": "stplan.stability.artefact",
-    "RollModelMismatchWarning": "stplan.stability.artefact",
-    "generate_dataset": "stplan.stability.dataset",
-    "train_surrogate": "stplan.stability.pipeline",
-    "evaluate_model": "stplan.stability.evaluate",
-}
-
-
-def shipped_model_available() -> bool:
-    """True when a trained surrogate ships in ``stplan/data/surrogate`` (checked without torch)."""
-    from pathlib import Path
-
-    d = Path(__file__).resolve().parent.parent / "data" / "surrogate"
-    return (d / "model.json").is_file() and (d / "model.pt").is_file()
+_BOUNDARY = ("SurrogateBoundary", "load_surrogate", "OutOfDomainWarning")
+_ARTEFACT = ("SurrogateModel", "load_model", "save_model", "RollModelMismatchWarning", "shipped_model_available")
 
 
 def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
+    # each submodule imported on first use of one of its names (PEP 562): torch stays unloaded until needed
+    if name in _BOUNDARY:
+        from stplan.stability import boundary as module
+    elif name in _ARTEFACT:
+        from stplan.stability import artefact as module
+    elif name == "generate_dataset":
+        from stplan.stability import dataset as module
+    elif name == "train_surrogate":
+        from stplan.stability import pipeline as module
+    elif name == "evaluate_model":
+        from stplan.stability import evaluate as module
+    else:
         raise AttributeError(f"module 'stplan.stability' has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
+    return getattr(module, name)

@@ -50,7 +50,7 @@ from stplan.stability.features import FEATURE_UNITS, MinMaxScaling
 from stplan.stability.config import ModelConfig
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "SurrogateModel", "save_model", "load_model", "RollModelMismatchWarning",
-           "default_model_dir", "current_model_hash"]
+           "default_model_dir", "shipped_model_available", "current_model_hash"]
 
 FORMAT = "stplan-ltr-surrogate"
 FORMAT_VERSION = 3  # 2: two outputs (LTR_max, failure logit), ONNX inference; 3: six features (road curvature kappa_rel)
@@ -65,6 +65,12 @@ class RollModelMismatchWarning(UserWarning):
 def default_model_dir() -> Path:
     """The shipped model directory ``stplan/data/surrogate``."""
     return Path(__file__).resolve().parent.parent / "data" / "surrogate"
+
+
+def shipped_model_available() -> bool:
+    """True when a trained surrogate ships in ``stplan/data/surrogate`` (checked without torch)."""
+    d = default_model_dir()
+    return (d / "model.json").is_file() and (d / "model.pt").is_file()
 
 
 def current_model_hash() -> str | None:
