@@ -3,9 +3,9 @@
 Subcommands live beside the code they drive (``stplan/commands/*.py`` for the planner
 core; ``sumo_bridge.cli`` and ``analysis.cli`` for co-simulation and studies). They are
 imported only when invoked, so ``stplan decide`` never loads SUMO, torch or dask, and
-the ``stplan`` library itself keeps no import of ``sumo_bridge``/``analysis``
-(dependencies point ``analysis -> sumo_bridge -> stplan``; this front-end only
-dispatches to them by name).
+the rest of the ``stplan`` library keeps no import of ``sumo_bridge``/``analysis``
+(dependencies point ``analysis -> sumo_bridge -> stplan``; this front-end reaches them
+only inside the loaders of its command table, tests/test_imports.py).
 
 Every user error ends in one line ``error: ...`` on stderr and exit code 2 (bad
 input or an environment fault: a read-only or full file system, a folder that is not the
@@ -14,30 +14,107 @@ tracebacks. Bare ``stplan`` (or a group such as ``stplan vehicle``) prints its h
 """
 from __future__ import annotations
 
-import importlib
 import os
 import sys
 import warnings
+from typing import Callable
 
 import click
 
 from stplan import __version__
 from stplan.errors import StplanError
 
-# name -> ("module:attribute" of a click command or group, one-line help for `stplan --help`)
-COMMANDS: dict[str, tuple[str, str]] = {
-    "decide": ("stplan.commands.decide:cli", "Fuzzy lane-change decision (E_r, E_ra, E_steer, D_sp) for one situation."),
-    "plan": ("stplan.commands.plan:cli", "Plan a lane change: path cluster, stability boundary, cost, chosen path."),
-    "cluster": ("stplan.commands.cluster:cli", "Build or show the PSO-optimal B-spline path cluster."),
-    "vehicle": ("stplan.commands.vehicle:cli", "Tractor-semitrailer roll model: rollover threshold, closed-loop lane change."),
-    "stability": ("stplan.commands.stability:cli", "LTR dataset, Transformer surrogate training and evaluation."),
-    "simulate": ("sumo_bridge.cli:simulate", "Run one scenario in SUMO with the truck's planner and roll model in the loop."),
-    "replay": ("sumo_bridge.cli:replay", "Rerun a finished run from its folder and check its summary; --gui shows it in sumo-gui."),
-    "scenario": ("sumo_bridge.cli:scenario", "Scenario files: the reference of every key (--schema), or one file checked and resolved."),
-    "case-studies": ("analysis.cli:case_studies", "Run the paper's four case studies with every planner; tables and figures."),
-    "batch": ("analysis.cli:batch", "Run a scenario sweep (local process pool or Dask) into one tidy table."),
-    "report": ("analysis.cli:report", "Write report.md and report.html for a results folder."),
-    "demo": ("analysis.cli:demo", "The main job: case studies + small density sweep + report."),
+# Each loader imports its command when the command is run (or listed by a test), not at
+# start-up: `stplan decide` never loads SUMO, torch or dask. The front-end is the one stplan
+# module that reaches the layers above (sumo_bridge, analysis), and only inside these loaders.
+
+
+def _decide():
+    from stplan.commands.decide import cli
+
+    return cli
+
+
+def _plan():
+    from stplan.commands.plan import cli
+
+    return cli
+
+
+def _cluster():
+    from stplan.commands.cluster import cli
+
+    return cli
+
+
+def _vehicle():
+    from stplan.commands.vehicle import cli
+
+    return cli
+
+
+def _stability():
+    from stplan.commands.stability import cli
+
+    return cli
+
+
+def _simulate():
+    from sumo_bridge.cli import simulate
+
+    return simulate
+
+
+def _replay():
+    from sumo_bridge.cli import replay
+
+    return replay
+
+
+def _scenario():
+    from sumo_bridge.cli import scenario
+
+    return scenario
+
+
+def _case_studies():
+    from analysis.cli import case_studies
+
+    return case_studies
+
+
+def _batch():
+    from analysis.cli import batch
+
+    return batch
+
+
+def _report():
+    from analysis.cli import report
+
+    return report
+
+
+def _demo():
+    from analysis.cli import demo
+
+    return demo
+
+
+# name -> (loader of the click command or group, one-line help for `stplan --help`)
+COMMANDS: dict[str, tuple[Callable[[], click.Command], str]] = {
+    "decide": (_decide, "Fuzzy lane-change decision (E_r, E_ra, E_steer, D_sp) for one situation."),
+    "plan": (_plan, "Plan a lane change: path cluster, stability boundary, cost, chosen path."),
+    "cluster": (_cluster, "Build or show the PSO-optimal B-spline path cluster."),
+    "vehicle": (_vehicle, "Tractor-semitrailer roll model: rollover threshold, closed-loop lane change."),
+    "stability": (_stability, "LTR dataset, Transformer surrogate training and evaluation."),
+    "simulate": (_simulate, "Run one scenario in SUMO with the truck's planner and roll model in the loop."),
+    "replay": (_replay, "Rerun a finished run from its folder and check its summary; --gui shows it in sumo-gui."),
+    "scenario": (_scenario, "Scenario files: the reference of every key (--schema), or one file checked and resolved."),
+    "case-studies": (_case_studies, "Run the paper's four case studies with every planner; tables and figures."),
+    "batch": (_batch, "Run a scenario sweep (local process pool or Dask) into one tidy table."),
+    "report": (_report, "Write report.md and report.html for a results folder."),
+    "demo": (_demo, "The main job: case studies + small density sweep + report."),
 }
 
 
@@ -51,9 +128,7 @@ class LazyGroup(click.Group):
         entry = COMMANDS.get(name)
         if entry is None:
             return None
-        module_name, attr = entry[0].split(":")
-        module = importlib.import_module(module_name)
-        return getattr(module, attr)
+        return entry[0]()
 
     def format_commands(self, ctx, formatter):
         # list the commands from the table, without importing them
