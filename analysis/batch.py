@@ -70,13 +70,12 @@ from stplan.errors import InputError
 from stplan.io import atomic_write_json, atomic_write_text, named_errors
 from stplan.outdir import check_out_dir, clear_partial, output_kind, partial_path, replace_dir, write_marker
 
+from analysis.paths import MANIFEST, RUNS_DIR
 from analysis.sweep import RunSpec, Sweep, expand, scenario_label
 
 __all__ = ["run_batch", "BatchOutcome", "outcome_line", "count_outcomes", "run_outcome", "read_manifest", "is_finished", "inspect_run", "versions", "execute_one", "MANIFEST",
            "RUNS_DIR", "BatchWarning", "FIRST_ERRORS"]
 
-MANIFEST = "manifest.json"
-RUNS_DIR = "runs"
 MANIFEST_KIND = "stplan-batch"
 MANIFEST_FORMAT = 2  # 2: base_sha256 keyed by the scenario's name relative to the sweep (1: absolute path)
 FIRST_ERRORS = 3  # failed runs named in the outcome (and on the terminal)

@@ -7,7 +7,7 @@ Two tasks:
     co-simulation, one libsumo per process (libsumo is a process-global singleton and not
     thread-safe, docs/sumo_notes.md#one-libsumo-per-process; hence the lock below for Dask workers that run
     several threads). A run folder of a batch (``BATCH/runs/ID``) keeps its net and its saved
-    warm-up state in ``BATCH/shared/`` (:data:`SHARED_DIR`): one copy of each net, and one
+    warm-up state in ``BATCH/shared/`` (:data:`analysis.paths.SHARED_DIR`): one copy of each net, and one
     state per traffic configuration, made by the first run of its (flow, seed) group that
     needs it and loaded by the others, whichever worker process runs them
     (:mod:`sumo_bridge.traffic_state`).
@@ -37,13 +37,14 @@ import numpy as np
 from stplan.errors import InputError
 from stplan.io import atomic_dir, atomic_write_json
 
+from analysis.paths import MANIFEST, RUNS_DIR, SHARED_DIR
+
 __all__ = ["validate", "execute"]
 
 # libsumo allows one simulation per process; a Dask worker with several threads must not
 # run two at once
 _SIM_LOCK = threading.Lock()
 _SYNTHETIC_KEYS = {"synthetic.work_s", "synthetic.raise", "synthetic.fail", "synthetic.exit_code", "synthetic.outcome"}
-SHARED_DIR = "shared"  # BATCH/shared: nets and saved warm-up states shared by the runs of a batch
 
 
 def validate(task: str, scenario: Path, overrides: dict) -> None:
@@ -91,8 +92,6 @@ def execute(task: str, scenario: str, overrides: dict, out_dir: str) -> dict:
 
 def shared_dir(out_dir: Path) -> Path | None:
     """``BATCH/shared`` for a run folder ``BATCH/runs/ID`` of a batch, else None (the run keeps its own inputs)."""
-    from analysis.batch import MANIFEST, RUNS_DIR
-
     batch = Path(out_dir).absolute().parent.parent
     if Path(out_dir).absolute().parent.name == RUNS_DIR and (batch / MANIFEST).is_file():
         return batch / SHARED_DIR
