@@ -19,13 +19,13 @@ imperfection (an automated truck).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 from stplan.io import atomic_write_text
 
 from .network import EDGE_ID, Network
-from .scenario import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, Scenario
+from .scenario import Scenario
+from .scenario_tables import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, EgoGeometry
 
 __all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id", "truck_brake_capacity",
            "BRAKE_CAP_MPS2"]
@@ -33,15 +33,6 @@ __all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scr
 ROUTE_ID = "r_hw"
 EGO_ID = "ego"
 EGO_TYPE = "ego_semi"
-
-
-@dataclass(frozen=True)
-class EgoGeometry:
-    """SUMO footprint of the ego (one rectangle behind the front bumper, docs/sumo_notes.md#ego-vehicle-type)."""
-
-    length: float = 16.5  # overall length, tractor front bumper to trailer rear [m]
-    width: float = 2.55  # [m]
-    front_to_rear_axle: float = 5.0  # front bumper to tractor rear-axle (drive tandem) centre [m]
 
 
 BRAKE_CAP_MPS2 = 8.0  # the paper's eq 6 deceleration: no truck brakes harder, whatever the road [m/s^2]

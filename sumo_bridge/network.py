@@ -70,7 +70,7 @@ from stplan.errors import InputError, SimulationError
 from stplan.road import ROAD_SPACING, Alignment, RoadReference
 
 from .alignments import is_straight
-from .scenario import RoadConfig
+from .scenario_tables import RoadConfig
 
 __all__ = ["EDGE_ID", "NETS_DIR", "Network", "build_network", "place_network", "read_network", "check_network",
            "cache_dir", "sumo_binary", "CHORD_ERROR_M", "POSITION_TOL_M", "HEADING_TOL_RAD", "CURVATURE_TOL"]
