@@ -68,59 +68,50 @@ def _compile_times() -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=200)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measurement")
-    args = ap.parse_args(argv)
+def _batched(report: dict, paths, u: float, repeat: int) -> None:
+    """Batched closed-loop runs: summaries, 10-ms series, and summaries on a 1500-m arc."""
+    from stplan.vehicle import simulate_lane_changes
 
-    import numpy as np
-
-    from stplan.path import bspline_path
-    from stplan.vehicle import DT, TruckModel, simulate_lane_changes
-    from stplan.vehicle import _kernels as K
-
-    rng = np.random.default_rng(1)
-    paths = [bspline_path(float(k1), float(k2)) for k1, k2 in zip(rng.uniform(8, 20, args.runs), rng.uniform(20, 50, args.runs))]
-    u = 100 / 3.6
-    simulate_lane_changes(paths[:2], u, 0.6, 20_000.0, t_end=0.5)  # compile / load
-    report: dict = {"runs": args.runs, "t_end_s": 10.0, "dt_s": DT}
-    import numba
-
-    report["threads"] = numba.get_num_threads()
+    n = len(paths)
     for keep in (False, True):
         walls, cpus = [], []
-        for _ in range(args.repeat):
+        for _ in range(repeat):
             t0 = time.perf_counter()
             c0 = time.process_time()
             simulate_lane_changes(paths, u, 0.6, 20_000.0, t_end=10.0, keep_series=keep)
             walls.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)
         suffix = "_with_series" if keep else ""
-        report["batched_runs_per_s" + suffix] = args.runs / statistics.median(walls)
-        report["batched_runs_per_s_best" + suffix] = args.runs / min(walls)
+        report["batched_runs_per_s" + suffix] = n / statistics.median(walls)
+        report["batched_runs_per_s_best" + suffix] = n / min(walls)
         # CPU time summed over the threads: what one free core does, whatever the load
-        report["batched_runs_per_cpu_s" + suffix] = args.runs / statistics.median(cpus)
+        report["batched_runs_per_cpu_s" + suffix] = n / statistics.median(cpus)
 
     walls = []
-    for _ in range(args.repeat):
+    for _ in range(repeat):
         t0 = time.perf_counter()
         res = simulate_lane_changes(paths, u, 0.6, 20_000.0, t_end=10.0, keep_series=False, road_curvature=1 / 1500)
         walls.append(time.perf_counter() - t0)
-    report["batched_runs_per_s_curve"] = args.runs / statistics.median(walls)
+    report["batched_runs_per_s_curve"] = n / statistics.median(walls)
     report["curve_runs_ok"] = int((res.status == "ok").sum())
+
+
+def _single(report: dict, path, u: float, repeat: int) -> None:
+    """One vehicle: ``TruckModel.advance`` in a loop, then the bare kernel ``advance_one``."""
+    import numpy as np
+
+    from stplan.vehicle import DT, TruckModel
+    from stplan.vehicle import _kernels as K
 
     m = TruckModel(payload_kg=20_000.0, mu=0.6)
     m.reset(-40.0, 0.0, 0.0, u)
-    m.set_path(paths[0])
+    m.set_path(path)
     m.advance(0.05)
     n_calls = 400
     walls = []
-    for _ in range(args.repeat):
+    for _ in range(repeat):
         m.reset(-40.0, 0.0, 0.0, u)
-        m.set_path(paths[0])
+        m.set_path(path)
         t0 = time.perf_counter()
         for _ in range(n_calls):
             m.advance(0.05, u)
@@ -138,26 +129,22 @@ def main(argv=None) -> int:
     summ = np.zeros(K.NM)
     K.advance_one(y.copy(), m._ps, m._pa, m.mu, u, m._drv, m._gt, m._road.table, x0, dx, yy, sl, n, DT, 10, aux, summ)
     walls = []
-    for _ in range(args.repeat):
+    for _ in range(repeat):
         yc = y.copy()
         t0 = time.perf_counter()
         K.advance_one(yc, m._ps, m._pa, m.mu, u, m._drv, m._gt, m._road.table, x0, dx, yy, sl, n, DT, 1000, aux, summ)
         walls.append(time.perf_counter() - t0)
     report["kernel_us_per_substep"] = statistics.median(walls) / 1000 * 1e6
-    if not args.no_compile:
-        report["compile"] = _compile_times()
-    report["goals"] = {"batched_runs_per_s": ">= 100", "single_us_per_substep": "<= 50"}
-    report["load_average"] = os.getloadavg()[0]
-    if args.json:
-        print(json.dumps(report, indent=2))
-        return 0
-    print(f"batched closed-loop 10-s runs (median of {args.repeat}): {report['batched_runs_per_s']:.0f} runs/s (summaries; "
+
+
+def _print(report: dict, repeat: int, runs: int) -> None:
+    print(f"batched closed-loop 10-s runs (median of {repeat}): {report['batched_runs_per_s']:.0f} runs/s (summaries; "
           f"best {report['batched_runs_per_s_best']:.0f}), {report['batched_runs_per_s_with_series']:.0f} runs/s (10-ms series); "
           f"{report['threads']} threads; goal >= 100")
     print(f"  per CPU-second (load-independent, one core): {report['batched_runs_per_cpu_s']:.0f} runs "
           f"(summaries), {report['batched_runs_per_cpu_s_with_series']:.0f} runs (series)")
     print(f"  on a 1500-m arc: {report['batched_runs_per_s_curve']:.0f} runs/s (summaries; {report['curve_runs_ok']} of "
-          f"{args.runs} runs ok)")
+          f"{runs} runs ok)")
     print(f"single vehicle (median): {report['single_us_per_substep']:.1f} us per 5-ms substep via TruckModel.advance "
           f"(best {report['single_us_per_substep_best']:.1f}), "
           f"{report['kernel_us_per_substep']:.1f} us bare kernel ({report['single_cpu_us_per_substep']:.1f} us CPU); goal <= 50")
@@ -166,6 +153,37 @@ def main(argv=None) -> int:
         print(f"numba: cold start {c['cold']['wall_s']:.1f} s (compile {c['cold']['first_calls_s']:.1f} s), "
               f"warm start from cache {c['warm']['wall_s']:.1f} s (first calls {c['warm']['first_calls_s']:.2f} s)")
     print(f"(1-min load average {report['load_average']:.1f} on {os.cpu_count()} cores: figures are lower bounds)")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measurement")
+    args = ap.parse_args(argv)
+
+    import numba
+    import numpy as np
+
+    from stplan.path import bspline_path
+    from stplan.vehicle import DT, simulate_lane_changes
+
+    rng = np.random.default_rng(1)
+    paths = [bspline_path(float(k1), float(k2)) for k1, k2 in zip(rng.uniform(8, 20, args.runs), rng.uniform(20, 50, args.runs))]
+    u = 100 / 3.6
+    simulate_lane_changes(paths[:2], u, 0.6, 20_000.0, t_end=0.5)  # compile / load
+    report: dict = {"runs": args.runs, "t_end_s": 10.0, "dt_s": DT, "threads": numba.get_num_threads()}
+    _batched(report, paths, u, args.repeat)
+    _single(report, paths[0], u, args.repeat)
+    if not args.no_compile:
+        report["compile"] = _compile_times()
+    report["goals"] = {"batched_runs_per_s": ">= 100", "single_us_per_substep": "<= 50"}
+    report["load_average"] = os.getloadavg()[0]
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print(report, args.repeat, args.runs)
     return 0
 
 

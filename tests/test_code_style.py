@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("stplan", "sumo_bridge", "analysis")
+PACKAGES = ("stplan", "sumo_bridge", "analysis", "benchmarks")
 MAX_LINES = 80
 
 # file::function -> why it is still exempt (from length, from complexity, or both)
