@@ -50,6 +50,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
+from stplan.decision import DecisionConfig
+
 from .config import PolicyConfig
 from .observation import Neighbour, Observation
 from .prediction import PathProfile, time_to_collision
@@ -67,7 +69,7 @@ _G = 9.81  # [m/s^2]
 _ROAD_GRIP = 0.8  # share of mu g another vehicle is assumed to brake with on this road (EMERGENCY follower) [-]
 _SLOW_STEP = 2.0  # speeds tried below the truck's for a change past a stopped vehicle [m/s]
 _LOOKAHEAD_M = 60.0  # the decision is evaluated once the gap is within the braking point plus this [m]
-_D_DEC = 10.0  # eq 7's decision distance [m] (stplan.decision.DecisionConfig.d_dec)
+_D_DEC = DecisionConfig().d_dec  # eq 7's decision distance [m] of the decision ctx.decide makes (its default config)
 _BISECT = 7  # bisection steps for the anticipated start gap (< 0.3 m on a 40 m bracket)
 _DECIDE_EVERY_S = 0.5  # the anticipated decision is re-evaluated this often until it fires [s]
 _MATCHED_MPS = 0.3  # closing in on the leader by less than this, the truck has matched its speed [m/s]
