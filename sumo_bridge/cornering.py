@@ -72,10 +72,15 @@ class Cornering:
     payload_cg_m
         Payload CG height [m] (None: the default rule).
     steering_ratio
-        Steering-wheel / road-wheel angle [-].
+        Steering-wheel / road-wheel angle [-]; None: the roll model's
+        (:attr:`stplan.vehicle.params.Geometry.steering_ratio`).
     """
 
-    def __init__(self, payload_kg: float, mu: float, payload_cg_m: float | None = None, steering_ratio: float = 25.0):
+    def __init__(self, payload_kg: float, mu: float, payload_cg_m: float | None = None, steering_ratio: float | None = None):
+        if steering_ratio is None:
+            from stplan.vehicle.params import Geometry  # the tables' own parameters come from there too
+
+            steering_ratio = Geometry().steering_ratio
         self.key = (float(payload_kg), float(mu), payload_cg_m)
         self.ratio = float(steering_ratio)
 

@@ -48,7 +48,7 @@ from stplan.road import ROAD_SPACING, RoadReference
 from stplan.vehicle import _kernels as K
 from stplan.vehicle.driver import DEFAULT_DRIVER, DriverConfig, driver_vector, pack_driver
 from stplan.vehicle.dynamics import pack, steady_cornering
-from stplan.vehicle.params import AXLE_NAMES, DEFAULT_BRAKES, BrakeConfig, VehicleParams, make_params
+from stplan.vehicle.params import AXLE_NAMES, DEFAULT_BRAKES, BrakeConfig, Geometry, VehicleParams, make_params
 
 __all__ = [
     "DT",
@@ -313,7 +313,7 @@ class BatchResult:
     max_articulation: np.ndarray  # [rad]
     max_steer: np.ndarray  # max |road-wheel angle| [rad]
     max_decel: np.ndarray | None = None  # per run largest deceleration -a_x of the tractor [m/s^2]
-    steering_ratio: float = 25.0  # steering wheel / road wheel [-]
+    steering_ratio: float = Geometry().steering_ratio  # steering wheel / road wheel [-] (the runs' parameters set it)
     x_rear_offset: float = 0.0  # O_1 -> rear-axle centre [m]
     x_front_offset: float = 0.0  # O_1 -> front bumper [m]
     hitch_offset: float = 0.0  # O_1 -> fifth wheel (behind) [m]
