@@ -891,9 +891,3 @@ def _run_batch_in(out: Path, sweep: Sweep, specs: list[RunSpec], own: bool, over
             replace_dir(work, out)
             outcome = dataclasses.replace(outcome, out=out)
     return outcome
-
-
-def iter_run_records(out: Path) -> Iterable[dict]:
-    """Run records of a batch folder's manifest."""
-    m = read_manifest(out)
-    return [] if m is None else m.get("runs", [])

@@ -155,11 +155,6 @@ class Sweep:
         """Folder that relative scenario paths are resolved against."""
         return self.path.parent if self.path is not None else Path.cwd()
 
-    def axis_keys(self) -> list[str]:
-        """Keys of the varied axes, ``scenario`` first when it is one."""
-        keys = [k for k, _ in self.axes]
-        return ([SCENARIO_AXIS] if len(self.base) > 1 else []) + keys
-
     def to_dict(self) -> dict:
         """Plain-JSON description (for the manifest)."""
         return {

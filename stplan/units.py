@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["G", "KMH", "kmh_to_mps", "mps_to_kmh", "t_to_kg", "kg_to_t", "deg", "rad_to_deg", "mps2_to_g"]
+__all__ = ["G", "KMH", "kmh_to_mps", "mps_to_kmh", "t_to_kg", "kg_to_t", "deg", "rad_to_deg"]
 
 G = 9.80665  # standard gravity [m/s^2]
 KMH = 1.0 / 3.6  # one km/h in m/s
@@ -41,8 +41,3 @@ def deg(angle_deg):
 def rad_to_deg(angle_rad):
     """Angle in rad -> degrees."""
     return angle_rad * 180.0 / math.pi
-
-
-def mps2_to_g(a_mps2):
-    """Acceleration in m/s^2 -> g."""
-    return a_mps2 / G

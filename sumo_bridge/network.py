@@ -156,14 +156,6 @@ class Network:
         y, w = self.lane_centres_y[lane], self.lane_widths[lane]
         return y - w / 2.0, y + w / 2.0
 
-    def lane_of_y(self, y: float) -> int:
-        """Index of the lane that contains lateral offset ``y`` (clamped to the road)."""
-        for i in range(self.lanes):
-            lo, hi = self.lane_bounds(i)
-            if lo <= y < hi:
-                return i
-        return 0 if y < self.lane_bounds(0)[0] else self.lanes - 1
-
 
 @functools.lru_cache(maxsize=8)
 def _netconvert_version(netconvert: str) -> str:

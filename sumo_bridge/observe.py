@@ -195,11 +195,6 @@ class Observer:
         x, y = self._position(own)
         return float(x), float(y), float(own[tc.VAR_SPEED])
 
-    def forget(self, ids) -> None:
-        """Drop cached dimensions of vehicles that left the simulation."""
-        for vid in ids:
-            self._dims.pop(vid, None)
-
     def observe(self) -> Observation:
         """Observation of the current step (values after the last ``simulationStep``)."""
         v = self.api.vehicle

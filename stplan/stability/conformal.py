@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-__all__ = ["conformal_quantile", "upper_bound", "failure_threshold"]
+__all__ = ["conformal_quantile", "failure_threshold"]
 
 
 def conformal_quantile(y_true, y_pred, alpha: float = 0.01) -> float:
@@ -47,11 +47,6 @@ def conformal_quantile(y_true, y_pred, alpha: float = 0.01) -> float:
     if k > n:
         return float("inf")
     return float(s[k - 1])
-
-
-def upper_bound(y_pred, q: float) -> np.ndarray:
-    """U(x) = f(x) + q."""
-    return np.asarray(y_pred, dtype=np.float64) + q
 
 
 def failure_threshold(p_failed, alpha: float = 0.005) -> float:

@@ -27,7 +27,6 @@ from __future__ import annotations
 import os
 import platform
 import time
-from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -298,13 +297,3 @@ def _ort_version() -> str:
     import onnxruntime
 
     return onnxruntime.__version__
-
-
-def with_epochs(config: TrainConfig, epochs: int | None = None, seed: int | None = None) -> TrainConfig:
-    """A copy of ``config`` with the CLI overrides applied."""
-    kw = {}
-    if epochs is not None:
-        kw["epochs"] = epochs
-    if seed is not None:
-        kw["seed"] = seed
-    return replace(config, **kw)
