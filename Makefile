@@ -52,7 +52,7 @@ test: sysdeps $(STAMP) lint
 lint: $(STAMP)
 	$(BIN)/ruff check --quiet stplan sumo_bridge analysis benchmarks tests
 
-# Generated documentation: the scenario reference from the schema in sumo_bridge/scenario.py
+# Generated documentation: the scenario reference from the schema in sumo_bridge/scenario_tables.py
 # (tests/sumo_bridge/test_scenario_reference.py fails when it is out of date).
 docs: $(STAMP)
 	$(BIN)/stplan scenario --schema --format md > docs/scenario.md.tmp || { rm -f docs/scenario.md.tmp; exit 1; }

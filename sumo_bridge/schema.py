@@ -1,7 +1,8 @@
 """The scenario reference, generated from the schema itself so that it cannot drift.
 
-The schema lives once, on the frozen dataclasses of :mod:`sumo_bridge.scenario` (each field
-made by ``_f(default, lo, hi, doc=..., choices=...)``). This module walks the fields of
+The schema lives once, on the frozen dataclasses of :mod:`sumo_bridge.scenario_tables` and
+on :class:`~sumo_bridge.scenario.Scenario` (each field made by
+``schema_field(default, lo, hi, doc=..., choices=...)``). This module walks the fields of
 :class:`~sumo_bridge.scenario.Scenario`: its scalars (top level), its dataclass-valued
 fields (TOML tables ``[road]`` ...) and its tuples of dataclasses (arrays of tables
 ``[[vehicles]]``) and the arrays of tables inside a table (``[[road.segments]]``), so a key
@@ -169,7 +170,7 @@ def _section_md(s: dict[str, Any]) -> list[str]:
 
 _INTRO = """# Scenario file reference
 
-<!-- Generated from the schema in sumo_bridge/scenario.py by `stplan scenario --schema --format md`;
+<!-- Generated from the schema in sumo_bridge/scenario_tables.py by `stplan scenario --schema --format md`;
 do not edit by hand: `make docs` rewrites this file (a test checks it is current). -->
 
 A scenario file is TOML and describes one co-simulation run: the road, the background
