@@ -2,8 +2,9 @@
 
 `make lint` runs ruff with a complexity limit (McCabe 12, pyproject.toml). This test adds
 the length limit ruff does not have: no function body longer than 80 lines (docstring
-excluded). Both limits name the same short list of older functions that still exceed them;
-the list must only shrink, so an entry that no longer needs its exemption fails too.
+excluded), and no module of ``sumo_bridge`` longer than 600 lines (issue 20). Each limit
+names a short list of older code that still exceeds it; the lists must only shrink, so an
+entry that no longer needs its exemption fails too.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("stplan", "sumo_bridge", "analysis", "benchmarks")
 MAX_LINES = 80
+MAX_MODULE_LINES = {"sumo_bridge": 600}
 
 # file::function -> why it is still exempt (from length, from complexity, or both)
 LEGACY = {
@@ -59,3 +61,25 @@ def test_functions_are_short_and_exemptions_are_listed():
     assert not unlisted_noqa, f"'noqa: C901' on functions not in LEGACY: {unlisted_noqa}"
     stale = sorted(set(LEGACY) - needed)
     assert not stale, f"LEGACY entries that no longer need an exemption (remove them): {stale}"
+
+
+# module -> why it is still longer than its package's MAX_MODULE_LINES
+LEGACY_MODULES = {
+    "sumo_bridge/loop.py": "the co-simulation runner, being split into typed parts",
+    "sumo_bridge/summary.py": "the run summary, being split with the runner",
+}
+
+
+def test_modules_are_short_and_exemptions_are_listed():
+    too_long, needed = [], set()
+    for pkg, limit in MAX_MODULE_LINES.items():
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            n_lines = len(path.read_text().splitlines())
+            if n_lines > limit:
+                needed.add(rel)
+                if rel not in LEGACY_MODULES:
+                    too_long.append(f"{rel} ({n_lines} lines, at most {limit})")
+    assert not too_long, f"modules over their package's limit: {too_long}"
+    stale = sorted(set(LEGACY_MODULES) - needed)
+    assert not stale, f"LEGACY_MODULES entries that no longer need an exemption (remove them): {stale}"
