@@ -22,10 +22,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from stplan.io import atomic_write_text
+from stplan.units import kmh_to_mps
 
 from .network import EDGE_ID, Network
 from .scenario import Scenario
-from .scenario_tables import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, EgoGeometry
+from .scenario_tables import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, SCRIPTED_TRUCK_MAX_KMH, EgoGeometry
 
 __all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id", "truck_brake_capacity",
            "BRAKE_CAP_MPS2"]
@@ -159,7 +160,7 @@ def _background_lines(sc: Scenario, net: Network) -> list[str]:
     lines.append(f'    <vType id="{scripted_type_id("car")}" vClass="passenger" {car} width="1.8" '
                  f'maxSpeed="55.56" speedFactor="1" speedDev="0" sigma="0" color="0,0.6,1"{sub}/>\n')
     lines.append(f'    <vType id="{scripted_type_id("truck")}" vClass="trailer" {truck} width="2.55" '
-                 f'maxSpeed="40" speedFactor="1" speedDev="0" sigma="0" accel="1.0" '
+                 f'maxSpeed="{kmh_to_mps(SCRIPTED_TRUCK_MAX_KMH):g}" speedFactor="1" speedDev="0" sigma="0" accel="1.0" '
                  f'guiShape="truck/semitrailer" color="0,0.6,1"{sub}/>\n')
     lines.append(f'    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>\n')
     if t.flow_veh_h_lane > 0:

@@ -50,6 +50,7 @@ from .scenario_tables import (
     PlannerConfig,
     PolicySection,
     RoadConfig,
+    SCRIPTED_TRUCK_MAX_KMH,
     RoadSegment,
     ScriptedVehicle,
     SimulationConfig,
@@ -284,10 +285,6 @@ def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/
         raise InputError("policy: the keep thresholds must not be stricter than the enter thresholds (hysteresis)")
     if sc.outputs.fcd_period_s and sc.outputs.fcd_period_s < sc.simulation.step_s:
         raise InputError("outputs.fcd_period_s must be 0 or at least simulation.step_s")
-
-
-#: SUMO maxSpeed of the scripted truck type (sumo_bridge/demand.py: 40 m/s) [km/h]
-SCRIPTED_TRUCK_MAX_KMH = 144.0
 
 
 def scripted_max_kmh(typ: str, speed_limit_kmh: float) -> tuple[float, str]:

@@ -28,6 +28,7 @@ __all__ = [
     "EgoConfig",
     "SCRIPTED_LENGTH_M",
     "SCRIPTED_DECEL_MPS2",
+    "SCRIPTED_TRUCK_MAX_KMH",
     "EgoGeometry",
     "ScriptedVehicle",
     "PlannerConfig",
@@ -175,6 +176,8 @@ class EgoConfig:
 #: sumo_bridge/demand.py are written from these)
 SCRIPTED_LENGTH_M = {"car": 4.5, "truck": 16.5}
 SCRIPTED_DECEL_MPS2 = {"car": 4.5, "truck": 4.0}
+#: SUMO maxSpeed of the scripted truck type [km/h] (its vType is written from it: 40 m/s)
+SCRIPTED_TRUCK_MAX_KMH = 144.0
 
 
 @dataclass(frozen=True)
