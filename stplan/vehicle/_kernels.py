@@ -1091,7 +1091,7 @@ def _check(mode, y, aux):
     return ST_OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # inlined in numba's IR: the same code as the ten blocks written out
 def _keep_max(summ, m, value):
     """``summ[m] = max(summ[m], value)``: one running maximum of the run summary."""
     if value > summ[m]:
