@@ -19,13 +19,14 @@ imperfection (an automated truck).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 from stplan.io import atomic_write_text
+from stplan.units import kmh_to_mps
 
 from .network import EDGE_ID, Network
-from .scenario import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, Scenario
+from .scenario import Scenario
+from .scenario_tables import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, SCRIPTED_TRUCK_MAX_KMH, EgoGeometry
 
 __all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id", "truck_brake_capacity",
            "BRAKE_CAP_MPS2"]
@@ -33,15 +34,6 @@ __all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scr
 ROUTE_ID = "r_hw"
 EGO_ID = "ego"
 EGO_TYPE = "ego_semi"
-
-
-@dataclass(frozen=True)
-class EgoGeometry:
-    """SUMO footprint of the ego (one rectangle behind the front bumper, docs/sumo_notes.md#ego-vehicle-type)."""
-
-    length: float = 16.5  # overall length, tractor front bumper to trailer rear [m]
-    width: float = 2.55  # [m]
-    front_to_rear_axle: float = 5.0  # front bumper to tractor rear-axle (drive tandem) centre [m]
 
 
 BRAKE_CAP_MPS2 = 8.0  # the paper's eq 6 deceleration: no truck brakes harder, whatever the road [m/s^2]
@@ -168,7 +160,7 @@ def _background_lines(sc: Scenario, net: Network) -> list[str]:
     lines.append(f'    <vType id="{scripted_type_id("car")}" vClass="passenger" {car} width="1.8" '
                  f'maxSpeed="55.56" speedFactor="1" speedDev="0" sigma="0" color="0,0.6,1"{sub}/>\n')
     lines.append(f'    <vType id="{scripted_type_id("truck")}" vClass="trailer" {truck} width="2.55" '
-                 f'maxSpeed="40" speedFactor="1" speedDev="0" sigma="0" accel="1.0" '
+                 f'maxSpeed="{kmh_to_mps(SCRIPTED_TRUCK_MAX_KMH):g}" speedFactor="1" speedDev="0" sigma="0" accel="1.0" '
                  f'guiShape="truck/semitrailer" color="0,0.6,1"{sub}/>\n')
     lines.append(f'    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>\n')
     if t.flow_veh_h_lane > 0:

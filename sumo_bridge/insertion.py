@@ -42,8 +42,8 @@ def road_position(api, setup: RunSetup, vid: str) -> tuple[float, float]:
     return setup.frame.of_lane(v.getLaneIndex(vid), v.getLanePosition(vid), v.getLateralLanePosition(vid))
 
 
-def _clear_zone(api, setup: RunSetup, lane: int, front: float, length: float, speed: float = 0.0,
-                decel: float = 4.5) -> list[str]:
+def _clear_zone(api, setup: RunSetup, lane: int, front: float, length: float, speed: float,
+                decel: float) -> list[str]:
     """Remove background vehicles where a scripted vehicle or the ego is inserted.
 
     Around the inserted vehicle (a safe following distance behind it, a little ahead), and

@@ -70,7 +70,7 @@ from stplan.alignments import is_straight
 from stplan.errors import InputError, SimulationError
 from stplan.road import ROAD_SPACING, Alignment, RoadReference
 
-from .scenario import RoadConfig
+from .scenario_tables import RoadConfig
 
 __all__ = ["EDGE_ID", "NETS_DIR", "Network", "build_network", "place_network", "read_network", "check_network",
            "cache_dir", "sumo_binary", "CHORD_ERROR_M", "POSITION_TOL_M", "HEADING_TOL_RAD", "CURVATURE_TOL"]
@@ -155,14 +155,6 @@ class Network:
         """(right, left) boundary lateral offset of a lane [m] (world y on the straight road)."""
         y, w = self.lane_centres_y[lane], self.lane_widths[lane]
         return y - w / 2.0, y + w / 2.0
-
-    def lane_of_y(self, y: float) -> int:
-        """Index of the lane that contains lateral offset ``y`` (clamped to the road)."""
-        for i in range(self.lanes):
-            lo, hi = self.lane_bounds(i)
-            if lo <= y < hi:
-                return i
-        return 0 if y < self.lane_bounds(0)[0] else self.lanes - 1
 
 
 @functools.lru_cache(maxsize=8)

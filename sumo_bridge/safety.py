@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from stplan.traffic import PolicyConfig
+
 from .demand import truck_brake_capacity
 
 __all__ = ["HARD_BRAKE_MPS2", "brake_onsets", "brakes_caused", "braking_figures", "articulation_figures",
@@ -136,7 +138,7 @@ def _truck_accel(setup, df) -> np.ndarray:
 
 
 BRAKING_MPS2 = 0.5  # the truck counts as braking while it decelerates harder than this [m/s^2]
-LEADER_STOP_DECEL = 4.5  # the stopping margin's leader brakes to a stop at this (stplan.traffic's leader_decel) [m/s^2]
+LEADER_STOP_DECEL = PolicyConfig().leader_decel  # the stopping margin's leader brakes to a stop at this, as the policy assumes [m/s^2]
 
 
 def braking_figures(setup, rec, df) -> dict[str, Any]:

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .demand import EGO_ID, EgoGeometry, write_routes
+from .demand import EGO_ID, write_routes
 from .network import Network, place_network
 from .outputs import sumo_output_args
 from .record import RunRecord
 from .roadframe import RoadFrame
+from .scenario_tables import EgoGeometry
 from .scenario import Scenario
 from .sumocfg import SUMOCFG, write_sumocfg
 from .traffic_state import RunInputs, TrafficState, adopt_state, ensure_state, traffic_args, warmup_steps

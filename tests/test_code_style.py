@@ -2,8 +2,9 @@
 
 `make lint` runs ruff with a complexity limit (McCabe 12, pyproject.toml). This test adds
 the length limit ruff does not have: no function body longer than 80 lines (docstring
-excluded). Both limits name the same short list of older functions that still exceed them;
-the list must only shrink, so an entry that no longer needs its exemption fails too.
+excluded), and no module of ``sumo_bridge`` longer than 600 lines (issue 20). Each limit
+names a short list of older code that still exceeds it; the lists must only shrink, so an
+entry that no longer needs its exemption fails too.
 """
 from __future__ import annotations
 
@@ -12,12 +13,12 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("stplan", "sumo_bridge", "analysis")
+PACKAGES = ("stplan", "sumo_bridge", "analysis", "benchmarks")
 MAX_LINES = 80
+MAX_MODULE_LINES = {"sumo_bridge": 600}
 
 # file::function -> why it is still exempt (from length, from complexity, or both)
 LEGACY = {
-    "stplan/vehicle/_kernels.py::_update_summary": "numba kernel, one pass over the per-axle outputs",
     "stplan/decision.py::evaluate_scalar": "scalar Mamdani engine unrolled for the 20 Hz loop (bench_decision.py)",
     "stplan/pso.py::pso_minimize": "vectorised PSO with its bookkeeping in one loop",
     "analysis/batch.py::_run_local": "supervised process pool",
@@ -60,3 +61,65 @@ def test_functions_are_short_and_exemptions_are_listed():
     assert not unlisted_noqa, f"'noqa: C901' on functions not in LEGACY: {unlisted_noqa}"
     stale = sorted(set(LEGACY) - needed)
     assert not stale, f"LEGACY entries that no longer need an exemption (remove them): {stale}"
+
+
+# module -> why it is still longer than its package's MAX_MODULE_LINES
+LEGACY_MODULES: dict[str, str] = {}
+RUNNER = "sumo_bridge/loop.py"  # the runner stays thin: it connects typed parts
+RUNNER_MAX_LINES = 400
+MAX_ATTRIBUTES = 20  # attributes of one stateful class (assigned to self, or declared in a dataclass body)
+# class -> why it may keep more (frozen dataclasses are value records and are not counted)
+LEGACY_CLASSES = {"stplan/decision.py::_Layer": "the Mamdani engine's precomputed tables, read-only after construction"}
+
+
+def test_modules_are_short_and_exemptions_are_listed():
+    too_long, needed = [], set()
+    for pkg, limit in MAX_MODULE_LINES.items():
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            n_lines = len(path.read_text().splitlines())
+            if n_lines > limit:
+                needed.add(rel)
+                if rel not in LEGACY_MODULES:
+                    too_long.append(f"{rel} ({n_lines} lines, at most {limit})")
+    assert not too_long, f"modules over their package's limit: {too_long}"
+    stale = sorted(set(LEGACY_MODULES) - needed)
+    assert not stale, f"LEGACY_MODULES entries that no longer need an exemption (remove them): {stale}"
+
+
+def test_the_runner_is_thin():
+    n_lines = len((ROOT / RUNNER).read_text().splitlines())
+    assert n_lines <= RUNNER_MAX_LINES, f"{RUNNER}: {n_lines} lines, at most {RUNNER_MAX_LINES}"
+
+
+def _attributes(cls: ast.ClassDef) -> set[str]:
+    """Names a class keeps on its instances: ``self.x = ...`` anywhere in its methods, and
+    annotated names of its body (dataclass fields)."""
+    names = {n.target.id for n in cls.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+    for node in ast.walk(cls):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
+            node, (ast.AnnAssign, ast.AugAssign)) else []
+        for t in targets:
+            for el in (t.elts if isinstance(t, ast.Tuple) else [t]):
+                if isinstance(el, ast.Attribute) and isinstance(el.value, ast.Name) and el.value.id == "self":
+                    names.add(el.attr)
+    return names
+
+
+def _frozen(cls: ast.ClassDef) -> bool:
+    return any(isinstance(d, ast.Call) and any(k.arg == "frozen" and getattr(k.value, "value", False) for k in d.keywords)
+               for d in cls.decorator_list)
+
+
+def test_stateful_classes_keep_few_attributes():
+    big, needed = [], set()
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ClassDef) and not _frozen(node) and len(_attributes(node)) > MAX_ATTRIBUTES:
+                    key = f"{path.relative_to(ROOT).as_posix()}::{node.name}"
+                    needed.add(key)
+                    if key not in LEGACY_CLASSES:
+                        big.append(f"{key} ({len(_attributes(node))})")
+    assert not big, f"classes with more than {MAX_ATTRIBUTES} attributes: {big}"
+    assert not sorted(set(LEGACY_CLASSES) - needed), "LEGACY_CLASSES entries that no longer need an exemption"
