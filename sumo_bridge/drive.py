@@ -48,10 +48,15 @@ def model_columns(st) -> dict[str, Any]:
                 trailer_x=st.trailer_x, trailer_y=st.trailer_y)
 
 
+_STRAIGHT = dict(x=0.0, y=0.0, heading=0.0, front_x=0.0, front_y=0.0, speed=0.0, **dict.fromkeys(_ZERO_COLUMNS, 0.0),
+                 wheel_lift=False, trailer_x=math.nan, trailer_y=0.0, ref_y=math.nan)
+
+
 def straight_columns(x: float, y: float, front_x: float, speed: float) -> dict[str, Any]:
     """The roll model's equilibrium values of straight running (it is not integrated there)."""
-    return dict(x=x, y=y, heading=0.0, front_x=front_x, front_y=y, speed=speed, **dict.fromkeys(_ZERO_COLUMNS, 0.0),
-                wheel_lift=False, trailer_x=math.nan, trailer_y=y, ref_y=math.nan)
+    row = _STRAIGHT.copy()  # the column order of every row; a copy is cheaper than building it each step
+    row["x"], row["y"], row["front_x"], row["front_y"], row["speed"], row["trailer_y"] = x, y, front_x, y, speed, y
+    return row
 
 
 class ModelDrive:

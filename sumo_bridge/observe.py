@@ -27,7 +27,9 @@ from .network import Network
 
 __all__ = ["NONE", "Neighbour", "Observation", "Observer", "sort_into_lanes"]  # types re-exported from stplan.traffic
 
-_VARS = [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_SIGNALS, tc.VAR_SPEED_LAT]
+_POS, _SPEED, _ACC, _SIGNALS, _SPEED_LAT = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_SIGNALS,
+                                            tc.VAR_SPEED_LAT)
+_VARS = [_POS, _SPEED, _ACC, _SIGNALS, _SPEED_LAT]
 # on a curved road the positions are taken in the road frame from the lane and the lane positions
 _LANE_VARS = [tc.VAR_LANE_INDEX, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT]
 _LANE_OVERLAP = 0.05  # lateral overlap that makes a vehicle occupy a lane [m]
@@ -36,11 +38,6 @@ _LANE_OVERLAP = 0.05  # lateral overlap that makes a vehicle occupy a lane [m]
 _BLINKER_RIGHT, _BLINKER_LEFT = 1, 2  # SUMO signal bits (VEH_SIGNAL_BLINKER_RIGHT / _LEFT)
 _INTENT_REACH = 1.0  # a vehicle heading for a line this close to it counts beyond it [m]
 _INTENT_SPEED_LAT = 0.2  # lateral speed towards the line that shows the intent [m/s]
-
-
-def _occupied(lo: float, hi: float, bounds: list[tuple[float, float]]) -> list[int]:
-    """Lanes a vehicle overlapping ``[lo, hi]`` laterally occupies (by more than the tolerance)."""
-    return [i for i, (b_lo, b_hi) in enumerate(bounds) if (hi if hi < b_hi else b_hi) - (lo if lo > b_lo else b_lo) > _LANE_OVERLAP]
 
 
 def _announced(lo: float, hi: float, signals: int, v_lat: float, occ: list[int], bounds: list[tuple[float, float]]) -> list[int]:
@@ -64,6 +61,7 @@ def sort_into_lanes(
     ego_length: float,
     others: list[tuple],
     lanes: tuple[int, ...] | None = None,
+    bounds: list[tuple[float, float]] | None = None,
 ) -> tuple[tuple[Neighbour, ...], ...]:
     """Per-lane nearest leader and follower, physically and with announced lane changes.
 
@@ -80,6 +78,8 @@ def sort_into_lanes(
         ``accel_now`` SUMO's acceleration of this step where ``accel`` is a trend [m/s^2].
     lanes
         Lanes to sort into (default all); the others get no neighbours.
+    bounds
+        ``net.lane_bounds`` of every lane (default: asked of ``net``), for a caller that sorts every step.
 
     Returns
     -------
@@ -91,35 +91,59 @@ def sort_into_lanes(
         within the sensing range [m/s] (inf: none), the speed a queue ahead will come down to.
     """
     n = net.lanes
-    wanted = set(range(n)) if lanes is None else set(lanes)
-    bounds = [net.lane_bounds(i) for i in range(n)]
-    lead, foll, lead_a, foll_a = ([(math.inf, -1)] * n for _ in range(4))
-    slowest = [math.inf] * n
+    if bounds is None:
+        bounds = [net.lane_bounds(i) for i in range(n)]
+    inf = math.inf
+    # per lane: the smallest gap and the index of its vehicle, physically and with announced changes
+    lead, foll, lead_a, foll_a = ([inf] * n for _ in range(4))
+    lead_k, foll_k, lead_ak, foll_ak = ([-1] * n for _ in range(4))
+    slowest = [inf] * n
+    wanted = [lanes is None or i in lanes for i in range(n)]
     ego_rear = ego_front_x - ego_length
     for k, o in enumerate(others):
-        fx, y, length, half = o[1], o[2], o[3], 0.5 * o[4]
+        fx, y, half = o[1], o[2], 0.5 * o[4]
         lo, hi = y - half, y + half
-        occ = _occupied(lo, hi, bounds)
-        more = _announced(lo, hi, o[7], o[8], occ, bounds) if len(o) > 8 and o[7] else ()
-        ahead = fx > ego_front_x
-        gap = fx - length - ego_front_x if ahead else ego_rear - fx
-        phys, anno = (lead, lead_a) if ahead else (foll, foll_a)
-        for lane in occ:
-            if ahead and o[5] < slowest[lane]:
-                slowest[lane] = o[5]
-            if lane in wanted and gap < phys[lane][0]:
-                phys[lane] = (gap, k)
-        for lane in (*occ, *more):
-            if lane in wanted and gap < anno[lane][0]:
-                anno[lane] = (gap, k)
+        occ = [i for i, (b_lo, b_hi) in enumerate(bounds)
+               if (hi if hi < b_hi else b_hi) - (lo if lo > b_lo else b_lo) > _LANE_OVERLAP]
+        if fx > ego_front_x:  # ahead: a leader of the lanes it occupies
+            gap, g_p, k_p, g_a, k_a = fx - o[3] - ego_front_x, lead, lead_k, lead_a, lead_ak
+            for lane in occ:
+                if o[5] < slowest[lane]:
+                    slowest[lane] = o[5]
+        else:
+            gap, g_p, k_p, g_a, k_a = ego_rear - fx, foll, foll_k, foll_a, foll_ak
+        _nearer(gap, k, occ, wanted, g_p, k_p)
+        _nearer(gap, k, occ, wanted, g_a, k_a)
+        if len(o) > 8 and o[7]:
+            _nearer(gap, k, _announced(lo, hi, o[7], o[8], occ, bounds), wanted, g_a, k_a)
+    pick = _picker(others)
+    return (tuple(map(pick, lead, lead_k)), tuple(map(pick, foll, foll_k)), tuple(map(pick, lead_a, lead_ak)),
+            tuple(map(pick, foll_a, foll_ak)), tuple(slowest))
 
-    def pick(b):
-        return tuple(NONE if k < 0 else Neighbour(others[k][0], gap, others[k][5], others[k][6], others[k][4], others[k][3],
-                                                  others[k][9] if len(others[k]) > 9 else math.inf,
-                                                  others[k][10] if len(others[k]) > 10 else math.nan)
-                     for gap, k in b)
 
-    return pick(lead), pick(foll), pick(lead_a), pick(foll_a), tuple(slowest)
+def _nearer(gap: float, k: int, lanes, wanted: list[bool], gaps: list[float], index: list[int]) -> None:
+    """Vehicle ``k`` at ``gap`` becomes the nearest of those of ``lanes`` (wanted ones) where it is nearer."""
+    for lane in lanes:
+        if wanted[lane] and gap < gaps[lane]:
+            gaps[lane], index[lane] = gap, k
+
+
+def _picker(others: list[tuple]):
+    """``(gap, k) -> Neighbour`` of vehicle ``k`` (NONE for -1), one object per vehicle (its gap is the
+    same in every list it is picked for)."""
+    made: dict[int, Neighbour] = {}
+
+    def pick(gap: float, k: int) -> Neighbour:
+        if k < 0:
+            return NONE
+        nb = made.get(k)
+        if nb is None:
+            o = others[k]
+            nb = made[k] = Neighbour(o[0], gap, o[5], o[6], o[4], o[3], o[9] if len(o) > 9 else math.inf,
+                                     o[10] if len(o) > 10 else math.nan)
+        return nb
+
+    return pick
 
 
 class Observer:
@@ -161,8 +185,11 @@ class Observer:
         self.net = net
         self.ego_id = ego_id
         self.radius = float(radius)
-        self._dims: dict[str, tuple[float, float]] = {}
+        self._dims: dict[str, tuple[float, float, float]] = {}
+        self._bounds = [net.lane_bounds(i) for i in range(net.lanes)]  # the lanes' (right, left) offsets [m]
+        self._lanes = lanes if lanes is not None else tuple(range(net.lanes))
         self.ego_length = 0.0
+        self.ego_width = 0.0
 
     def subscribe(self) -> None:
         """Start the context subscription (call once the ego is on the road)."""
@@ -198,44 +225,29 @@ class Observer:
     def observe(self) -> Observation:
         """Observation of the current step (values after the last ``simulationStep``)."""
         v = self.api.vehicle
-        own = v.getSubscriptionResults(self.ego_id)
-        ctx = v.getContextSubscriptionResults(self.ego_id) or {}
+        ego = self.ego_id
+        own = v.getSubscriptionResults(ego)
+        ctx = v.getContextSubscriptionResults(ego) or {}
         ex, ey = self._position(own)
-        measured = {vid: res[tc.VAR_ACCELERATION] for vid, res in ctx.items() if vid != self.ego_id}
+        measured = {vid: res[_ACC] for vid, res in ctx.items() if vid != ego}
         self.measured_accel = measured
         accel = self.trend.update(measured) if self.trend is not None else measured
+        dims, frame = self._dims, self.frame
         others = []
         for vid, res in ctx.items():
-            if vid == self.ego_id:
+            if vid == ego:
                 continue
-            length, width, top = self._dim(vid)
-            px, py = self._position(res)
-            others.append((vid, px, py, length, width, res[tc.VAR_SPEED], accel[vid],
-                           res.get(tc.VAR_SIGNALS, 0), res.get(tc.VAR_SPEED_LAT, 0.0), top, measured[vid]))
+            d = dims.get(vid) or self._dim(vid)
+            px, py = res[_POS] if frame is None else _road_position(frame, res)
+            others.append((vid, px, py, d[0], d[1], res[_SPEED], accel[vid], res.get(_SIGNALS, 0),
+                           res.get(_SPEED_LAT, 0.0), d[2], measured[vid]))
         leaders, followers, leaders_a, followers_a, slowest = sort_into_lanes(self.net, ex, self.ego_length, others,
-                                                                              self.lanes)
-        min_gap, ttc, ttc_id, ttc_role, drac = _conflicts(ex, ey, float(own[tc.VAR_SPEED]), self.ego_length,
-                                                         self.ego_width, others)
-        return Observation(
-            time=float(self.api.simulation.getTime()),
-            x=float(ex),
-            y=float(ey),
-            speed=float(own[tc.VAR_SPEED]),
-            accel=float(own[tc.VAR_ACCELERATION]),
-            lane=int(own[tc.VAR_LANE_INDEX]),
-            leaders=leaders,
-            followers=followers,
-            announced_leaders=leaders_a,
-            announced_followers=followers_a,
-            slowest_ahead=slowest,
-            n_vehicles=len(others),
-            min_gap=min_gap,
-            min_ttc=ttc,
-            min_ttc_id=ttc_id,
-            min_ttc_role=ttc_role,
-            max_drac=drac,
-            lanes=self.lanes if self.lanes is not None else tuple(range(self.net.lanes)),
-        )
+                                                                              self.lanes, self._bounds)
+        speed = float(own[_SPEED])
+        min_gap, ttc, ttc_id, ttc_role, drac = _conflicts(ex, ey, speed, self.ego_length, self.ego_width, others)
+        return Observation(float(self.api.simulation.getTime()), float(ex), float(ey), speed, float(own[_ACC]),
+                           int(own[tc.VAR_LANE_INDEX]), leaders, followers, len(others), min_gap, ttc, ttc_id, ttc_role,
+                           drac, leaders_a, followers_a, slowest, self._lanes)
 
 
 def _road_position(frame, res) -> tuple[float, float]:
@@ -254,9 +266,11 @@ def _conflicts(ex: float, ey: float, v: float, length: float, width: float, othe
     """
     min_gap, ttc, ttc_id, ttc_role, drac = math.inf, math.inf, "", "", 0.0
     half = width / 2.0
-    for vid, px, py, olen, ow, ov, *_ in others:
+    for o in others:
+        py, ow = o[2], o[4]
         if abs(py - ey) >= half + ow / 2.0:
             continue
+        vid, px, olen, ov = o[0], o[1], o[3], o[5]
         if px > ex:  # ahead: the truck closes in on it
             gap, closing, role = px - olen - ex, v - ov, "follower"
         else:

@@ -9,9 +9,15 @@ from typing import Any
 
 __all__ = ["step_row"]
 
-_DECISION = ("E_r", "E_ra", "E_steer", "D_safe", "D_sp")
-_POLICY = ("brake_point_gap", "start_gap_needed", "progress", "braking")
 _NAN = math.nan
+
+
+def _names(tag: str, role: str) -> tuple[str, ...]:
+    return tuple(f"{tag}_{role}_{what}" for what in ("id", "gap", "speed", "accel", "accel_trend"))
+
+
+_LEADER = {tag: _names(tag, "leader") for tag in ("origin", "target")}
+_FOLLOWER = {tag: _names(tag, "follower") for tag in ("origin", "target")}
 
 
 def step_row(t: float, obs, policy: dict[str, Any], truck: dict[str, Any], measured_accel: dict[str, float],
@@ -33,22 +39,21 @@ def step_row(t: float, obs, policy: dict[str, Any], truck: dict[str, Any], measu
     lanes : tuple
         ``(("origin", lane), ("target", lane))``: the lanes whose leader and follower are recorded.
     """
-    row: dict[str, Any] = {"time": t, "state": policy.get("policy_mode", "")}
-    row.update(truck)
-    row["lane"] = obs.lane
-    row["obs_x"], row["obs_y"], row["obs_speed"], row["obs_accel"] = obs.x, obs.y, obs.speed, obs.accel
-    for key in _DECISION:
-        row[key] = policy.get(key, _NAN)
-    row["change"] = bool(policy.get("change", False))
-    for key in _POLICY:
-        row[key] = policy.get(key, _NAN)
+    get = policy.get
+    row: dict[str, Any] = {
+        "time": t, "state": get("policy_mode", ""), **truck, "lane": obs.lane,
+        "obs_x": obs.x, "obs_y": obs.y, "obs_speed": obs.speed, "obs_accel": obs.accel,
+        "E_r": get("E_r", _NAN), "E_ra": get("E_ra", _NAN), "E_steer": get("E_steer", _NAN),
+        "D_safe": get("D_safe", _NAN), "D_sp": get("D_sp", _NAN), "change": bool(get("change", False)),
+        "brake_point_gap": get("brake_point_gap", _NAN), "start_gap_needed": get("start_gap_needed", _NAN),
+        "progress": get("progress", _NAN), "braking": get("braking", _NAN)}
     for tag, lane in lanes:
-        for role, nb in (("leader", obs.leader(lane)), ("follower", obs.follower(lane))):
-            row[f"{tag}_{role}_id"] = nb.id
-            row[f"{tag}_{role}_gap"] = nb.gap if nb.present else _NAN
-            row[f"{tag}_{role}_speed"] = nb.speed
-            row[f"{tag}_{role}_accel"] = measured_accel.get(nb.id, _NAN)
-            row[f"{tag}_{role}_accel_trend"] = nb.accel
+        for role, nb in ((_LEADER[tag], obs.leader(lane)), (_FOLLOWER[tag], obs.follower(lane))):
+            row[role[0]] = nb.id
+            row[role[1]] = nb.gap if nb.present else _NAN
+            row[role[2]] = nb.speed
+            row[role[3]] = measured_accel.get(nb.id, _NAN)
+            row[role[4]] = nb.accel
     row["min_gap"] = obs.min_gap if math.isfinite(obs.min_gap) else _NAN
     row["ttc"] = obs.min_ttc if math.isfinite(obs.min_ttc) else _NAN
     row["ttc_id"], row["ttc_role"] = obs.min_ttc_id, obs.min_ttc_role
