@@ -145,6 +145,8 @@ def main(argv=None) -> int:
             results[mode] = {
                 "plain_ms_per_step": 1e3 * statistics.median(plains),
                 "cosim_ms_per_step": 1e3 * statistics.median(cos),
+                # what the runner adds per step for its one controlled truck (paired differences)
+                "truck_ms_per_step": 1e3 * statistics.median(c - p for c, p in zip(cos, plains)),
                 "ratio": statistics.median(ratios),
                 "ratios": ratios,
                 "goal": 1.15 if mode == "sublane" else 1.6,
@@ -161,7 +163,7 @@ def main(argv=None) -> int:
               f"{args.steps} steps of 0.05 s (median of {args.repeat} paired repeats)")
         for mode, r in results.items():
             print(f"  {mode:8s} plain {r['plain_ms_per_step']:.3f} ms/step  co-sim {r['cosim_ms_per_step']:.3f} ms/step  "
-                  f"ratio {r['ratio']:.2f}x (goal <= {r['goal']}x)  one-off plan {r['plan_s']:.2f} s [{r['boundary']}]  "
+                  f"ratio {r['ratio']:.2f}x (goal <= {r['goal']}x)  per controlled truck {r['truck_ms_per_step']:.3f} ms/step  one-off plan {r['plan_s']:.2f} s [{r['boundary']}]  "
                   f"lane change {'yes' if r['lane_change_executed'] else 'no'}")
     return 0
 

@@ -88,10 +88,13 @@ class CollisionWatch:
         ``count_only``: every contact only counts as another vehicle's (the warm-up, and the
         contacts made by an insertion itself: those are the scenario's, not the truck's).
         """
+        cols = api.simulation.getCollisions()
+        if not cols and not self._pairs:
+            return 0  # the usual step: no contact now and none to forget
         t = api.simulation.getTime()
         n_new = 0
         current = set()
-        for c in api.simulation.getCollisions():
+        for c in cols:
             pair = (c.collider, c.victim)
             current.add(pair)
             if pair in self._pairs:
