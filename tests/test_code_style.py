@@ -123,3 +123,32 @@ def test_stateful_classes_keep_few_attributes():
                         big.append(f"{key} ({len(_attributes(node))})")
     assert not big, f"classes with more than {MAX_ATTRIBUTES} attributes: {big}"
     assert not sorted(set(LEGACY_CLASSES) - needed), "LEGACY_CLASSES entries that no longer need an exemption"
+
+
+def _assigned(func: ast.AST) -> set[str]:
+    out = set()
+    for node in ast.walk(func):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
+            node, (ast.AnnAssign, ast.AugAssign)) else []
+        for t in targets:
+            for el in (t.elts if isinstance(t, ast.Tuple) else [t]):
+                if isinstance(el, ast.Attribute) and isinstance(el.value, ast.Name) and el.value.id == "self":
+                    out.add(el.attr)
+    return out
+
+
+def test_bridge_objects_get_every_attribute_at_construction():
+    """In the bridge no attribute appears after construction: a reader never probes for one that may not exist yet."""
+    late = []
+    for path in sorted((ROOT / "sumo_bridge").rglob("*.py")):
+        for cls in (n for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ClassDef)):
+            methods = [n for n in cls.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+            made = {n.target.id for n in cls.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+            for m in methods:
+                if m.name in ("__init__", "__post_init__"):
+                    made |= _assigned(m)
+            for m in methods:
+                if m.name not in ("__init__", "__post_init__"):
+                    late += [f"{path.relative_to(ROOT).as_posix()}::{cls.name}.{a} (in {m.name})"
+                             for a in sorted(_assigned(m) - made)]
+    assert not late, f"attributes first assigned outside construction: {late}"
