@@ -96,14 +96,7 @@ def _attributes(cls: ast.ClassDef) -> set[str]:
     """Names a class keeps on its instances: ``self.x = ...`` anywhere in its methods, and
     annotated names of its body (dataclass fields)."""
     names = {n.target.id for n in cls.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
-    for node in ast.walk(cls):
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
-            node, (ast.AnnAssign, ast.AugAssign)) else []
-        for t in targets:
-            for el in (t.elts if isinstance(t, ast.Tuple) else [t]):
-                if isinstance(el, ast.Attribute) and isinstance(el.value, ast.Name) and el.value.id == "self":
-                    names.add(el.attr)
-    return names
+    return names | _assigned(cls)
 
 
 def _frozen(cls: ast.ClassDef) -> bool:
