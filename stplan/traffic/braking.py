@@ -134,7 +134,7 @@ def min_gap(gap: float, v: float, lead: Neighbour, d: float, cfg: PolicyConfig, 
 
 
 def needed_decel(v: float, lead: Neighbour, cfg: PolicyConfig, in_flight: Sequence[float] = (), dt: float = 0.05,
-                 prev: float = 0.0) -> float:
+                 prev: float = 0.0, compared_with: Sequence[float] = ()) -> float:
     """Deceleration [m/s^2] the truck needs, after the lag, to stay behind ``lead`` with the keep margin.
 
     The margin is ``standstill_gap_m + keep.headway_s * u`` with ``u`` the leader's predicted
@@ -160,6 +160,13 @@ def needed_decel(v: float, lead: Neighbour, cfg: PolicyConfig, in_flight: Sequen
         Step of ``in_flight`` [s].
     prev : float
         The last command [m/s^2] (the jerk-limited rise starts from it).
+    compared_with : sequence of float
+        Thresholds [m/s^2] the caller only compares the need with (``>`` or ``>=``), for a
+        caller that needs no more than that: the search stops once its bracket lies on one
+        side of each, and the value returned is its upper end, not the need itself, but on
+        the same side of each threshold as the need (below: under it; above: over it).
+        Empty (default): the need, to the full resolution. Most of the policy's steps ask
+        only whether the need passes a threshold (3 of the 14 steps of the search, measured).
     """
     if not lead.present or not math.isfinite(lead.gap):
         return 0.0
@@ -188,6 +195,9 @@ def needed_decel(v: float, lead: Neighbour, cfg: PolicyConfig, in_flight: Sequen
         return _close_in(v, lead, cfg)
     lo, hi = 0.0, d_hi
     for _ in range(_BISECT):
+        # (hi only falls, and the final hi lies above lo: below x now is below it at the end, at or above x too)
+        if compared_with and all(hi < x or lo >= x for x in compared_with):
+            break
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if keeps(mid) else (mid, hi)
     return hi

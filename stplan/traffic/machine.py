@@ -814,35 +814,53 @@ def _guard(res: StepResult, before: PolicyState, inp: StepInput, ctx: PolicyCont
         return res
     cfg, state, v = ctx.cfg, res.state, inp.truck.speed
     lead = inp.obs.leader(lane)
-    need = needed_decel(v, lead, cfg, before.brake_hist, ctx.dt, before.brake_cmd)
+    slow = _is_slow(lead, ctx)
     slower = state.change_speed > 0.0 and v > state.change_speed  # (0: no lower speed clears it either)
-    # (on a road that gives less than service braking, the capacity is the service limit)
-    take = need > min(cfg.service_decel, ctx.capacity) or (_is_slow(lead, ctx) and need >= cfg.brake_onset) or slower
-    keep = before.braking and (need >= cfg.release_need or before.brake_cmd > 0.0)
+    svc = min(cfg.service_decel, ctx.capacity)  # (on a road that gives less than service braking, the capacity)
+    if not slower and not (before.braking and before.brake_cmd > 0.0):
+        # whether the policy brakes at all needs only the need's side of the thresholds _take_keep compares
+        # it with (most steps it does not brake, and the side costs a few steps of the search instead of 14)
+        against = (svc,) + ((cfg.brake_onset,) if slow else ()) + ((cfg.release_need,) if before.braking else ())
+        rough = needed_decel(v, lead, cfg, before.brake_hist, ctx.dt, before.brake_cmd, compared_with=against)
+        if not any(_take_keep(rough, slow, slower, before, cfg, svc)):
+            return _released(res)
+    need = needed_decel(v, lead, cfg, before.brake_hist, ctx.dt, before.brake_cmd)
+    take, keep = _take_keep(need, slow, slower, before, cfg, svc)
     if not (take or keep):
-        return replace(res, state=replace(state, braking=False, emergency=False))
+        return _released(res)
     # evade when braking cannot avoid the collision; past a stopped or slow obstacle already when
     # avoiding it would take emergency braking: a free lane beside it is the better way out than
     # stopping hard in a live lane (SUMO's own lane change passed such a car in 14 of 14 runs)
-    svc = min(cfg.service_decel, ctx.capacity)
     # (and past a stopped one that no planned path clears at any lower speed either: the evasive paths
     # are the shorter way round it; without one the truck would stop behind it in a live lane; a crawling
     # queue can be followed instead)
     stopped = lead.present and lead.speed <= cfg.slow_leader_speed
-    if need > ctx.capacity or (_is_slow(lead, ctx) and need > svc) or (stopped and state.change_speed == 0.0):
+    if need > ctx.capacity or (slow and need > svc) or (stopped and state.change_speed == 0.0):
         evaded = _try_evade(res, before, inp, ctx, lane, lead, need)
         if evaded is not None:
             return evaded
-    target = max(need if need >= cfg.release_need or take else 0.0, res.action.braking.decel,
-                 min(cfg.service_decel, ctx.capacity) if slower else 0.0)
+    target = max(need if need >= cfg.release_need or take else 0.0, res.action.braking.decel, svc if slower else 0.0)
     cmd = smooth_decel(min(target, ctx.capacity), before.brake_cmd, ctx.dt, cfg, ctx.capacity)
     if need > ctx.capacity and time_to_collision(lead.gap, v - lead.speed) < cfg.full_brake_ttc_s:
         # an impact that braking at the capacity cannot avoid, seconds away: full braking at once, as an
         # emergency brake assist does (the comfort ramp would cost 0.7 s of it; the brakes' own lag stays)
         cmd = ctx.capacity
     if not take and cmd <= 0.0 and need < cfg.release_need:
-        return replace(res, state=replace(state, braking=False, emergency=False))
+        return _released(res)
     return _brake_result(res, before, inp, ctx, lead, need, cmd)
+
+
+def _take_keep(need: float, slow: bool, slower: bool, before: PolicyState, cfg: PolicyConfig,
+               svc: float) -> tuple[bool, bool]:
+    """(take the brakes, keep them) of :func:`_guard` at the need ``need`` (``svc``: the service limit)."""
+    take = need > svc or (slow and need >= cfg.brake_onset) or slower
+    keep = before.braking and (need >= cfg.release_need or before.brake_cmd > 0.0)
+    return take, keep
+
+
+def _released(res: StepResult) -> StepResult:
+    """The step's result with the brakes left to the simulator."""
+    return replace(res, state=replace(res.state, braking=False, emergency=False))
 
 
 def _brake_result(res: StepResult, before: PolicyState, inp: StepInput, ctx: PolicyContext, lead: Neighbour,
