@@ -129,18 +129,25 @@ class LaneVerdict:
 def _leader_margins(ld: Neighbour, v: float, t_in: float, t_out: float, thr: GapThresholds,
                     cfg: PolicyConfig) -> tuple[str, dict]:
     """Smallest predicted gap, TTC and headway behind ``ld`` over ``[t_in, t_out]`` (every 0.1 s)."""
-    a = _ahead(ld.accel)
+    a, v0, gap = _ahead(ld.accel), ld.speed, ld.gap
+    # the leader's prediction is travel(v0, a, t, predict_accel_s) written out (a <= 0), with what does not
+    # depend on t taken out of the loop: the same arithmetic, without a call per sample (most of the cost)
+    t_acc = min(cfg.predict_accel_s, v0 / -a) if a < 0.0 else cfg.predict_accel_s
     g_min, ttc_min, closes = math.inf, math.inf, False
     n = max(int((t_out - t_in) / _DT + 0.5), 0)
     for i in range(n + 1):
         t = t_in + i * _DT
-        s_l, v_l = travel(ld.speed, a, t, cfg.predict_accel_s)
-        g = ld.gap + s_l - v * t
+        ta = t_acc if t_acc < t else t  # (min(t, t_acc))
+        v_l = v0 + a * ta
+        g = gap + (v0 * ta + 0.5 * a * ta * ta + v_l * (t - ta)) - v * t
         closing = v - v_l
-        g_min = min(g_min, g)
+        if g < g_min:
+            g_min = g
         if closing > 1e-6:
             closes = True
-            ttc_min = min(ttc_min, max(g, 0.0) / closing)
+            ttc = (0.0 if g < 0.0 else g) / closing  # (max(g, 0.0), signed zero and all)
+            if ttc < ttc_min:
+                ttc_min = ttc
     m = {"leader_min_gap_m": g_min, "leader_ttc_s": ttc_min, "leader_headway_s": g_min / max(v, 1e-6)}
     if g_min < thr.standstill_gap_m:
         return f"leader {ld.id} predicted at {g_min:.1f} m < {thr.standstill_gap_m:.1f} m", m

@@ -435,3 +435,15 @@ def test_the_fast_bound_only_hides_needs_below_every_threshold(gap, v, vl):
         finally:
             braking._MILD = old
         assert exact < min(CFG.release_need, CFG.brake_onset)
+
+
+@settings(max_examples=200, deadline=None)
+@given(gap=st.floats(3.0, 200.0), v=st.floats(5.0, 35.0), v_lead=st.floats(0.0, 30.0), accel=st.floats(-6.0, 1.0))
+def test_needed_decel_compared_with_gives_the_side_of_each_threshold(gap, v, v_lead, accel):
+    """A search stopped early (compared_with) is on the need's side of every threshold it was given, for > and >=."""
+    lead = Neighbour("l", gap, v_lead, accel, 1.8, 4.5)
+    need = needed_decel(v, lead, CFG)
+    thresholds = (CFG.service_decel, CFG.brake_onset, CFG.release_need)
+    rough = needed_decel(v, lead, CFG, compared_with=thresholds)
+    assert [rough > x for x in thresholds] == [need > x for x in thresholds]
+    assert [rough >= x for x in thresholds] == [need >= x for x in thresholds]

@@ -274,3 +274,29 @@ def test_predictions_are_one_sided_against_dawdling_noise():
     assert fast.margins == same.margins
     assert assess_lane(car("l", 12.0, 20.0, accel=-3.0), NONE, v, 0.5, 6.0, ENTER, CFG).margins["leader_min_gap_m"] < \
         same.margins["leader_min_gap_m"]
+
+
+def _leader_margins_by_travel(ld, v, t_in, t_out, cfg):
+    """The leader check's loop as it was written before its prediction was inlined: one travel() per sample."""
+    a = min(ld.accel, 0.0) if math.isfinite(ld.accel) else 0.0
+    g_min, ttc_min = math.inf, math.inf
+    for i in range(max(int((t_out - t_in) / 0.1 + 0.5), 0) + 1):
+        t = t_in + i * 0.1
+        s_l, v_l = travel(ld.speed, a, t, cfg.predict_accel_s)
+        g = ld.gap + s_l - v * t
+        g_min = min(g_min, g)
+        if v - v_l > 1e-6:
+            ttc_min = min(ttc_min, max(g, 0.0) / (v - v_l))
+    return g_min, ttc_min
+
+
+@settings(max_examples=300, deadline=None)
+@given(gap=st.floats(-5.0, 150.0), speed=st.floats(0.0, 35.0), accel=st.floats(-6.0, 2.0), v=st.floats(0.0, 35.0),
+       t_in=st.floats(0.0, 3.0), dur=st.floats(0.0, 8.0))
+def test_leader_check_predicts_exactly_as_travel(gap, speed, accel, v, t_in, dur):
+    """The leader's margins are bit for bit those of travel() at every sample (the loop only inlines it)."""
+    from stplan.traffic.rules import _leader_margins
+
+    _, m = _leader_margins(car(gap=gap, speed=speed, accel=accel), v, t_in, t_in + dur, KEEP, CFG)
+    g_min, ttc_min = _leader_margins_by_travel(car(gap=gap, speed=speed, accel=accel), v, t_in, t_in + dur, CFG)
+    assert (m["leader_min_gap_m"], m["leader_ttc_s"]) == (g_min, ttc_min)
