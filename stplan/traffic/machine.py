@@ -285,7 +285,21 @@ def _remember_braking(res: StepResult, inp: StepInput, ctx: PolicyContext) -> St
     d = a.braking.decel if own else max(-_finite(inp.obs.accel), 0.0)
     k = max(int(round(ctx.cfg.brake_lag_s / ctx.dt)), 1)
     hist = (res.state.brake_hist + (d,))[-k:]
-    return replace(res, state=replace(res.state, brake_cmd=d, brake_hist=hist))
+    return _with(res, state=_with(res.state, brake_cmd=d, brake_hist=hist))
+
+
+def _with(obj, **changes):
+    """``dataclasses.replace`` for the policy's own frozen dataclasses (state, result, manoeuvre, braking).
+
+    A copy of the instance's dict with ``changes``: the same object as ``replace`` builds, for
+    classes without ``__post_init__`` and init-only fields (these have none). ``replace`` goes
+    through ``fields()`` and ``__init__`` (about 3 us a call); the policy makes 4-5 a step.
+    """
+    new = object.__new__(type(obj))
+    d = new.__dict__
+    d.update(obj.__dict__)
+    d.update(changes)
+    return new
 
 
 # --------------------------------------------------------------------------- before the change
@@ -339,14 +353,14 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     if lead is None:
         if state.decided:
             events.append(("decision_cancelled", {"reason": "no slower leader in the lane"}))
-        return StepResult(replace(state, mode=CRUISE, decided=False, postponed=(), leader="", speed_cap=math.inf,
+        return StepResult(_with(state, mode=CRUISE, decided=False, postponed=(), leader="", speed_cap=math.inf,
                                   change_speed=math.nan),
                           Action("cruise", ctx.v_set), tuple(events), {"policy_mode": CRUISE})
     v, cfg = inp.truck.speed, ctx.cfg
     if state.leader and lead.id != state.leader:
         if state.decided:
             events.append(("decision_cancelled", {"reason": f"another leader: {lead.id}"}))
-        state = replace(state, decided=False, leader="", postponed=(), change_speed=math.nan)
+        state = _with(state, decided=False, leader="", postponed=(), change_speed=math.nan)
     gap_brake = _braking_point(inp, lead, ctx)
     rec: dict[str, Any] = {"brake_point_gap": gap_brake}
     can_try = state.attempt < cfg.max_attempts and inp.t >= state.retry_at and v >= cfg.min_plan_speed
@@ -358,7 +372,7 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
             if started is not None:
                 return started
             if reason is not None and reason not in state.postponed:
-                state = replace(state, postponed=state.postponed + (reason,))
+                state = _with(state, postponed=state.postponed + (reason,))
             if (reason is not None and not reason.startswith("target lane") and _is_slow(lead, ctx)
                     and not math.isfinite(state.change_speed)):
                 state = _slow_for_change(state, inp, ctx, lead, events)
@@ -373,7 +387,7 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
         rec["braking"] = action.braking.decel
     if math.isfinite(state.speed_cap):
         rec["speed_cap"] = state.speed_cap
-    return StepResult(replace(state, mode=mode), action, tuple(events), rec)
+    return StepResult(_with(state, mode=mode), action, tuple(events), rec)
 
 
 def _approach_action(state: PolicyState, inp: StepInput, lead: Neighbour, ctx: PolicyContext) -> Action:
@@ -420,7 +434,7 @@ def _speed_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, ev
         return state
     events.append(("speed_reduction", {"speed": inp.truck.speed, "to": plan.slow_to, "planned_speed": plan.speed,
                                        "reason": plan.reason, "leader": state.leader}))
-    return replace(state, speed_cap=plan.slow_to)
+    return _with(state, speed_cap=plan.slow_to)
 
 
 def _slow_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, lead: Neighbour, events: list) -> PolicyState:
@@ -448,9 +462,9 @@ def _slow_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, lea
             events.append(("speed_reduction", {"speed": v, "to": vk, "planned_speed": plan.speed, "leader": lead.id,
                                                "reason": f"stopped or slow vehicle {lead.id} at {lead.gap:.1f} m: "
                                                          f"a change clears it at {vk:.1f} m/s"}))
-            return replace(state, change_speed=vk)
+            return _with(state, change_speed=vk)
         vk -= _SLOW_STEP
-    return replace(state, change_speed=0.0)  # none: brake for it (the need decides how hard)
+    return _with(state, change_speed=0.0)  # none: brake for it (the need decides how hard)
 
 
 def _window_top(gap_brake: float, v: float, cfg: PolicyConfig) -> float:
@@ -483,12 +497,12 @@ def _wanted(state: PolicyState, inp: StepInput, lead: Neighbour, ctx: PolicyCont
     dec, want, d_sp = _decision(inp, lead, ctx)
     want = want or _is_slow(lead, ctx)  # a stopped vehicle cannot be followed: a change is always wanted
     rec.update(E_r=dec.E_r, E_ra=dec.E_ra, E_steer=dec.E_steer, D_safe=dec.D_safe, D_sp=d_sp, change=want)
-    state = replace(state, leader=lead.id, next_decision_at=inp.t + _DECIDE_EVERY_S)
+    state = _with(state, leader=lead.id, next_decision_at=inp.t + _DECIDE_EVERY_S)
     if want and not state.decided:
         events.append(("decision", {**_dec_dict(dec), "D_sp_start": d_sp, "gap": lead.gap, "leader": lead.id,
                                     "v_ego": inp.truck.speed, "v_leader": lead.speed, "start_mode": ctx.cfg.start,
                                     "slow_obstacle": _is_slow(lead, ctx)}))
-        state = replace(state, decided=True, d_sp=d_sp)
+        state = _with(state, decided=True, d_sp=d_sp)
     return want, d_sp, state
 
 
@@ -527,7 +541,7 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
                                          "attempt": state.attempt + 1, "candidate": opt.index,
                                          "path": opt.path.summary(), "target_lane": verdict.to_dict()}))
     rec.update(policy_mode=CHANGING, start_gap_needed=need)
-    new = replace(state, mode=CHANGING, man=man, attempt=state.attempt + 1, aborts=0, postponed=(),
+    new = _with(state, mode=CHANGING, man=man, attempt=state.attempt + 1, aborts=0, postponed=(),
                   conflict_logged=False, speed_cap=math.inf, change_speed=math.nan, braking=False)
     return StepResult(new, Action("manoeuvre", v, start=man), tuple(events), rec), None
 
@@ -619,9 +633,9 @@ def _manoeuvring(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> Step
         aborted = _maybe_abort(state, inp, ctx, verdict, progress, events)
         if aborted is not None:
             return aborted
-        state = replace(state, conflict_logged=True)
+        state = _with(state, conflict_logged=True)
     br, speed = _manoeuvre_brake(state, _bounding_leaders(man, inp, ctx), ctx)
-    state = replace(state, man=replace(man, speed=speed))
+    state = _with(state, man=_with(man, speed=speed))
     rec["braking"] = br.decel
     return StepResult(state, Action("manoeuvre", speed, braking=br), tuple(events), rec)
 
@@ -632,7 +646,7 @@ def _manoeuvre_brake(state: PolicyState, leaders: list[Neighbour], ctx: PolicyCo
     man = state.man
     br = manoeuvre_braking(man.speed, leaders, ctx.cfg, state.brake_hist, ctx.dt, state.brake_cmd, ctx.capacity)
     cmd = smooth_decel(min(max(br.decel, floor), ctx.capacity), state.brake_cmd, ctx.dt, ctx.cfg, ctx.capacity)
-    br = replace(br, decel=cmd, emergency=br.emergency or floor > ctx.cfg.service_decel)
+    br = _with(br, decel=cmd, emergency=br.emergency or floor > ctx.cfg.service_decel)
     return br, max(man.speed - cmd * ctx.dt, 1.0)
 
 
@@ -645,7 +659,7 @@ def _evading(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> StepResu
     man = state.man
     br, speed = _manoeuvre_brake(state, [inp.obs.leader(man.lane)], ctx, floor=man.decel)
     rec = {"policy_mode": EVADING, "braking": br.decel, "progress": _timing(man, inp.truck, ctx)[0]}
-    return StepResult(replace(state, man=replace(man, speed=speed)), Action("manoeuvre", speed, braking=br), (), rec)
+    return StepResult(_with(state, man=_with(man, speed=speed)), Action("manoeuvre", speed, braking=br), (), rec)
 
 
 def _not_moved_yet(man: Manoeuvre, truck: TruckNow, ctx: PolicyContext) -> bool:
@@ -661,7 +675,7 @@ def _cancel(state: PolicyState, inp: StepInput, ctx: PolicyContext, verdict) -> 
     counts, an abort does not.
     """
     ev = {"target_lane": verdict.to_dict(), "x": inp.obs.x, "speed": state.man.speed}
-    new = replace(state, mode=FOLLOW, man=None, decided=False, postponed=(),
+    new = _with(state, mode=FOLLOW, man=None, decided=False, postponed=(),
                   retry_at=inp.t + ctx.cfg.retry_after_s)
     return StepResult(new, Action("cruise", ctx.v_set), (("lane_change_cancelled", ev),), {"policy_mode": FOLLOW})
 
@@ -695,7 +709,7 @@ def _maybe_abort(state, inp, ctx, verdict, progress, events) -> StepResult | Non
     ab = Manoeuvre("abort", back, PathProfile.of(back, inp.truck.y_rear), man.speed, inp.truck.y_rear, g.y_origin,
                    inp.t, inp.truck.x_rear)
     events.append(("lane_change_abort", {**info, "x": inp.obs.x, "speed": man.speed, "path": back.summary(), **tries}))
-    new = replace(state, mode=ABORTING, man=ab, aborts=state.aborts + 1, conflict_logged=False)
+    new = _with(state, mode=ABORTING, man=ab, aborts=state.aborts + 1, conflict_logged=False)
     return StepResult(new, Action("manoeuvre", man.speed, start=ab), tuple(events),
                       {"policy_mode": ABORTING, "progress": progress})
 
@@ -757,12 +771,12 @@ def _manoeuvre_end(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
     ev = {"x": inp.truck.x_rear, "front_x": inp.truck.x_front, "y": inp.truck.y_rear,
           "duration": inp.t - man.t_start, "distance": inp.truck.x_rear - man.x_start, "speed": man.speed}
     if man.kind in ("lane_change", "evasion"):
-        new = replace(state, mode=DONE, done_at=inp.t)
+        new = _with(state, mode=DONE, done_at=inp.t)
         kind = "lane_change_end" if man.kind == "lane_change" else "evasion_end"
         if man.kind == "evasion":
             ev["lane"] = man.lane
         return StepResult(new, Action("manoeuvre", man.speed), ((kind, ev),), {"policy_mode": DONE})
-    new = replace(state, mode=FOLLOW, man=None, decided=False, retry_at=inp.t + ctx.cfg.retry_after_s, postponed=())
+    new = _with(state, mode=FOLLOW, man=None, decided=False, retry_at=inp.t + ctx.cfg.retry_after_s, postponed=())
     return StepResult(new, Action("cruise", ctx.v_set), (("abort_end", ev),), {"policy_mode": FOLLOW})
 
 
@@ -773,7 +787,7 @@ def _done(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> StepResult:
     if inp.truck.settled:
         return _guard(StepResult(state, Action("cruise", ctx.v_set), (), {"policy_mode": DONE}), state, inp, ctx, lane)
     br, speed = _manoeuvre_brake(state, [inp.obs.leader(lane)], ctx)
-    return StepResult(replace(state, man=replace(man, speed=speed)), Action("manoeuvre", speed, braking=br), (),
+    return StepResult(_with(state, man=_with(man, speed=speed)), Action("manoeuvre", speed, braking=br), (),
                       {"policy_mode": DONE, "braking": br.decel})
 
 
@@ -860,7 +874,7 @@ def _take_keep(need: float, slow: bool, slower: bool, before: PolicyState, cfg: 
 
 def _released(res: StepResult) -> StepResult:
     """The step's result with the brakes left to the simulator."""
-    return replace(res, state=replace(res.state, braking=False, emergency=False))
+    return _with(res, state=_with(res.state, braking=False, emergency=False))
 
 
 def _brake_result(res: StepResult, before: PolicyState, inp: StepInput, ctx: PolicyContext, lead: Neighbour,
@@ -876,7 +890,7 @@ def _brake_result(res: StepResult, before: PolicyState, inp: StepInput, ctx: Pol
     rec = {**res.record, "braking": cmd, "braking_needed": need, "brake_capacity": ctx.capacity}
     action = Action("brake", max(v - cmd * ctx.dt, 0.0), braking=Braking(cmd, emergency, cause, need))
     # an emergency is logged once per braking episode (a need that hovers about service braking is one episode)
-    state = replace(res.state, braking=True, emergency=emergency or before.emergency)
+    state = _with(res.state, braking=True, emergency=emergency or before.emergency)
     return StepResult(state, action, tuple(events), rec)
 
 
@@ -938,7 +952,7 @@ def _evasion_start(res, before, inp, ctx, lane, opt, prof, lead, need, decel, ne
                                      "decel": decel, "needed": need, "capacity": ctx.capacity, "obstacle": lead.id,
                                      "gap_obstacle": lead.gap, "gap_needed": need_gap, "lane_gaps": verdict.to_dict(),
                                      **({} if tried is None else {"evasion_candidates": tried})}))
-    state = replace(res.state, mode=EVADING, man=man, braking=False, emergency=True)
+    state = _with(res.state, mode=EVADING, man=man, braking=False, emergency=True)
     action = Action("manoeuvre", max(t.speed - cmd * ctx.dt, 0.0), start=man, braking=Braking(cmd, True, cause, need))
     return StepResult(state, action, tuple(events), {**res.record, "policy_mode": EVADING, "braking": cmd,
                                                      "braking_needed": need, "brake_capacity": ctx.capacity})
