@@ -6,7 +6,7 @@ mode, 60 s; ``--scenario`` / ``--set`` change it) is recorded once: every call o
 (``ctx.plan``, ``ctx.abort_path``, ``ctx.evade``). The calls are then replayed through
 ``step`` with those services replaced by look-ups of the recorded answers, so the planning
 cost is excluded and only the policy's own work is timed: the whole sequence, best of
-``--repeat``, as microseconds per step.
+``--repeat``, as microseconds of CPU time per step.
 
 The replay is also an identity check: every replayed result (state, action, events, record)
 must equal the recorded one exactly (floats bit for bit, NaN equal to NaN). With
@@ -121,15 +121,15 @@ def check(rec: dict, ctx) -> int:
 
 
 def time_replay(rec: dict, ctx, repeat: int) -> float:
-    """Best wall time [s] of one replay of every call."""
+    """Best CPU time [s] of one replay of every call (CPU, not wall time: other jobs share the cores)."""
     calls = [(s, i) for s, i, _ in rec["calls"]]
     step = machine.step
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for state, inp in calls:
             step(state, inp, ctx)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
