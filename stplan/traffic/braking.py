@@ -87,10 +87,32 @@ def _lag_min_gap(gap: float, v: float, lead: Neighbour, cfg: PolicyConfig, in_fl
     return min(gap + travel(lead.speed, -b, t, horizon)[0] - _lag_phase(v, in_flight, t, dt)[1] for t in ts)
 
 
+def _leader_travel(v0: float, b: float, horizon: float):
+    """``t -> travel(v0, -b, t, horizon)`` (the leader braking at ``b >= 0``), its constants worked out once.
+
+    The same arithmetic as :func:`~stplan.traffic.prediction.travel` (so the same floats), without
+    its checks and its call per time: :func:`_min_gap_after` evaluates it about ten times a call.
+    """
+    a = -b
+    t_acc = min(horizon, v0 / b) if b > 0.0 else horizon  # (travel: min(min(t, horizon), v0 / -a))
+
+    def at(t: float) -> tuple[float, float]:
+        ta = t_acc if t_acc < t else t  # (min(t, t_acc))
+        v_end = v0 + a * ta
+        return v0 * ta + 0.5 * a * ta * ta + v_end * (t - ta), v_end
+
+    return at
+
+
 def _min_gap_after(gap: float, lead: Neighbour, d: float, cfg: PolicyConfig, t0: float, s0: float, u0: float,
-                   prev: float) -> float:
-    """Smallest gap from the end of the dead time on (truck at ``(s0, u0)`` at ``t0``), braking at ``d``."""
+                   prev: float, floor: float = -math.inf) -> float:
+    """Smallest gap from the end of the dead time on (truck at ``(s0, u0)`` at ``t0``), braking at ``d``.
+
+    Once a gap below ``floor`` is found, that gap is returned (a caller that only asks whether the
+    smallest gap reaches ``floor`` has its answer, and the rest is not evaluated).
+    """
     b, horizon = leader_braking(lead), cfg.leader_brake_horizon_s
+    leader = _leader_travel(lead.speed, b, horizon)
     ramp = max(d - prev, 0.0) / (2.0 * cfg.brake_jerk) if cfg.brake_jerk > 0.0 else 0.0
     t1, (s1, v1) = t0 + ramp, _truck_at(t0 + ramp, t0, s0, u0, prev)
     t_stop_l = min(horizon, lead.speed / b) if b > 0.0 else 0.0
@@ -100,17 +122,23 @@ def _min_gap_after(gap: float, lead: Neighbour, d: float, cfg: PolicyConfig, t0:
         return _truck_at(t, t0, s0, u0, prev) if t < t1 else _truck_at(t, t1, s1, v1, d)
 
     def gap_at(t: float) -> float:
-        return gap + travel(lead.speed, -b, t, horizon)[0] - truck(t)[0]
+        return gap + leader(t)[0] - truck(t)[0]
 
     def closing(t: float) -> float:
-        return truck(t)[1] - travel(lead.speed, -b, t, horizon)[1]
+        return truck(t)[1] - leader(t)[1]
 
     cuts = sorted({t0, t1, *([t_stop_l] if t_stop_l > t0 else []), *([t_stop] if math.isfinite(t_stop) else [])})
-    best = min(gap_at(t) for t in cuts)
+    best = gap_at(cuts[0])
+    for t in cuts[1:]:
+        best = min(best, gap_at(t))
+        if best < floor:
+            return best
     for lo, hi in zip(cuts, cuts[1:]):  # the gap's minimum inside a piece: closing speed + -> -
         c_lo, c_hi = closing(lo + 1e-9), closing(hi - 1e-9)
         if c_lo > 0.0 >= c_hi:
             best = min(best, gap_at(lo + (hi - lo) * c_lo / (c_lo - c_hi)))
+            if best < floor:
+                return best
     if closing(cuts[-1] + 1.0) > 1e-9:  # still closing in after the last piece: forever
         return -math.inf
     return best
@@ -184,7 +212,7 @@ def needed_decel(v: float, lead: Neighbour, cfg: PolicyConfig, in_flight: Sequen
         return _close_in(v, lead, cfg)  # the braking in flight already takes the truck inside the margin
 
     def keeps(d: float) -> bool:
-        return _min_gap_after(lead.gap, lead, d, cfg, t0, s0, u0, prev) >= g0
+        return _min_gap_after(lead.gap, lead, d, cfg, t0, s0, u0, prev, floor=g0) >= g0
 
     if keeps(0.0):
         return 0.0
