@@ -13,8 +13,14 @@ Layout of a batch folder ``OUT``::
                                (sumo_bridge/traffic_state.py; a resumed batch finds or remakes it)
     OUT/running.json           runs in flight and the pid of the process running each
     OUT/batch_log.jsonl        one line per finished attempt (append-only)
-    OUT/results_long.parquet   tidy table: run_id, axes..., status, metric, value (+ .csv)
-    OUT/results_wide.parquet   one row per run: axes, status, error, every metric (+ .csv)
+    OUT/results_long.parquet   tidy table: run_id, axes..., simulation, metric, value (+ .csv)
+    OUT/results_wide.parquet   one row per run: axes, simulation, outcome, error, every metric (+ .csv)
+
+Each run's ``simulation`` (manifest, tables) says whether its simulation ran ("ran"), failed
+("failed"), did not finish ("not_finished": the worker died, a timeout, an interruption) or is
+"pending"; what happened to the truck is its ``outcome``. A manifest written by an earlier
+version (``status``: "ok", "failed", "error", "pending") is read as the same
+(:func:`sumo_bridge.runfolder.simulation_of`) and rewritten with ``simulation``.
 
 A run is *finished* when its run folder is complete, i.e. holds ``summary.json`` (run
 folders are written atomically, so a folder that exists is complete). A finished run is
@@ -71,6 +77,7 @@ from stplan.io import atomic_write_json, atomic_write_text, named_errors
 from stplan.outdir import check_out_dir, clear_partial, output_kind, partial_path, replace_dir, write_marker
 
 from analysis.paths import MANIFEST, RUNS_DIR
+from sumo_bridge.runfolder import simulation_of, simulation_ran
 from analysis.sweep import RunSpec, Sweep, expand, scenario_label
 
 __all__ = ["run_batch", "BatchOutcome", "outcome_line", "count_outcomes", "run_outcome", "read_manifest", "is_finished", "inspect_run", "versions", "execute_one", "MANIFEST",
@@ -92,13 +99,13 @@ class BatchOutcome:
     out : Path
         Batch folder.
     n_runs, n_skipped, n_ok, n_failed, n_error : int
-        All runs; finished before this call (resume); finished with status ok; finished
+        All runs; finished before this call (resume); finished, the simulation ran; finished
         with a failed simulation (or a damaged run folder); not finished (error, worker
         death, timeout).
     wall_s : float
         Wall time of this call [s].
-    first_errors : tuple of (run_id, status, error)
-        The first :data:`FIRST_ERRORS` runs that are not ok, with their errors.
+    first_errors : tuple of (run_id, simulation, error)
+        The first :data:`FIRST_ERRORS` runs whose simulation did not run ("failed", "not_finished"), with their errors.
     warnings : tuple of (message, n_runs)
         Every distinct warning of the runs (fallbacks), with how many runs gave it.
     damaged : tuple of (run_id, problem)
@@ -123,7 +130,7 @@ class BatchOutcome:
 
     @property
     def n_bad(self) -> int:
-        """Runs that did not end ok (failed, damaged or not finished)."""
+        """Runs whose simulation did not run (failed, damaged or not finished)."""
         return self.n_failed + self.n_error
 
 
@@ -133,10 +140,10 @@ NOT_FINISHED = "not finished"
 def run_outcome(record: dict) -> str:
     """What one run of a batch says happened: its summary's outcome, ``failed`` when the simulation failed,
     ``not finished`` when no run folder was completed (pending, error, interrupted)."""
-    status = record.get("status")
-    if status == "ok":
+    sim = simulation_of(record)
+    if sim == "ran":
         return str(record.get("outcome") or "unknown")  # a summary without an outcome is not a success
-    return "failed" if status == "failed" else NOT_FINISHED
+    return "failed" if sim == "failed" else NOT_FINISHED
 
 
 def count_outcomes(outcomes: Iterable[str]) -> tuple:
@@ -209,8 +216,8 @@ def execute_one(task: str, run_id: str, scenario: str, overrides: dict, run_dir:
     Returns
     -------
     dict
-        ``run_id``, ``status`` ("ok", "failed" when the simulation reported a failure in
-        its summary, "error" when no run folder was written), ``error``, ``summary``,
+        ``run_id``, ``simulation`` ("ran", "failed" when the simulation reported a failure in
+        its summary, "not_finished" when no run folder was written), ``error``, ``summary``,
         ``metrics`` (see :func:`analysis.metrics.run_metrics`), ``duration_s``, ``worker_pid``.
     """
     from analysis import metrics, tasks
@@ -222,15 +229,15 @@ def execute_one(task: str, run_id: str, scenario: str, overrides: dict, run_dir:
         summary = tasks.execute(task, scenario, overrides, run_dir)
         rec["summary"] = summary
         rec["metrics"] = metrics.run_metrics(Path(run_dir), summary)
-        status = str(summary.get("status", "ok"))
-        rec["status"] = "ok" if status == "ok" else "failed"
-        rec["outcome"] = str(summary.get("outcome") or ("success" if status == "ok" else "failed"))
-        if rec["status"] == "failed":
-            rec["error"] = str(summary.get("error") or summary.get("reason") or f"status {status}")
+        sim = simulation_of(summary, "ran")
+        rec["simulation"] = "ran" if sim == "ran" else "failed"
+        rec["outcome"] = str(summary.get("outcome") or ("success" if sim == "ran" else "failed"))
+        if rec["simulation"] == "failed":
+            rec["error"] = str(summary.get("error") or summary.get("reason") or f"simulation {sim}")
     except BaseException as exc:  # noqa: BLE001 - a run's failure is data, not a crash of the batch
         if isinstance(exc, KeyboardInterrupt):
             raise
-        rec["status"] = "failed" if is_finished(Path(run_dir)) else "error"
+        rec["simulation"] = "failed" if is_finished(Path(run_dir)) else "not_finished"
         tb = traceback.format_exception(type(exc), exc, exc.__traceback__)
         rec["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
         rec["traceback"] = "".join(tb[-6:])
@@ -364,7 +371,7 @@ def _run_local(  # noqa: C901 - legacy, see tests/test_code_style.py
                     died = f"timeout: the run took longer than run_timeout_s = {timeout_s:g} s and was killed"
                 if rec is not None:
                     finish(w, rec)
-                    if rec["status"] == "error":
+                    if rec["simulation"] == "not_finished":
                         # a run that raised may leave libsumo half-started: go on in a fresh process
                         w.stop()
                         pool[i] = _Worker(ctx, task)
@@ -381,13 +388,13 @@ def _run_local(  # noqa: C901 - legacy, see tests/test_code_style.py
                     pending.appendleft(spec)
                 else:
                     if finished:  # the run itself completed before its worker died: its folder decides
-                        status = "ok" if _summary_status(run_dir(spec)) == "ok" else "failed"
+                        sim = _summary_simulation(run_dir(spec))
                         died += " after its run folder was complete"
                     else:
-                        status = "error"
+                        sim = "not_finished"
                     finish(w, {
                         "run_id": spec.run_id,
-                        "status": status,
+                        "simulation": sim,
                         "error": died,
                         "summary": None,
                         "metrics": {},
@@ -468,7 +475,7 @@ def _run_dask(
                 finished = is_finished(run_dir(spec))
                 rec = {
                     "run_id": spec.run_id,
-                    "status": ("ok" if _summary_status(run_dir(spec)) == "ok" else "failed") if finished else "error",
+                    "simulation": _summary_simulation(run_dir(spec)) if finished else "not_finished",
                     "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
                     "summary": None,
                     "metrics": {},
@@ -484,7 +491,7 @@ def _run_dask(
 
 
 def inspect_run(run_dir: Path) -> tuple[str, str | None]:
-    """State of a run folder: ``("missing" | "ok" | "failed" | "damaged", problem)``.
+    """State of a run folder: ``("missing" | "ran" | "failed" | "damaged", problem)`` (ran / failed: its simulation's).
 
     A folder is damaged when its ``summary.json`` does not parse as a JSON object, or a
     parquet file in it has no readable footer (a truncated write, a full disk, a copy that
@@ -506,13 +513,13 @@ def inspect_run(run_dir: Path) -> tuple[str, str | None]:
             pq.read_metadata(f)
         except Exception as exc:  # noqa: BLE001 - pyarrow raises several types for a broken file
             return "damaged", f"{f}: unreadable parquet ({' '.join(str(exc).split())[:120]})"
-    return ("ok" if str(summary.get("status", "ok")) == "ok" else "failed"), None
+    return ("ran" if simulation_ran(summary, default=True) else "failed"), None
 
 
-def _summary_status(run_dir: Path) -> str:
-    """"ok" or "failed" of a finished run folder (a damaged folder counts as failed)."""
+def _summary_simulation(run_dir: Path) -> str:
+    """"ran" or "failed" of a finished run folder (a damaged folder counts as failed)."""
     state, _ = inspect_run(run_dir)
-    return "ok" if state == "ok" else "failed"
+    return "ran" if state == "ran" else "failed"
 
 
 def _base_hashes(sweep: Sweep) -> dict[str, str]:
@@ -604,7 +611,10 @@ def _initial_records(specs: list[RunSpec], old: dict | None) -> dict[str, dict]:
     for spec in specs:
         base = {"run_id": spec.run_id, "scenario": str(spec.scenario), "axes": spec.axes, "overrides": spec.overrides}
         prev = old_records.get(spec.run_id, {})
-        records[spec.run_id] = {**base, "status": "pending", "error": None, **{k: v for k, v in prev.items() if k not in base}}
+        kept = {k: v for k, v in prev.items() if k not in base and k != "status"}  # an earlier version's status ...
+        if prev:
+            kept["simulation"] = simulation_of(prev, "pending")  # ... under its current name
+        records[spec.run_id] = {**base, "simulation": "pending", "error": None, **kept}
     return records
 
 
@@ -627,13 +637,13 @@ def _scan_runs(specs: list[RunSpec], records: dict, runs_dir: Path, retry_failed
         rec = records[spec.run_id]
         if state == "missing":
             todo.append(spec)
-            rec["status"] = "pending"
+            rec["simulation"] = "pending"
             continue
         n_skipped += 1
         if state == "damaged":
-            rec.update(status="failed", error=f"damaged run folder: {problem}; --resume --retry-failed reruns it")
-        elif rec.get("status") not in ("ok", "failed"):
-            rec["status"] = state
+            rec.update(simulation="failed", error=f"damaged run folder: {problem}; --resume --retry-failed reruns it")
+        elif rec.get("simulation") not in ("ran", "failed"):
+            rec["simulation"] = state
     return todo, n_skipped, damaged
 
 
@@ -660,7 +670,7 @@ class _Recorder:
 
         rid = rec["run_id"]
         r = self.records[rid]
-        r.update(status=rec["status"], error=rec.get("error"), duration_s=rec.get("duration_s"), cpu_s=rec.get("cpu_s"),
+        r.update(simulation=rec["simulation"], error=rec.get("error"), duration_s=rec.get("duration_s"), cpu_s=rec.get("cpu_s"),
                  worker_pid=rec.get("worker_pid"), attempts=self.prev_attempts.get(rid, 0) + rec.get("attempts", 1),
                  finished_at=_now())
         r["outcome"] = _record_outcome(rec, self.out / RUNS_DIR / rid)
@@ -680,8 +690,8 @@ class _Recorder:
         self.counts[outcome] = self.counts.get(outcome, 0) + 1
         self.bar.update(1)
         self.bar.set_postfix(dict(ordered_counts(self.counts)), refresh=False)
-        if rec["status"] != "ok" and self.progress:
-            tqdm.write(f"run {rid} {rec['status']}: {rec.get('error')}", file=sys.stderr)
+        if rec["simulation"] != "ran" and self.progress:
+            tqdm.write(f"run {rid} {rec['simulation'].replace('_', ' ')}: {rec.get('error')}", file=sys.stderr)
         self.write_manifest()
 
     def on_running(self, running: dict) -> None:
@@ -692,7 +702,7 @@ def _record_outcome(rec: dict, run_dir: Path) -> str | None:
     """The outcome of a finished run: from its worker's record, else from its run folder's summary.json."""
     if rec.get("outcome"):
         return str(rec["outcome"])
-    if rec.get("status") not in ("ok", "failed"):
+    if simulation_of(rec) not in ("ran", "failed"):
         return None
     try:
         return str(json.loads((run_dir / "summary.json").read_text(encoding="utf-8")).get("outcome") or "") or None
@@ -702,12 +712,12 @@ def _record_outcome(rec: dict, run_dir: Path) -> str | None:
 
 def _outcome(out: Path, records: dict, n_skipped: int, t0: float, warn: dict, damaged: list) -> BatchOutcome:
     for rid, r in records.items():  # runs finished before this call (a resume, an older manifest)
-        if r.get("status") in ("ok", "failed") and not r.get("outcome"):
+        if r.get("simulation") in ("ran", "failed") and not r.get("outcome"):
             r["outcome"] = _record_outcome(r, out / RUNS_DIR / rid)
-    statuses = [r["status"] for r in records.values()]
-    bad = [(rid, r["status"], str(r.get("error") or "")) for rid, r in records.items() if r["status"] != "ok"]
-    return BatchOutcome(out=out, n_runs=len(records), n_skipped=n_skipped, n_ok=statuses.count("ok"),
-                        n_failed=statuses.count("failed"), n_error=statuses.count("error"),
+    sims = [r["simulation"] for r in records.values()]
+    bad = [(rid, r["simulation"], str(r.get("error") or "")) for rid, r in records.items() if r["simulation"] != "ran"]
+    return BatchOutcome(out=out, n_runs=len(records), n_skipped=n_skipped, n_ok=sims.count("ran"),
+                        n_failed=sims.count("failed"), n_error=sims.count("not_finished"),
                         wall_s=time.perf_counter() - t0, first_errors=tuple(bad[:FIRST_ERRORS]),
                         warnings=tuple(sorted(warn.items(), key=lambda kv: -kv[1])), damaged=tuple(damaged),
                         outcomes=count_outcomes(run_outcome(r) for r in records.values()))
@@ -754,8 +764,8 @@ def _execute_batch(work: Path, sweep: Sweep, specs: list[RunSpec], old: dict | N
     finally:
         bar.close()
         for r in records.values():
-            if r["status"] == "pending":
-                r["status"] = "error"
+            if r["simulation"] == "pending":
+                r["simulation"] = "not_finished"
                 r["error"] = "interrupted before the run finished" if interrupted else "not run"
         rec.write_manifest(force=True)
         # the tables always reflect what is on disk, also after an interruption

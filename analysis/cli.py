@@ -48,8 +48,8 @@ def _report_outcome(o, out: Path, command: str) -> None:
         click.echo(f"warning: {len(o.warnings) - MAX_WARNINGS} more distinct warnings of the runs in {out / 'manifest.json'}", err=True)
     if not o.n_bad:
         return
-    for rid, status, error in o.first_errors:
-        click.echo(f"  run {rid} {'failed' if status == 'failed' else 'not finished'}: {_one_line(error)[:300]}", err=True)
+    for rid, sim, error in o.first_errors:
+        click.echo(f"  run {rid} {'failed' if sim == 'failed' else 'not finished'}: {_one_line(error)[:300]}", err=True)
     how = []
     if o.n_error:
         how.append(f"`{command} --resume` runs the {o.n_error} not finished")

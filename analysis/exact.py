@@ -55,7 +55,7 @@ def roll_outcome(vehicle_status: str, wheel_lift: bool) -> str:
     (:data:`sumo_bridge.summary.OUTCOMES`): a table row never says "status" for what happened to the truck."""
     from sumo_bridge.summary import classify_outcome
 
-    return classify_outcome("ok", "", 0, vehicle_status, wheel_lift, True, 0)
+    return classify_outcome("ran", "", 0, vehicle_status, wheel_lift, True, 0)
 
 
 def paper_conditions(case: int):

@@ -270,7 +270,7 @@ def density_figure(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planne
     """
     from analysis.tables import mean_ci, success_flags, traffic_speed_column, wilson_ci
 
-    df = wide[wide["status"] == "ok"].copy() if "status" in wide else wide.copy()
+    df = wide[wide["simulation"] == "ran"].copy() if "simulation" in wide else wide.copy()
     if df.empty or flow_col not in df or planner_col not in df:
         return None
     df["lane_change_success"] = success_flags(df)
@@ -339,7 +339,7 @@ def ltr_distribution_figure(wide: pd.DataFrame, planner_col: str = "planner", th
     -------
     matplotlib.figure.Figure or None
     """
-    df = wide[wide["status"] == "ok"] if "status" in wide else wide
+    df = wide[wide["simulation"] == "ran"] if "simulation" in wide else wide
     if df.empty or "ltr_max" not in df or planner_col not in df:
         return None
     order = [p for p in PLANNER_STYLE if p in set(df[planner_col])] + sorted(set(df[planner_col]) - set(PLANNER_STYLE))
@@ -373,7 +373,7 @@ def condition_figure(wide: pd.DataFrame, x_col: str, facet_cols: Sequence[str] =
     matplotlib.figure.Figure or None
         None when there is nothing to draw or more than ``max_panels`` panels.
     """
-    df = wide[wide["status"] == "ok"] if "status" in wide else wide
+    df = wide[wide["simulation"] == "ran"] if "simulation" in wide else wide
     if df.empty or metric not in df or x_col not in df or planner_col not in df:
         return None
     facet_cols = [c for c in facet_cols if c in df.columns and df[c].nunique() > 1]

@@ -31,6 +31,7 @@ import pandas as pd
 from stplan.io import atomic_write_text
 
 from analysis.tables import format_number, to_markdown
+from sumo_bridge.runfolder import simulation_of
 
 __all__ = ["write_report", "find_batches", "find_runs"]
 
@@ -106,20 +107,22 @@ def run_outcomes(wide: pd.DataFrame) -> pd.Series:
     failed) or ``not finished`` (the names of :func:`analysis.batch.count_outcomes`)."""
     from analysis.batch import NOT_FINISHED
 
-    n = len(wide)
-    status = wide["status"].astype(object) if "status" in wide else pd.Series(["ok"] * n, index=wide.index, dtype=object)
+    from analysis.tables import current_columns
+
+    wide, n = current_columns(wide), len(wide)
+    sim = wide["simulation"].astype(object) if "simulation" in wide else pd.Series(["ran"] * n, index=wide.index, dtype=object)
     outcome = wide["outcome"].astype(object) if "outcome" in wide else pd.Series([None] * n, index=wide.index, dtype=object)
     ran = outcome.where(outcome.notna() & (outcome.astype(str) != ""), "unknown")
-    return ran.where(status == "ok", status.map(lambda st: "failed" if st == "failed" else NOT_FINISHED))
+    return ran.where(sim == "ran", sim.map(lambda st: "failed" if st == "failed" else NOT_FINISHED))
 
 
-def _status_block(manifest: dict, wide: pd.DataFrame) -> str:
+def _simulations_block(manifest: dict, wide: pd.DataFrame) -> str:
     from analysis.batch import count_outcomes
 
     runs = manifest.get("runs", [])
     outcomes = count_outcomes(run_outcomes(wide)) if not wide.empty else ()
     parts = ", ".join(f"{n} {k}" for k, n in outcomes) or "none finished"
-    ran = sum(1 for r in runs if r.get("status") == "ok")
+    ran = sum(1 for r in runs if simulation_of(r) == "ran")
     v = manifest.get("versions", {})
     return (f"{len(runs)} runs: {parts} (simulations: {ran} ran); sweep `{manifest['sweep'].get('name')}`; "
             f"stplan {v.get('stplan', '?')}, SUMO {v.get('eclipse-sumo', '?')}; last updated {manifest.get('updated', '?')}.")
@@ -154,11 +157,11 @@ def outcome_table(groups: list[tuple[str, pd.DataFrame]]) -> pd.DataFrame:
 
 
 def _failures(blocks, wide: pd.DataFrame) -> None:
-    bad = wide[wide["status"] != "ok"] if "status" in wide.columns else wide.iloc[:0]
+    bad = wide[wide["simulation"] != "ran"] if "simulation" in wide.columns else wide.iloc[:0]
     if bad.empty:
         return
-    cols = [c for c in ("run_id", "scenario", "planner", "flow_veh_h_lane", "seed", "status", "error") if c in bad.columns]
-    blocks.append(_Block("p", text=f"{len(bad)} runs did not succeed (first 20 listed):"))
+    cols = [c for c in ("run_id", "scenario", "planner", "flow_veh_h_lane", "seed", "simulation", "error") if c in bad.columns]
+    blocks.append(_Block("p", text=f"{len(bad)} runs whose simulation did not run (first 20 listed):"))
     blocks.append(_Block("table", table=bad[cols].head(20)))
 
 
@@ -168,7 +171,7 @@ def _case_section(blocks, d: Path, manifest: dict, files: Path) -> None:
 
     wide = read_wide(d)
     blocks.append(_Block("h2", text=f"Case studies ({d.name})"))
-    blocks.append(_Block("p", text=_status_block(manifest, wide)))
+    blocks.append(_Block("p", text=_simulations_block(manifest, wide)))
     blocks.append(_Block("p", text=(
         "Paper section 6, table 4 conditions (or the conditions of each scenario of the set). Metrics over the lane-change "
         "window (docs/paper_readings.md, R10): average |curvature| "
@@ -226,7 +229,7 @@ def _batch_section(blocks, d: Path, manifest: dict, files: Path) -> None:
                                        "made up** (a check of the batch machinery); none of the numbers below is a result."))
     if sweep.get("description"):
         blocks.append(_Block("p", text=sweep["description"]))
-    blocks.append(_Block("p", text=_status_block(manifest, wide)))
+    blocks.append(_Block("p", text=_simulations_block(manifest, wide)))
     axes = {k: v for k, v in sweep.get("axes", {}).items()}
     if len(sweep.get("base", [])) > 1:
         axes = {"scenario": [Path(b).stem for b in sweep["base"]], **axes}
@@ -240,7 +243,7 @@ def _batch_section(blocks, d: Path, manifest: dict, files: Path) -> None:
         keys = [c for c in wide.columns if c in {_short(k) for k in axes} and c not in ("seed", "replicate")]
         metrics = [m for m in ("lane_change_executed", "collisions", "ltr_max", "min_gap_m", "avg_steer_deg") if m in wide.columns]
         if keys and metrics:
-            g = wide[wide["status"] == "ok"].groupby(keys, sort=True)[metrics].mean().reset_index()
+            g = wide[wide["simulation"] == "ran"].groupby(keys, sort=True)[metrics].mean().reset_index()
             blocks.append(_Block("h3", text="Mean per condition"))
             blocks.append(_Block("table", table=g))
         from analysis.figures import condition_figure
@@ -261,7 +264,7 @@ def _density_section(blocks, d: Path, wide: pd.DataFrame, sweep: dict, stem: Pat
     summ = density_summary(wide)
     write_table(summ, d / "tables" / "density_summary", title=f"Density sweep {sweep.get('name')}: per flow and planner")
     keys = ["flow_veh_h_lane", "planner"]
-    outcome = keys + ["runs", "ok", "success_rate", "decision_to_end_s", "postponed_per_run", "aborted_per_run",
+    outcome = keys + ["runs", "ran", "success_rate", "decision_to_end_s", "postponed_per_run", "aborted_per_run",
                       "collisions_total", "time_loss_s", "traffic_speed_kmh", "hard_brakes_caused_per_run"]
     margins = keys + ["min_gap_m_mean", "min_gap_m_min", "min_ttc_s_mean", "min_ttc_s_min", "ltr_max_mean", "ltr_max_p95", "ltr_max_max"]
     speed_src = {"traffic_mean_speed_mps": "all vehicles on the road (SUMO FCD)",
@@ -397,10 +400,10 @@ def _event_marks(events: list[dict], t_end: float):
     return windows, marks
 
 
-def _run_status(run: Path, summary: dict, versions: dict) -> str:
+def _run_result(run: Path, summary: dict, versions: dict) -> str:
     conds = ", ".join(f"{k} = {format_number(summary[k])}" for k in ("mu", "payload_t", "speed_kmh", "flow_veh_h_lane",
                                                                      "lateral_mode", "seed") if k in summary)
-    ran = {"ok": "ran", "failed": "failed"}.get(summary.get("status"), "?")
+    ran = {"ran": "ran", "failed": "failed"}.get(simulation_of(summary), "?")
     text = (f"Scenario `{summary.get('scenario', '?')}`, planner `{summary.get('planner', '?')}`: "
             f"outcome **{summary.get('outcome') or 'failed'}** (the simulation {ran})")
     if summary.get("end_reason"):
@@ -435,7 +438,7 @@ def _run_figure(blocks, run: Path, summary: dict, events: list[dict], stem: Path
     t0 = summary.get("t_depart_s")
     t0 = float(t0) if isinstance(t0, (int, float)) else 0.0
     windows, marks = _event_marks(events, float(ts["time"].iloc[-1]))
-    title = f"{summary.get('scenario', run.name)}: planner {summary.get('planner', '?')}, status {summary.get('status', '?')}"
+    title = f"{summary.get('scenario', run.name)}: planner {summary.get('planner', '?')}, outcome {summary.get('outcome') or '?'}"
     _fig(blocks, run_figure(ts, title, t0=t0, windows=windows, marks=marks), stem,
          "The truck over time: lateral position (dashed: planned path), max |LTR| of tractor, semitrailer and whole "
          "vehicle (dashed: the 0.9 boundary), steering-wheel angle, yaw rate and lateral acceleration (dashed: "
@@ -443,13 +446,13 @@ def _run_figure(blocks, run: Path, summary: dict, events: list[dict], stem: Path
 
 
 def _run_section(blocks, run: Path, files: Path, root: Path) -> None:
-    """Blocks of one run folder: status, figure, summary table, events, scenario."""
+    """Blocks of one run folder: outcome, figure, summary table, events, scenario."""
     summary = _read_json(run / "summary.json", {})
     versions = _read_json(run / "versions.json", {})
     events = _read_events(run / "events.jsonl")
     rel = run.resolve().relative_to(root.resolve()).as_posix() if run.resolve() != root.resolve() else ""
     blocks.append(_Block("h2", text=f"Run `{rel or run.resolve().name}`"))
-    blocks.append(_Block("p", text=_run_status(run, summary if isinstance(summary, dict) else {}, versions)))
+    blocks.append(_Block("p", text=_run_result(run, summary if isinstance(summary, dict) else {}, versions)))
     if not isinstance(summary, dict):
         return
     stem = files / ((rel.replace("/", "_") or "run") + "_timeseries")
@@ -596,8 +599,9 @@ def _sections(results: Path, batches: list[Path], runs: list[Path], files: Path)
         _run_section(blocks, run, files, results)
     for run in runs:
         summary = _read_json(run / "summary.json", {})
-        summary = summary if isinstance(summary, dict) else {"status": "failed"}
-        groups.append((_label(run, results), pd.DataFrame([{"planner": summary.get("planner"), "status": summary.get("status", "failed"),
+        summary = summary if isinstance(summary, dict) else {"simulation": "failed"}
+        groups.append((_label(run, results), pd.DataFrame([{"planner": summary.get("planner"),
+                                                            "simulation": simulation_of(summary, "failed"),
                                                             "outcome": summary.get("outcome")}])))
     return blocks, groups
 

@@ -16,6 +16,7 @@ import pandas as pd
 from stplan.io import atomic_path, atomic_write_text
 
 from analysis.sweep import column_name
+from sumo_bridge.runfolder import simulation_of
 
 __all__ = [
     "to_markdown",
@@ -23,6 +24,7 @@ __all__ = [
     "batch_frames",
     "write_batch_tables",
     "read_wide",
+    "current_columns",
     "traffic_summary",
     "density_summary",
     "mean_ci",
@@ -31,7 +33,7 @@ __all__ = [
     "ID_COLUMNS",
 ]
 
-ID_COLUMNS = ("run_id", "status")
+ID_COLUMNS = ("run_id", "simulation")
 
 
 def format_number(x, digits: int = 4) -> str:
@@ -98,7 +100,8 @@ def batch_frames(out: Path, manifest: dict, metrics_cache: dict | None = None) -
     """The wide (one row per run) and long (one row per run and metric) tables of a batch.
 
     Metrics come from ``metrics_cache`` (computed by the workers) or else from the run
-    folder itself. Every run of the manifest appears, finished or not: its ``status``
+    folder itself. Every run of the manifest appears, finished or not: its ``simulation``
+    ("ran", "failed", "not_finished", "pending"; an earlier version's ``status`` read as the same)
     and ``error`` say which, and the long table has a ``finished`` metric (0/1) for each.
     """
     from analysis.metrics import CONDITION_KEYS, LABEL_KEYS, run_metrics
@@ -132,7 +135,7 @@ def batch_frames(out: Path, manifest: dict, metrics_cache: dict | None = None) -
             row[name] = rec.get("axes", {}).get(k)
         for k, v in conditions.items():  # the axes win: they are what was asked
             row.setdefault(k, v)
-        row["status"] = "failed" if damage else rec.get("status")
+        row["simulation"] = "failed" if damage else simulation_of(rec)
         row["error"] = damage or rec.get("error")
         row["finished"] = float(finished)
         row.update({k: v for k, v in (m or {}).items() if k not in row})
@@ -141,19 +144,19 @@ def batch_frames(out: Path, manifest: dict, metrics_cache: dict | None = None) -
     if not wide.empty:
         from analysis.metrics import CONDITION_KEYS as conds
 
-        first = ["run_id", "task", *names.values(), *[c for c in conds if c not in names.values()], "status", "outcome", "error",
+        first = ["run_id", "task", *names.values(), *[c for c in conds if c not in names.values()], "simulation", "outcome", "error",
                  "finished"]
         first = [c for c in dict.fromkeys(first) if c in wide.columns]
         wide = wide[first + [c for c in wide.columns if c not in first]]
     if wide.empty:
-        long = pd.DataFrame(columns=["run_id", "status", "metric", "value"])
+        long = pd.DataFrame(columns=["run_id", "simulation", "metric", "value"])
         return wide, long
     from analysis.metrics import CONDITION_KEYS as conds
 
     from analysis.metrics import LABEL_KEYS as labels
 
     id_cols = [c for c in wide.columns
-               if c in ("run_id", "task", "status", "error") or c in names.values() or c in conds or c in labels]
+               if c in ("run_id", "task", "simulation", "error") or c in names.values() or c in conds or c in labels]
     metric_cols = [c for c in wide.columns if c not in id_cols and pd.api.types.is_numeric_dtype(wide[c])]
     long = wide.melt(id_vars=[c for c in id_cols if c != "error"], value_vars=metric_cols, var_name="metric", value_name="value")
     long = long.dropna(subset=["value"]).sort_values(["run_id", "metric"], kind="stable").reset_index(drop=True)
@@ -174,7 +177,7 @@ def write_batch_tables(out: Path, manifest: dict, metrics_cache: dict | None = N
     # mixed-type object columns (an axis of numbers and strings) would not go to parquet
     for df in (wide, long):
         for c in df.columns:
-            if df[c].dtype == object and c not in ("run_id", "status", "error", "metric"):
+            if df[c].dtype == object and c not in ("run_id", "simulation", "error", "metric"):
                 types = {type(v) for v in df[c].dropna()}
                 if len(types) > 1:
                     df[c] = df[c].astype(str)
@@ -184,8 +187,17 @@ def write_batch_tables(out: Path, manifest: dict, metrics_cache: dict | None = N
 
 
 def read_wide(out: Path) -> pd.DataFrame:
-    """The wide table of a batch folder."""
-    return pd.read_parquet(Path(out) / "results_wide.parquet")
+    """The wide table of a batch folder (a table of an earlier version: its ``status`` as ``simulation``)."""
+    return current_columns(pd.read_parquet(Path(out) / "results_wide.parquet"))
+
+
+def current_columns(wide: pd.DataFrame) -> pd.DataFrame:
+    """``wide`` with an earlier version's ``status`` column ("ok", "failed", "error") as ``simulation``."""
+    if "status" not in wide.columns or "simulation" in wide.columns:
+        return wide
+    sim = wide["status"].map(lambda v: simulation_of({"status": v}) if isinstance(v, str) else None)
+    out = wide.assign(status=sim).rename(columns={"status": "simulation"})
+    return out
 
 
 def mean_ci(values, level: float = 0.95) -> tuple[float, float, float, int]:
@@ -257,7 +269,7 @@ def traffic_speed_column(df: pd.DataFrame) -> str | None:
 def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", planner_col: str = "planner") -> pd.DataFrame:
     """Per flow and planner: the density-experiment measures (one row each).
 
-    Columns: runs, ok (runs whose simulation succeeded; the measures are over these);
+    Columns: runs, ran (runs whose simulation ran; the measures are over these);
     lane-change success rate (completed, no collision, no wheel lift);
     mean decision-to-completion time [s]; postponed / aborted changes per run; min gap
     (mean over runs, smallest) [m]; min TTC (mean, smallest) [s]; LTR_max mean / 95th
@@ -271,8 +283,8 @@ def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", plann
     speed_col = traffic_speed_column(wide)
     rows = []
     for (flow, planner), g in wide.groupby([flow_col, planner_col], sort=True):
-        # a run whose simulation failed (status "failed") has no measures: count it, do not average it
-        fin = g[g["status"] == "ok"] if "status" in g else g
+        # a run whose simulation failed has no measures: count it, do not average it
+        fin = g[g["simulation"] == "ran"] if "simulation" in g else g
 
         def col(name):
             return fin[name].to_numpy(float) if name in fin.columns else np.full(len(fin), np.nan)
@@ -285,7 +297,7 @@ def density_summary(wide: pd.DataFrame, flow_col: str = "flow_veh_h_lane", plann
                 flow_col: flow,
                 planner_col: planner,
                 "runs": len(g),
-                "ok": len(fin),
+                "ran": len(fin),  # simulations that ran (the rest failed: counted in runs, not averaged)
                 "success_rate": float(success_flags(fin).mean()) if len(fin) else math.nan,
                 "decision_to_end_s": _nanmean(col("decision_to_end_s")),
                 "postponed_per_run": _nanmean(col("postponed")),

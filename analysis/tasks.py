@@ -141,7 +141,7 @@ def _run_synthetic(scenario: Path, overrides: dict, out_dir: Path) -> dict:
         outcome = "failed" if failed else str(overrides.get("synthetic.outcome") or ("success" if executed else "no_change"))
         summary = {
             "planner": str(overrides.get("planner.name", "stplan")),
-            "status": "failed" if failed else "ok",
+            "simulation": "failed" if failed else "ran",
             "task": "synthetic",
             "outcome": outcome,
             "lane_change_executed": executed,

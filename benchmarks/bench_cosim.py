@@ -66,13 +66,13 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
         for _ in range(steps):
             api.simulationStep()
         dt = time.perf_counter() - t0
-    folder.finish({"status": "ok", "bench": True})
+    folder.finish({"simulation": "ran", "bench": True})
     return dt / steps
 
 
 def cosim(sc, tmp: Path, name: str) -> tuple[float, dict]:
     s = run_scenario(sc, tmp / name, inputs=RunInputs(shared_dir=tmp / "shared"))  # the same saved warm-up
-    if s["status"] != "ok":
+    if s["simulation"] != "ran":
         raise SystemExit(f"co-simulation failed: {s.get('error')}")
     w = s["wall_s"]
     per_step = (w["loop_s"] - s.get("plan_compute_s", 0.0)) / s["steps"]

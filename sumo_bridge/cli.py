@@ -10,6 +10,7 @@ import click
 from stplan.commands._options import no_progress_option, overwrite_option, parse_sets, through_link
 from stplan.errors import SimulationError
 
+from .runfolder import simulation_ran
 from .scenario import LATERAL_MODES, PLANNERS
 
 __all__ = ["simulate", "replay", "scenario"]
@@ -21,7 +22,7 @@ def outcome_head(summary: dict) -> str:
     ``outcome=rollover (simulation ran)``: a rollover is a result of a simulation that ran, so the
     line must not start with an "ok" a reader takes for the outcome.
     """
-    ran = "ran" if summary.get("status") == "ok" else "failed"
+    ran = "ran" if simulation_ran(summary) else "failed"
     return f"outcome={summary.get('outcome') or 'failed'} (simulation {ran})"
 
 
@@ -49,7 +50,7 @@ def simulate(scenario_file, out_dir, planner, lateral_mode, seed, sets, gui, as_
     simulation ran. Every outcome of a simulation that ran exits with code 0: a rollover or
     a collision is a result, not an error (a script tests "outcome" in OUT/summary.json or
     in --json). A run that fails in SUMO still writes its folder (summary.json says
-    "status": "failed" and why) and exits with code 1; a failed rerun never replaces a
+    "simulation": "failed" and why) and exits with code 1; a failed rerun never replaces a
     successful run (it goes to OUT.failed). Faults found before the run (the output folder,
     a broken artefact, no display for --gui) write nothing and exit with code 2.
     """
@@ -78,7 +79,7 @@ def simulate(scenario_file, out_dir, planner, lateral_mode, seed, sets, gui, as_
         if summary.get("no_change_reason"):
             parts.append(f"no_change_reason=\"{summary['no_change_reason']}\"")
         click.echo(f"{dest}: {outcome_head(summary)} " + " ".join(parts), err=True)
-    if summary.get("status") != "ok":
+    if not simulation_ran(summary):
         kept = f"; {out_dir} (a successful earlier run) is unchanged" if str(dest) != str(out_dir) else ""
         raise SimulationError(f"run failed ({dest}/summary.json): {summary.get('error')}{kept}")
 

@@ -247,8 +247,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False
     Returns
     -------
     dict
-        The summary (also in ``summary.json``): ``status`` (did the software run: "ok" or
-        "failed" with ``error``), ``outcome`` (what happened to the truck: success,
+        The summary (also in ``summary.json``): ``simulation`` (did the software run the
+        simulation to its end: "ran" or "failed" with ``error``), ``outcome`` (what happened to the truck: success,
         no_change, aborted, wheel_lift, rollover, off_path, collision, invalid_scenario,
         failed), the table 5-8 metrics, safety measures, timings, ``boundary`` (the one
         actually used), ``warnings`` (every fallback, one line each) and ``run_dir`` (where
@@ -270,7 +270,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False
     folder = RunFolder(out_dir, overwrite=overwrite)
     try:
         summary, error = _execute(scenario, folder, progress, gui, inputs)
-        dest = folder.destination(summary.get("status") == "ok")
+        dest = folder.destination(summary.get("simulation") == "ran")
         summary["run_dir"] = str(dest)
         folder.finish(summary)
     except BaseException as exc:
@@ -310,7 +310,7 @@ def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs)
                 rec.wall["setup_s"] += _time.perf_counter() - t_paths
                 _simulate(setup, rec, gui)
                 frame = timeseries_frame(rec.rows)
-                summary = {"status": "ok", **summarise(setup, rec, frame)}
+                summary = {"simulation": "ran", **summarise(setup, rec, frame)}
         except StplanError as exc:
             error = exc
             summary = failed_summary(scenario, rec, " ".join(str(exc).split()), type(exc).__name__)
@@ -362,7 +362,7 @@ def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], f
     except Exception as exc:  # noqa: BLE001 - writing outputs failed: say so in the summary
         if is_environment_error(exc):
             raise
-        if summary.get("status") == "ok":
-            summary.update(status="failed", outcome="failed", error=f"writing outputs failed: {exc}")
+        if summary.get("simulation") == "ran":
+            summary.update(simulation="failed", outcome="failed", error=f"writing outputs failed: {exc}")
             return SimulationError(summary["error"])
     return None

@@ -25,6 +25,7 @@ from typing import Any
 
 from stplan.errors import InputError, SimulationError
 
+from .runfolder import simulation_of, simulation_ran
 from .session import GuiOptions
 
 __all__ = ["NOT_COMPARED", "ReplayResult", "compare_summaries", "replay_run"]
@@ -81,7 +82,9 @@ def compare_summaries(recorded: dict, rerun: dict) -> tuple[list[str], int]:
     """Differences between two summaries (as read from ``summary.json``), and the number of keys compared.
 
     Keys in :data:`NOT_COMPARED` are skipped; a key present in only one of them is a difference.
+    An earlier version's ``status`` is compared as the ``simulation`` it means ("ok" = "ran").
     """
+    recorded, rerun = _current_keys(recorded), _current_keys(rerun)
     keys = sorted((set(recorded) | set(rerun)) - set(NOT_COMPARED))
     diffs = []
     for k in keys:
@@ -90,6 +93,15 @@ def compare_summaries(recorded: dict, rerun: dict) -> tuple[list[str], int]:
         elif not _same(recorded[k], rerun[k]):
             diffs.append(f"{k} (recorded {recorded[k]!r}, rerun {rerun[k]!r})")
     return diffs, len(keys)
+
+
+def _current_keys(summary: dict) -> dict:
+    """``summary`` with an earlier version's ``status`` under its current name, ``simulation``."""
+    if not isinstance(summary, dict) or "status" not in summary or "simulation" in summary:
+        return summary
+    out = {k: v for k, v in summary.items() if k != "status"}
+    out["simulation"] = simulation_of(summary)
+    return out
 
 
 def _read_summary(run_dir: Path) -> dict:
@@ -209,7 +221,7 @@ def replay_run(run_dir: str | Path, out_dir: str | Path | None = None, gui: GuiO
         _check_out(run_dir, target)
     try:
         rerun = run_scenario(sc, target, progress=progress, gui=gui or False, inputs=inputs, overwrite=overwrite)
-        if rerun.get("status") != "ok" and recorded.get("status") == "ok":
+        if not simulation_ran(rerun) and simulation_ran(recorded):
             # the cause, not the 96 keys a failed summary lacks
             raise SimulationError(f"the replay of {run_dir} failed: {rerun.get('error')}")
         diffs, n = compare_summaries(recorded, _read_summary(target))

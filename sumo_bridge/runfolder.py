@@ -2,7 +2,7 @@
 
 Layout of ``OUT``::
 
-    OUT/summary.json        written last; "status": "ok" | "failed" (+ "error")
+    OUT/summary.json        written last; "simulation": "ran" | "failed" (+ "error"); "outcome"
     OUT/summary_fields.json meaning and unit of every summary key
     OUT/timeseries.parquet  one row per SUMO step
     OUT/events.jsonl        decision, plan (with candidates), lane-change start/end/abort, collisions
@@ -26,7 +26,7 @@ Layout of ``OUT``::
 
 Everything is built in ``OUT.partial`` (with the marker file ``.stplan-output.json`` that
 says it is a run folder, :mod:`stplan.outdir`) and moved to ``OUT`` at the end, for a failed
-run too (its summary then says ``"status": "failed"`` and why), so a folder called ``OUT`` is
+run too (its summary then says ``"simulation": "failed"`` and why), so a folder called ``OUT`` is
 never half-written. When ``OUT`` already holds a successful run (a rerun with
 ``--overwrite``), a failed rerun does not replace it: the failed run folder goes to
 ``OUT.failed`` beside it. A crash that kills the process leaves only ``OUT.partial``; batch
@@ -46,16 +46,53 @@ from stplan.errors import EnvironmentFault
 from stplan.io import atomic_path, atomic_write_json, atomic_write_text, to_jsonable
 from stplan.outdir import clear_partial, partial_path, replace_dir, write_marker
 
-__all__ = ["RunFolder", "is_good_run"]
+__all__ = ["RunFolder", "is_good_run", "SIMULATION_STATES", "simulation_of", "simulation_ran"]
+
+#: Values of ``simulation``: in ``summary.json`` "ran" or "failed"; a batch's manifest and tables add
+#: "not_finished" (no run folder was completed: the worker died, a timeout, an interruption) and "pending"
+SIMULATION_STATES = ("ran", "failed", "not_finished", "pending")
+#: ``status`` of earlier versions (summary.json, manifest.json, results_*.parquet) -> ``simulation``
+_LEGACY_STATUS = {"ok": "ran", "failed": "failed", "error": "not_finished", "pending": "pending"}
+
+
+def simulation_of(record: Any, default: str | None = None) -> str | None:
+    """Whether a run's simulation ran: its ``simulation`` value, or that of the ``status`` an earlier version wrote.
+
+    Parameters
+    ----------
+    record : mapping
+        A ``summary.json``, a run record of a batch's ``manifest.json`` or a table row.
+    default : str, optional
+        When the record has neither key.
+
+    Returns
+    -------
+    str or None
+        One of :data:`SIMULATION_STATES` (an unknown old value is passed on as it is).
+    """
+    if not hasattr(record, "get"):
+        return default
+    new, old = record.get("simulation"), record.get("status")
+    if isinstance(new, str):
+        return new
+    if isinstance(old, str):  # a folder written by an earlier version
+        return _LEGACY_STATUS.get(old, old)
+    return default
+
+
+def simulation_ran(record: Any, default: bool = False) -> bool:
+    """The run's simulation ran to its end (``simulation == "ran"``, or an earlier version's ``status == "ok"``)."""
+    return simulation_of(record, "ran" if default else None) == "ran"
 
 
 def is_good_run(folder: str | os.PathLike) -> bool:
-    """True when ``folder`` holds a complete run folder whose summary says ``"status": "ok"``."""
+    """True when ``folder`` holds a complete run folder whose simulation ran (:func:`simulation_ran`; a summary
+    with neither ``simulation`` nor an earlier version's ``status`` counts as ran)."""
     try:
         summary = json.loads((Path(folder) / "summary.json").read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return False
-    return isinstance(summary, dict) and summary.get("status", "ok") == "ok"
+    return isinstance(summary, dict) and simulation_ran(summary, default=True)
 
 
 def _is_empty_dir(path: Path) -> bool:
@@ -116,7 +153,7 @@ class RunFolder:
     def finish(self, summary: dict[str, Any]) -> Path:
         """Write ``summary.json`` and move the folder into place (:meth:`destination`). Returns where it went."""
         self.close()
-        dest = self.destination(summary.get("status", "ok") == "ok")
+        dest = self.destination(simulation_ran(summary, default=True))
         atomic_write_json(self.dir / "summary.json", summary)
         if dest.exists() and not self.overwrite and dest == self.final and not _is_empty_dir(dest):
             # an empty folder (the one the user named, checked empty before the run) is simply replaced;

@@ -1,6 +1,7 @@
 """A finished run in numbers: ``summary.json``, its field descriptions, the run's outcome.
 
-``status`` says whether the software ran ("ok" / "failed"); ``outcome`` says what happened
+``simulation`` says whether the software ran the simulation to its end ("ran" / "failed"),
+whatever happened to the truck: a run that rolled over *ran*. ``outcome`` says what happened
 to the truck, in this order of precedence::
 
     failed            the software failed (see "error")
@@ -13,6 +14,10 @@ to the truck, in this order of precedence::
     evaded            no planned change, but an evasive one (an emergency lane change) was completed
     aborted           a change was started and aborted, none completed
     no_change         no change was started (``no_change_reason`` says why)
+
+Earlier versions wrote ``status`` ("ok" / "failed") instead of ``simulation``, a name readers
+took for the outcome (a rollover had ``status: ok``); :func:`simulation_of` reads either, so run
+and batch folders written before still resume, report and replay.
 
 Times in the summary (``*_time_s``) count from the truck's departure, ``t_depart_s`` is
 that moment in SUMO time; ``timeseries.parquet`` and ``events.jsonl`` use SUMO time.
@@ -29,11 +34,12 @@ import numpy as np
 from stplan.units import G, mps_to_kmh
 
 from .record import RunRecord
+from .runfolder import SIMULATION_STATES, simulation_of, simulation_ran
 from .safety import (HARD_BRAKE_MPS2, articulation_figures, brake_onsets, braking_figures, evasion_figures, min_of,
                      ssm_figures)
 from .setup import RunSetup
 
-__all__ = ["TIMESERIES_COLUMNS", "SUMMARY_FIELDS", "OUTCOMES", "summarise", "failed_summary", "classify_outcome", "versions",
+__all__ = ["TIMESERIES_COLUMNS", "SUMMARY_FIELDS", "OUTCOMES", "SIMULATION_STATES", "simulation_of", "simulation_ran", "summarise", "failed_summary", "classify_outcome", "versions",
            "brake_onsets", "HARD_BRAKE_MPS2", "timeseries_frame"]
 
 OUTCOMES = ("success", "evaded", "no_change", "aborted", "wheel_lift", "rollover", "off_path", "collision", "invalid_scenario", "failed")
@@ -95,7 +101,9 @@ TIMESERIES_COLUMNS: dict[str, str] = {
 _T = "time from the truck's departure [s]"
 #: Meaning and unit of every key of ``summary.json`` (written to every run folder).
 SUMMARY_FIELDS: dict[str, str] = {
-    "status": "did the software run: ok | failed", "error": "why it failed (failed runs only)",
+    "simulation": "did the software run the simulation to its end: ran | failed (whatever happened to the truck: "
+                  "see outcome; earlier versions wrote status: ok | failed)",
+    "error": "why it failed (failed runs only)",
     "outcome": "what happened to the truck: " + " | ".join(OUTCOMES) + " (sumo_bridge/summary.py)",
     "no_change_reason": "why no change was started (outcome no_change)",
     "planner": "planner", "boundary": "roll-stability boundary actually used: surrogate | physics | surrogate+physics (candidates "
@@ -235,14 +243,14 @@ def versions(extra: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def classify_outcome(status: str, invalid: str, collisions: int, vehicle_status: str, wheel_lift: bool,
+def classify_outcome(simulation: str, invalid: str, collisions: int, vehicle_status: str, wheel_lift: bool,
                      executed: bool, aborts: int, evaded: bool = False) -> str:
     """The run's outcome (see the module docstring for the precedence).
 
     ``evaded``: the truck made an evasive lane change (an emergency, not the planned change) and
     made no planned one.
     """
-    if status != "ok":
+    if simulation != "ran":
         return "failed"
     if invalid:
         return "invalid_scenario"
@@ -459,7 +467,7 @@ def timeseries_frame(rows: list[dict[str, Any]]):
 
 
 def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
-    """The summary of a finished run (everything but ``status`` and the wall-clock extras).
+    """The summary of a finished run (everything but ``simulation`` and the wall-clock extras).
 
     ``df``: the run's time series (:func:`timeseries_frame` of ``rec.rows``).
     """
@@ -494,7 +502,7 @@ def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
         **(_plan(rec, start) if sc.planner.name != "sumo" else {}),
     }
     out["lane_change_success"] = bool(executed and rec.vehicle_status == "ok" and not rec.collisions)
-    out["outcome"] = classify_outcome("ok", rec.invalid, len(rec.collisions), rec.vehicle_status, ltr["wheel_lift"],
+    out["outcome"] = classify_outcome("ran", rec.invalid, len(rec.collisions), rec.vehicle_status, ltr["wheel_lift"],
                                       executed, lc["aborted"], evaded=bool(rec.events_of("evasion_end")))
     out["no_change_reason"] = _no_change_reason(rec) if out["outcome"] == "no_change" else ""
     if rec.invalid:
@@ -507,7 +515,7 @@ def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
 def failed_summary(sc, rec: RunRecord, error: str, kind: str) -> dict[str, Any]:
     """Summary of a run whose software failed; what the run had recorded until then is kept."""
     out = {"planner": sc.planner.name, "lateral_mode": sc.simulation.lateral_mode, "seed": sc.simulation.seed,
-           "status": "failed", "outcome": "collision" if rec.collisions else "failed", "error": error, "error_type": kind,
+           "simulation": "failed", "outcome": "collision" if rec.collisions else "failed", "error": error, "error_type": kind,
            "lane_change_executed": False, "collisions": len(rec.collisions), "ltr_max": None, "avg_curvature": None,
            "avg_steer_deg": None, "avg_yaw_rate_deg_s": None, "avg_lat_acc_g": None, "min_gap_m": None}
     if rec.collisions:

@@ -99,14 +99,14 @@ def test_failures_are_recorded_and_do_not_stop_the_others(tmp_path):
     assert (o.n_runs, o.n_ok, o.n_error) == (4, 2, 2)
     wide = pd.read_parquet(tmp_path / "r" / "results_wide.parquet")
     assert len(wide) == 4 and wide["run_id"].is_unique
-    bad = wide[wide["status"] == "error"]
+    bad = wide[wide["simulation"] == "not_finished"]
     assert bad["error"].str.contains("RuntimeError: synthetic run asked to fail").all()
-    assert (wide.loc[wide["status"] == "ok", "finished"] == 1).all()
+    assert (wide.loc[wide["simulation"] == "ran", "finished"] == 1).all()
 
     o = run_batch(crash, tmp_path / "c", workers=1, progress=False, retries=1)
     m = read_manifest(tmp_path / "c")
     (rec,) = m["runs"]
-    assert rec["status"] == "error" and "exited with code 3" in rec["error"] and rec["attempts"] == 2
+    assert rec["simulation"] == "not_finished" and "exited with code 3" in rec["error"] and rec["attempts"] == 2
 
 
 def _snapshot(out: Path) -> dict:
@@ -137,7 +137,7 @@ def test_killed_worker_then_resume_loses_and_duplicates_nothing(wait_for, tmp_pa
     assert proc.returncode == 1, err
     m = read_manifest(out)
     rec = {r["run_id"]: r for r in m["runs"]}
-    assert rec[run_id]["status"] == "error" and "SIGKILL" in rec[run_id]["error"]
+    assert rec[run_id]["simulation"] == "not_finished" and "SIGKILL" in rec[run_id]["error"]
     before = _snapshot(out)
     assert run_id not in before and len(before) == 11
 
@@ -148,7 +148,7 @@ def test_killed_worker_then_resume_loses_and_duplicates_nothing(wait_for, tmp_pa
     assert set(after) == {r.run_id for r in expand(load_sweep(p))}
     assert all(after[k] == before[k] for k in before)  # finished runs untouched
     wide = pd.read_parquet(out / "results_wide.parquet")
-    assert len(wide) == 12 and wide["run_id"].is_unique and (wide["status"] == "ok").all()
+    assert len(wide) == 12 and wide["run_id"].is_unique and (wide["simulation"] == "ran").all()
     long = pd.read_parquet(out / "results_long.parquet")
     assert long.groupby(["run_id", "metric"]).size().max() == 1
     assert set(long["run_id"]) == set(after)
@@ -220,8 +220,8 @@ def test_retry_failed_keeps_the_old_folder(tmp_path):
     o = run_batch(sweep, out, workers=1, progress=False)
     assert (o.n_ok, o.n_failed, o.n_error) == (1, 1, 0)
     wide = pd.read_parquet(out / "results_wide.parquet")
-    failed_id = wide.loc[wide["status"] == "failed", "run_id"].item()
-    assert "synthetic.fail" in wide.loc[wide["status"] == "failed", "error"].item()
+    failed_id = wide.loc[wide["simulation"] == "failed", "run_id"].item()
+    assert "synthetic.fail" in wide.loc[wide["simulation"] == "failed", "error"].item()
     ok_before = _snapshot(out)
     # a plain resume keeps the failed run as it is (a finished run is not rerun)
     assert run_batch(sweep, out, workers=1, resume=True, progress=False).n_skipped == 2
@@ -235,3 +235,53 @@ def test_retry_failed_keeps_the_old_folder(tmp_path):
     ok_id = next(k for k in ok_before if k != failed_id)
     assert after[ok_id] == ok_before[ok_id]
     assert len(pd.read_parquet(out / "results_wide.parquet")) == 2
+
+
+def _as_earlier_version(out: Path) -> None:
+    """Rewrite a batch folder as an earlier version wrote it: ``status`` ("ok", "failed", "error") for ``simulation``."""
+    old = {"ran": "ok", "failed": "failed", "not_finished": "error", "pending": "pending"}
+    m = json.loads((out / "manifest.json").read_text())
+    for r in m["runs"]:
+        r["status"] = old[r.pop("simulation")]
+    (out / "manifest.json").write_text(json.dumps(m))
+    for p in (out / "runs").glob("*/summary.json"):
+        s = json.loads(p.read_text())
+        s["status"] = old[s.pop("simulation")]
+        p.write_text(json.dumps(s))
+    wide = pd.read_parquet(out / "results_wide.parquet")
+    wide.assign(simulation=wide["simulation"].map(old)).rename(columns={"simulation": "status"}).to_parquet(
+        out / "results_wide.parquet", index=False)
+
+
+def test_a_batch_of_an_earlier_version_with_status_is_resumed_and_reported(tmp_path):
+    """Folders written before ``status`` became ``simulation`` still resume, tabulate and report; the new
+    manifest and tables say ``simulation`` only."""
+    from analysis.report import write_report
+    from analysis.tables import read_wide
+
+    p = _write(tmp_path, SWEEP.format(work=0.0).replace("replicates = 2", "replicates = 1"))
+    out = tmp_path / "out"
+    assert run_batch(load_sweep(p), out, workers=1, progress=False).n_ok == 6
+    _as_earlier_version(out)
+    assert read_wide(out)["simulation"].tolist() == ["ran"] * 6  # an old table read as the current one
+    o = run_batch(load_sweep(p), out, workers=1, resume=True, progress=False)
+    assert (o.n_runs, o.n_skipped, o.n_ok, o.n_failed, o.n_error) == (6, 6, 6, 0, 0)
+    m = read_manifest(out)
+    assert all(r["simulation"] == "ran" and "status" not in r for r in m["runs"])
+    md, _ = write_report(out)
+    text = md.read_text()
+    assert "(simulations: 6 ran)" in text and "runs did not succeed" not in text and "did not run" not in text
+    assert "status" not in pd.read_parquet(out / "results_wide.parquet").columns
+
+
+def test_simulation_of_reads_the_current_and_the_earlier_key():
+    from analysis.tables import current_columns
+    from sumo_bridge.runfolder import simulation_of, simulation_ran
+
+    assert simulation_of({"simulation": "ran", "outcome": "rollover"}) == "ran"
+    assert [simulation_of({"status": s}) for s in ("ok", "failed", "error", "pending")] == ["ran", "failed", "not_finished", "pending"]
+    assert simulation_of({}) is None and simulation_of({}, "ran") == "ran" and not simulation_ran({})
+    assert simulation_ran({"status": "ok", "outcome": "collision"}) and not simulation_ran({"simulation": "failed"})
+    old = pd.DataFrame({"run_id": ["a", "b", "c"], "status": ["ok", "failed", "error"], "ltr_max": [0.3, None, None]})
+    new = current_columns(old)
+    assert list(new.columns) == ["run_id", "simulation", "ltr_max"] and new["simulation"].tolist() == ["ran", "failed", "not_finished"]

@@ -81,7 +81,7 @@ def test_local_pool_runs_the_real_bridge(local_batch):
     wide = pd.read_parquet(out / "results_wide.parquet")
     assert len(wide) == 4 and wide["run_id"].is_unique
     assert set(wide["run_id"]) == {r.run_id for r in expand(load_sweep(p))}
-    assert set(wide["status"]) == {"ok"}, wide[["status", "error"]]
+    assert set(wide["simulation"]) == {"ran"}, wide[["simulation", "error"]]
     # what the bridge wrote and what the table says agree, run by run
     for _, row in wide.iterrows():
         s = json.loads((out / "runs" / row["run_id"] / "summary.json").read_text())
@@ -108,7 +108,7 @@ def test_dask_local_cluster_gives_the_same_table(local_batch, tmp_path):
         rc = main(["batch", str(p), "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address, "--no-progress"])
     assert rc == 0
     m = read_manifest(tmp_path / "dask")
-    assert {r["status"] for r in m["runs"]} == {"ok"} and m["executor"]["scheduler"]
+    assert {r["simulation"] for r in m["runs"]} == {"ran"} and m["executor"]["scheduler"]
     # SUMO and the roll model are deterministic per seed: same numbers from either executor
     # (if this fails while someone edits sumo_bridge/stplan in the same tree, the code
     # changed between the two batches; rerun)
@@ -141,11 +141,11 @@ def test_killed_worker_mid_run_then_resume(tmp_path):
             proc.kill()
     assert proc.returncode == 1, err  # "1 of 4 runs did not finish"
     rec = {r["run_id"]: r for r in read_manifest(out)["runs"]}
-    assert rec[victim[0]]["status"] == "error" and "SIGKILL" in rec[victim[0]]["error"]
+    assert rec[victim[0]]["simulation"] == "not_finished" and "SIGKILL" in rec[victim[0]]["error"]
     before = _snapshot(out)
     assert len(before) == 3 and victim[0] not in before
     wide = pd.read_parquet(out / "results_wide.parquet")
-    assert len(wide) == 4 and (wide["status"] == "error").sum() == 1  # the dead run is in the table, with its error
+    assert len(wide) == 4 and (wide["simulation"] == "not_finished").sum() == 1  # the dead run is in the table, with its error
 
     rc = main(["batch", str(p), "--out", str(out), "--workers", "2", "--resume", "--no-progress"])
     assert rc == 0
@@ -153,7 +153,7 @@ def test_killed_worker_mid_run_then_resume(tmp_path):
     assert set(after) == {r.run_id for r in expand(load_sweep(p))}
     assert all(after[k] == before[k] for k in before)  # finished runs were not rerun or rewritten
     wide = pd.read_parquet(out / "results_wide.parquet")
-    assert len(wide) == 4 and wide["run_id"].is_unique and set(wide["status"]) == {"ok"}
+    assert len(wide) == 4 and wide["run_id"].is_unique and set(wide["simulation"]) == {"ran"}
     assert not list((out / "runs").glob("*.partial"))
 
 

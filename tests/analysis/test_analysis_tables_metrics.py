@@ -78,12 +78,12 @@ def test_density_summary_per_flow_and_planner():
     for flow in (400, 2200):
         for planner in ("stplan", "sumo"):
             for seed in range(4):
-                rows.append({"flow_veh_h_lane": flow, "planner": planner, "seed": seed, "finished": 1.0, "status": "ok",
+                rows.append({"flow_veh_h_lane": flow, "planner": planner, "seed": seed, "finished": 1.0, "simulation": "ran",
                              "wheel_lift": float(planner == "sumo" and seed == 1 and flow == 2200),
                              "lane_change_executed": float(flow == 400 or seed < 2), "collisions": float(planner == "sumo" and seed == 0),
                              "ltr_max": 0.3 + 0.1 * seed, "min_gap_m": 10.0 + seed, "postponed": float(flow == 2200)})
-    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 9, "finished": 0.0, "status": "error"})
-    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 10, "finished": 1.0, "status": "failed"})
+    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 9, "finished": 0.0, "simulation": "not_finished"})
+    rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 10, "finished": 1.0, "simulation": "failed"})
     s = density_summary(pd.DataFrame(rows)).set_index(["flow_veh_h_lane", "planner"])
     assert s.loc[(400, "stplan"), "runs"] == 6 and s.loc[(400, "stplan"), "ok"] == 4
     assert s.loc[(400, "stplan"), "success_rate"] == 1.0

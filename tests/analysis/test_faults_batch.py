@@ -77,7 +77,7 @@ def test_concurrent_resume_is_refused_and_the_batch_finishes_intact(one_error, w
             first.kill()
     assert first.returncode == 0, err
     m = read_manifest(out)
-    assert all(r["status"] == "ok" and r["attempts"] == 1 for r in m["runs"])  # each run ran once
+    assert all(r["simulation"] == "ran" and r["attempts"] == 1 for r in m["runs"])  # each run ran once
     assert len(_runs(out)) == 6 and not list((out / "runs").glob("*.partial"))
     assert (out / LOCK_FILE).read_text() == ""  # released
 
@@ -126,7 +126,7 @@ def test_damaged_run_folder_is_named_and_rerun_by_retry_failed(one_error, tmp_pa
     assert main(["batch", str(sweep), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
     victim = sorted(_runs(out))[0]
     if damage == "summary":
-        (out / "runs" / victim / "summary.json").write_text('{"status": "ok", "ltr_ma')  # cut off mid-write
+        (out / "runs" / victim / "summary.json").write_text('{"simulation": "ran", "ltr_ma')  # cut off mid-write
     else:
         (out / "runs" / victim / "timeseries.parquet").write_bytes(b"")  # "Parquet file size is 0 bytes"
     others = {k: v for k, v in _runs(out).items() if k != victim}
@@ -138,7 +138,7 @@ def test_damaged_run_folder_is_named_and_rerun_by_retry_failed(one_error, tmp_pa
     assert "1 failed" in one_error(err)
     assert main(["batch", str(sweep), "--out", str(out), "--resume", "--retry-failed", "--no-progress"]) == 0
     after = _runs(out)
-    assert json.loads(after[victim])["status"] == "ok"
+    assert json.loads(after[victim])["simulation"] == "ran"
     assert all(after[k] == v for k, v in others.items())
     assert len(list((out / "runs" / ".stale").iterdir())) == 1  # the damaged folder is kept aside
 
@@ -252,7 +252,7 @@ def test_results_tables_survive_a_damaged_run(tmp_path):
     (out / "runs" / victim / "summary.json").write_text("{")
     wide, _ = write_batch_tables(out, read_manifest(out))
     row = wide.set_index("run_id").loc[victim]
-    assert row["status"] == "failed" and "damaged run folder" in row["error"] and row["finished"] == 0
+    assert row["simulation"] == "failed" and "damaged run folder" in row["error"] and row["finished"] == 0
     assert len(pd.read_parquet(out / "results_wide.parquet")) == 6
 
 
@@ -462,10 +462,10 @@ def test_eval_traffic_closes_with_the_outcome_counts(tmp_path, capsys):
 def test_outcome_table_orders_outcomes_whatever_run_comes_first():
     from analysis.report import outcome_table
 
-    groups = [("a", pd.DataFrame([{"planner": "sigmoid", "status": "ok", "outcome": "rollover"}])),
-              ("b", pd.DataFrame([{"planner": "sumo", "status": "ok", "outcome": "success"},
-                                  {"planner": "sumo", "status": "failed", "outcome": "collision"},
-                                  {"planner": "sumo", "status": "error", "outcome": None}]))]
+    groups = [("a", pd.DataFrame([{"planner": "sigmoid", "simulation": "ran", "outcome": "rollover"}])),
+              ("b", pd.DataFrame([{"planner": "sumo", "simulation": "ran", "outcome": "success"},
+                                  {"planner": "sumo", "simulation": "failed", "outcome": "collision"},
+                                  {"planner": "sumo", "simulation": "not_finished", "outcome": None}]))]
     t = outcome_table(groups)
     assert list(t.columns) == ["results", "planner", "runs", "success", "rollover", "failed", "not finished"]
     assert t.iloc[1][["runs", "success", "failed", "not finished"]].tolist() == [3, 1, 1, 1]

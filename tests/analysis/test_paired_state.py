@@ -78,7 +78,7 @@ def test_the_planners_of_one_flow_and_seed_load_one_state_made_once(batch):
     made = []
     for planner, run in runs.items():
         s = _summary(run)
-        assert s["status"] == "ok", s.get("error")
+        assert s["simulation"] == "ran", s.get("error")
         assert s["warmup_source"] == "state" and s["state_key"] == states[0].name
         assert (run / s["state_file"]).resolve() == (states[0] / "state.xml.gz").resolve()
         assert (run / s["net_file"]).resolve() == nets[0].resolve()
@@ -133,7 +133,7 @@ def test_a_single_run_is_the_same_run_as_in_the_batch(batch, tmp_path):
     spec = next(s for s in expand(sweep) if s.overrides["planner.name"] == "stplan")
     single = tmp_path / "single"
     s = run_scenario(load_scenario(spec.scenario, spec.overrides), single)
-    assert s["status"] == "ok"
+    assert s["simulation"] == "ran"
     assert (single / "states" / s["state_key"]).is_dir()  # its own copy of the same state
     diffs, _ = compare_summaries(_summary(runs["stplan"]), _summary(single))
     assert diffs == []
@@ -168,6 +168,6 @@ def test_the_same_warmup_gives_the_same_state_whatever_ran_before(batch, tmp_pat
     # some other simulations in this process first (libsumo), with background traffic
     for i, flow in enumerate((300, 900)):
         other = load_scenario(spec.scenario, {**spec.overrides, "traffic.flow_veh_h_lane": flow, "simulation.duration_s": 2.0})
-        assert run_scenario(other, tmp_path / f"other{i}")["status"] == "ok"
+        assert run_scenario(other, tmp_path / f"other{i}")["simulation"] == "ran"
     state = ensure_state(sc, place_network(sc.road, tmp_path / "root"), tmp_path / "root")
     assert state.made and state.sha256 == _summary(runs["sigmoid"])["state_sha256"]

@@ -61,7 +61,7 @@ def _md_keys(md: str) -> set[str]:
 def test_report_of_one_run_folder(runs, tmp_path, capsys):
     run = _copy(runs[0], tmp_path)
     summary = json.loads((run / "summary.json").read_text())
-    assert summary["status"] == "ok" and summary["lane_change_executed"]
+    assert summary["simulation"] == "ran" and summary["lane_change_executed"]
     assert main(["report", str(run)]) == 0
     assert f"report: {run / 'report.html'}" in capsys.readouterr().err
     md = (run / "report.md").read_text()
@@ -99,7 +99,7 @@ def test_new_summary_keys_appear_without_a_code_change(runs, tmp_path):
 def test_report_of_a_failed_run_says_why(runs, tmp_path):
     run = _copy(runs[1], tmp_path)
     summary = json.loads((run / "summary.json").read_text())
-    assert summary["status"] == "failed"
+    assert summary["simulation"] == "failed"
     md, html = write_report(run)
     text = md.read_text()
     assert "outcome **failed** (the simulation failed)" in text and summary["error"].split("(")[0].strip() in text

@@ -43,7 +43,7 @@ def inside(tmp_path_factory):
 
 def test_a_change_in_a_curve_slows_down_to_stay_inside_the_roll_boundary(inside):
     out, s = inside
-    assert s["status"] == "ok" and s["outcome"] == "success", s.get("error")
+    assert s["simulation"] == "ran" and s["outcome"] == "success", s.get("error")
     # the shipped surrogate has the road curvature among its inputs; "auto" does not use one trained on
     # another roll model (e.g. right after a MODEL_VERSION bump, until it is retrained): physics then
     assert s["boundary"] == ("surrogate" if _shipped_surrogate_is_current() else "physics")
@@ -77,5 +77,5 @@ def test_the_time_series_is_in_the_road_frame_with_the_world_beside_it(inside):
 
 def test_fast_mode_runs_on_a_curved_net(tmp_path):
     s = run_scenario(_case1_on("curve_r800_right", **{"simulation.lateral_mode": "fast"}), tmp_path / "fast")
-    assert s["status"] == "ok" and s["outcome"] == "success", s.get("error")
+    assert s["simulation"] == "ran" and s["outcome"] == "success", s.get("error")
     assert s["ltr_max"] < 0.9 and s["collisions"] == 0 and s["min_gap_m"] > 10.0

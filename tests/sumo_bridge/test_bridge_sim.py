@@ -36,7 +36,7 @@ def test_case1_changes_lanes_at_speed_below_the_roll_boundary(tmp_path):
     """Case 1 as shipped (light traffic): the change starts at the table-4 speed, inside the boundary."""
     out = tmp_path / "c1"
     s = run_scenario(load_scenario(CASE1, {"simulation.after_change_s": 3.0}), out)
-    assert s["status"] == "ok" and s["outcome"] == "success", s.get("error")
+    assert s["simulation"] == "ran" and s["outcome"] == "success", s.get("error")
     assert s["lane_change_executed"] and s["collisions"] == 0 and s["aborted"] == 0
     assert s["lane_change_start_speed_kmh"] > 98.0  # table 4: 100 km/h
     assert s["lane_change_start_gap_m"] >= s["lane_change_start_gap_needed_m"] >= s["decision_D_sp_m"]
@@ -86,7 +86,7 @@ def _follower_run(tmp_path, mode: str, **policy):
     sc = _quiet_case1(**{"vehicles": [LEAD, follower], "simulation.lateral_mode": mode, "ego.payload_t": 10.0,
                          **{f"policy.{k}": v for k, v in policy.items()}})
     s = run_scenario(sc, tmp_path / mode)
-    assert s["status"] == "ok", s.get("error")
+    assert s["simulation"] == "ran", s.get("error")
     assert s["outcome"] == "success" and s["collisions"] == 0
     ts = pd.read_parquet(tmp_path / mode / "timeseries.parquet")
     t_cross = ts.loc[ts["obs_y"] > LANE_LINE_0_1, "time"].min()  # ego front-bumper centre crosses the line
@@ -124,7 +124,7 @@ def test_blocked_target_lane_postpones_and_the_truck_follows(tmp_path):
     # once the blocker has moved on, with accepted gaps
     blocker = {"id": "blk", "type": "truck", "lane": 1, "offset_m": 5.0, "speed_kmh": 100.0}
     s = run_scenario(_quiet_case1(**{"vehicles": [LEAD, blocker], "simulation.duration_s": 40.0}), tmp_path / "blk")
-    assert s["status"] == "ok", s.get("error")
+    assert s["simulation"] == "ran", s.get("error")
     assert s["lane_change_decided"] and s["postponed"] >= 1 and s["collisions"] == 0
     post = _events(tmp_path / "blk", "lane_change_postponed")
     assert post[0]["target_lane"]["vehicle"] == "blk" and not post[0]["target_lane"]["ok"]
@@ -157,7 +157,7 @@ def test_fast_follower_after_the_start_aborts_on_a_roll_checked_path_then_retrie
                          "ego.depart_pos_m": 800.0, "policy.keep_follower_decel_mps2": 2.0,
                          "policy.enter_follower_decel_mps2": 1.5})
     s = run_scenario(sc, tmp_path / "abort")
-    assert s["status"] == "ok", s.get("error")
+    assert s["simulation"] == "ran", s.get("error")
     assert s["aborted"] == 1 and s["attempts"] == 2 and s["outcome"] == "success" and s["collisions"] == 0
     assert s["ltr_max"] < 0.9 and not s["wheel_lift"]
     ab = _events(tmp_path / "abort", "lane_change_abort")[0]
@@ -176,7 +176,7 @@ def test_target_lane_leader_braking_mid_change_is_resolved_by_braking(tmp_path):
     veh = [LEAD, {"id": "tl", "type": "car", "lane": 1, "offset_m": 90.0, "speed_kmh": 100.0,
                   "change_at_s": 13.0, "change_to_kmh": 30.0}]
     s = run_scenario(_quiet_case1(vehicles=veh, **{"simulation.duration_s": 30.0}), tmp_path / "close")
-    assert s["status"] == "ok", s.get("error")
+    assert s["simulation"] == "ran", s.get("error")
     assert s["outcome"] == "success" and s["aborted"] == 0 and s["collisions"] == 0
     ts = pd.read_parquet(tmp_path / "close" / "timeseries.parquet")
     after = ts[ts["time"] > s["t_depart_s"] + 13.0]
@@ -196,7 +196,7 @@ def test_scenario_not_as_written_is_an_invalid_scenario(tmp_path):
     sc = _quiet_case1(vehicles=[LEAD, {**veh[1], "speed_kmh": 120.0}])
     sc = dataclasses.replace(sc, vehicles=(sc.vehicles[0], dataclasses.replace(sc.vehicles[1], speed_kmh=150.0)))
     s = run_scenario(sc, tmp_path / "inv")
-    assert s["status"] == "ok" and s["outcome"] == "invalid_scenario" and "fast" in s["invalid_reason"]
+    assert s["simulation"] == "ran" and s["outcome"] == "invalid_scenario" and "fast" in s["invalid_reason"]
     assert s["outcome"] in OUTCOMES and _events(tmp_path / "inv", "invalid_scenario")
 
 
@@ -226,7 +226,7 @@ def test_slow_lead_ahead_is_valid_and_never_loses_a_collision(tmp_path):
     veh = [{"id": "lead", "type": "truck", "lane": 0, "offset_m": 120.0, "speed_kmh": 20.0}]
     sc = _quiet_case1(vehicles=veh, **{"ego.payload_t": 25.0, "ego.mu": 0.45, "ego.speed_kmh": 90.0})
     s = run_scenario(sc, tmp_path / "slow")
-    assert s["status"] == "ok", s.get("error")
+    assert s["simulation"] == "ran", s.get("error")
     assert s["outcome"] in ("success", "no_change") and s["collisions"] == 0
     ins = _events(tmp_path / "slow", "ego_inserted")[0]
     assert ins["x"] == pytest.approx(300.0, abs=1.5)  # the truck departs where the scenario puts it
@@ -248,7 +248,7 @@ def test_footprint_ttc_equals_sumo_ssm_where_ssm_sees_the_following(tmp_path):
     time to collision (footprints overlapping laterally) is the same number at the same time."""
     # paper start: the truck closes in on the slower lead before it changes, a following conflict
     s = run_scenario(_quiet_case1(**{"vehicles": [LEAD], "planner.start": "paper"}), tmp_path / "ssm")
-    assert s["status"] == "ok", s.get("error")
+    assert s["simulation"] == "ran", s.get("error")
     ssm = pd.read_parquet(tmp_path / "ssm" / "ssm.parquet")
     following = ssm[(ssm["foe"] == "lead") & ssm["min_ttc_type"].isin(["1", "2"])]
     assert not following.empty and s["ssm_min_ttc_s"] == pytest.approx(following["min_ttc_s"].min())
@@ -293,6 +293,6 @@ def test_the_observer_gives_each_neighbour_its_sumo_top_speed(tmp_path):
                 if nb.present:
                     assert nb.max_speed == pytest.approx(api.vehicle.getMaxSpeed(nb.id))
                     seen[api.vehicle.getTypeID(nb.id)] = nb.max_speed
-    folder.finish({"status": "ok", "test": True})
+    folder.finish({"simulation": "ran", "test": True})
     assert seen.get("bg_truck") == pytest.approx(sc.traffic.truck_max_speed_kmh / 3.6)
     assert seen.get("bg_car", 0.0) > 50.0

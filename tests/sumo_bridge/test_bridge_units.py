@@ -59,9 +59,9 @@ def test_failed_run_folder_is_complete_and_says_why(tmp_path):
     f = RunFolder(out)
     f.event("decision", 1.0, E_steer=0.7)
     assert (tmp_path / "run.partial").is_dir() and not out.exists()
-    f.finish({"status": "failed", "error": "boom"})
+    f.finish({"simulation": "failed", "error": "boom"})
     assert not (tmp_path / "run.partial").exists()
-    assert json.loads((out / "summary.json").read_text())["status"] == "failed"
+    assert json.loads((out / "summary.json").read_text())["simulation"] == "failed"
     assert json.loads((out / "events.jsonl").read_text().splitlines()[0])["event"] == "decision"
 
 

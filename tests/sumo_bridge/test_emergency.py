@@ -76,7 +76,7 @@ def test_too_close_scripted_vehicle_is_an_invalid_scenario_with_the_reason(tmp_p
     over = {"vehicles[0].offset_m": 48.5, "vehicles[1].offset_m": 60.5, "vehicles[2].offset_m": 72.5}
     sc = load_scenario(EMERGENCY / "queue_at_insertion.toml", over)
     s = run_scenario(sc, tmp_path / "r")
-    assert s["status"] == "ok" and s["outcome"] == "invalid_scenario"
+    assert s["simulation"] == "ran" and s["outcome"] == "invalid_scenario"
     assert s["invalid_reason"].startswith("the truck at 27.8 m/s cannot stop at 3.0 m/s^2 behind q1 44 m ahead (needs 124 m")
     assert s["end_reason"] == "invalid_scenario" and s["collisions"] == 0
     assert [e["reason"] for e in _events(tmp_path / "r", "invalid_scenario")] == [s["invalid_reason"]]
@@ -93,7 +93,7 @@ def test_a_collision_ends_the_run_with_its_fields(tmp_path):
     out = tmp_path / "c"
     (tmp_path / "wall.toml").write_text(_wall(EMERGENCY / "stopped_car.toml"))
     s = run_scenario(load_scenario(tmp_path / "wall.toml", {"planner.name": "quintic", "ego.mu": 0.3}), out)
-    assert s["status"] == "ok" and s["outcome"] == "collision" and s["end_reason"] == "collision"
+    assert s["simulation"] == "ran" and s["outcome"] == "collision" and s["end_reason"] == "collision"
     assert s["collisions"] == 1 and s["collision_collider"] == "ego" and s["collision_victim"] == "obstacle"
     assert s["collision_other"] == "obstacle" and s["collision_type"] == "collision"
     assert 5.0 < s["impact_speed_mps"] < 27.8 and s["collision_other_speed_mps"] == 0.0
@@ -120,7 +120,7 @@ def test_sumo_driven_truck_brakes_beyond_service_up_to_its_capacity(tmp_path, pl
     (tmp_path / "wall.toml").write_text(_wall(EMERGENCY / "stopped_car.toml"))
     sc = load_scenario(tmp_path / "wall.toml", {"planner.name": planner, "simulation.duration_s": 12.0})
     s = run_scenario(sc, tmp_path / planner)
-    assert s["status"] == "ok" and s["collisions"] == 0 and s["outcome"] == "no_change", s.get("error")
+    assert s["simulation"] == "ran" and s["collisions"] == 0 and s["outcome"] == "no_change", s.get("error")
     cap = truck_brake_capacity(sc)
     assert s["brake_capacity_mps2"] == pytest.approx(cap)
     # SUMO brakes at most at the capacity it was given; the policy's roll model at what its tyres give
@@ -136,7 +136,7 @@ def test_background_traffic_the_truck_cannot_stop_behind_is_cleared(tmp_path):
     out = tmp_path / "q"
     s = run_scenario(load_scenario(EMERGENCY / "queue_background.toml",
                                    {"planner.name": "quintic", "simulation.duration_s": 3.0}), out)
-    assert s["status"] == "ok" and s["outcome"] != "invalid_scenario" and s["collisions"] == 0
+    assert s["simulation"] == "ran" and s["outcome"] != "invalid_scenario" and s["collisions"] == 0
     assert _events(out, "insertion_zone_cleared")[0]["removed"]
     ts = pd.read_parquet(out / "timeseries.parquet")
     first = ts.iloc[0]
@@ -151,7 +151,7 @@ def test_new_summary_fields_are_described_and_sane_on_a_normal_run(tmp_path):
     sc = load_scenario(CASE1, {"traffic.flow_veh_h_lane": 0.0, "planner.name": "quintic", "simulation.duration_s": 30.0,
                                "simulation.after_change_s": 2.0})
     s = run_scenario(sc, tmp_path / "n")
-    assert s["status"] == "ok" and s["outcome"] == "success", s.get("error")
+    assert s["simulation"] == "ran" and s["outcome"] == "success", s.get("error")
     for k in NEW_FIELDS:
         assert k in s and k in SUMMARY_FIELDS, k
     for k in ("mean_decel_mps2", "braking_time_s", "time_above_service_s", "min_stopping_margin_m",
@@ -218,7 +218,7 @@ def test_a_stopped_car_with_a_free_lane_beside_it_is_evaded_on_the_path_the_roll
     the LTR the roll model found for it when it was checked (braking and steering together)."""
     out = tmp_path / "e"
     s = run_scenario(load_scenario(EMERGENCY / scenario), out)
-    assert s["status"] == "ok" and s["outcome"] == "evaded" and s["collisions"] == 0, s.get("error")
+    assert s["simulation"] == "ran" and s["outcome"] == "evaded" and s["collisions"] == 0, s.get("error")
     start = _events(out, "evasion_start")
     assert len(start) == 1 and _events(out, "evasion_end")
     checked = [c for c in start[0]["evasion_candidates"] if c["feasible"]]

@@ -101,7 +101,7 @@ def test_rerun_refuses_without_overwrite_and_replaces_with_it(file_tree, one_err
     assert "pass --overwrite to replace it" in one_error()
     assert file_tree(run) == before
     assert main(["simulate", str(CASE1), "--out", str(run), "--overwrite", *SHORT]) == 0
-    assert json.loads((run / "summary.json").read_text())["status"] == "ok"
+    assert json.loads((run / "summary.json").read_text())["simulation"] == "ran"
     assert not (tmp_path / "run.partial").exists() and not list(tmp_path.glob(".run.old-*"))
 
 
@@ -140,7 +140,7 @@ def test_failed_rerun_never_replaces_a_good_run(file_tree, one_error, good_run, 
     assert "injected fault" in msg and "run.failed" in msg and "is unchanged" in msg
     assert file_tree(run) == before
     failed = json.loads((tmp_path / "run.failed" / "summary.json").read_text())
-    assert failed["status"] == "failed" and failed["run_dir"] == str(tmp_path / "run.failed")
+    assert failed["simulation"] == "failed" and failed["run_dir"] == str(tmp_path / "run.failed")
 
 
 def test_full_disk_leaves_no_partial_and_keeps_the_earlier_run(file_tree, one_error, small_fs, good_run, tmp_path, capsys, monkeypatch):
@@ -308,7 +308,7 @@ def test_simulate_line_leads_with_the_outcome_and_exits_0_for_every_result(tmp_p
     out = tmp_path / "run"
 
     def ran(sc, out_dir, **kwargs):  # a simulation that ran; what happened to the truck is its result
-        return {"status": "ok", "outcome": outcome, "planner": sc.planner.name, "run_dir": str(out_dir), "ltr_max": 1.0}
+        return {"simulation": "ran", "outcome": outcome, "planner": sc.planner.name, "run_dir": str(out_dir), "ltr_max": 1.0}
 
     monkeypatch.setattr(sumo_bridge, "run_scenario", ran)
     assert main(["simulate", str(CASE1), "--out", str(out), *SHORT]) == 0
@@ -331,7 +331,7 @@ def test_symlinked_out_is_written_through_the_link_and_never_loses_a_run(good_ru
     # a rerun with --overwrite replaces the target's run; the link stays a link, nothing hidden is left
     assert main(["simulate", str(CASE1), "--out", str(link), "--overwrite", *SHORT]) == 0
     assert link.is_symlink() and link.resolve() == target.resolve()
-    assert json.loads((target / "summary.json").read_bytes())["status"] == "ok" and first
+    assert json.loads((target / "summary.json").read_bytes())["simulation"] == "ran" and first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["LINK", "store"]
     assert sorted(p.name for p in target.parent.iterdir()) == ["run"]
 
@@ -353,7 +353,7 @@ def test_a_folder_that_appears_during_the_run_never_costs_the_run(tmp_path):
     out.mkdir()
     (out / "theirs.txt").write_text("someone else's")
     with pytest.raises(EnvironmentFault, match="the new run is kept in") as info:
-        folder.finish({"status": "ok", "outcome": "success"})
+        folder.finish({"simulation": "ran", "outcome": "success"})
     folder.discard()  # what run_scenario does after the error
     kept = Path(str(info.value).rsplit("kept in ", 1)[1])
     assert json.loads((kept / "summary.json").read_text())["outcome"] == "success"  # was: named a .partial, then deleted
@@ -505,3 +505,19 @@ def test_replay_help_states_the_pictures_size(capsys):
     assert main(["replay", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "about 1190 x 385 px" in text and "--keep-open" in text
+
+
+def test_a_run_folder_of_an_earlier_version_with_status_replays_and_reports(good_run, tmp_path, capsys):
+    """A summary.json written before ``status`` became ``simulation`` ("ok" = ran) still replays (the key is
+    compared under its current name) and reports; the run folder is the same otherwise."""
+    from analysis.report import write_report
+    from sumo_bridge.runfolder import is_good_run
+
+    run = _copy_run(good_run, tmp_path)
+    s = json.loads((run / "summary.json").read_text())
+    assert s.pop("simulation") == "ran" and "status" not in s
+    (run / "summary.json").write_text(json.dumps({"status": "ok", **s}))
+    assert is_good_run(run)
+    assert main(["replay", str(run), "--no-progress"]) == 0, capsys.readouterr().err
+    md, _ = write_report(run)
+    assert f"outcome **{s['outcome']}** (the simulation ran)" in md.read_text()

@@ -54,7 +54,7 @@ def _summary(run: Path) -> dict:
 def test_run_folder_holds_what_it_needs(recorded):
     run, cache = recorded
     s = _summary(run)
-    assert s["status"] == "ok" and s["lane_change_executed"], s.get("error")
+    assert s["simulation"] == "ran" and s["lane_change_executed"], s.get("error")
     assert s["warmup_source"] == "state" and s["state_time_s"] == pytest.approx(20.0)
     # the net and the saved warm-up live in the run folder, named relative to it
     assert s["net_file"].startswith("nets/") and (run / s["net_file"]).is_file()
