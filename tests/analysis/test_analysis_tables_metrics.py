@@ -85,7 +85,7 @@ def test_density_summary_per_flow_and_planner():
     rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 9, "finished": 0.0, "simulation": "not_finished"})
     rows.append({"flow_veh_h_lane": 400, "planner": "stplan", "seed": 10, "finished": 1.0, "simulation": "failed"})
     s = density_summary(pd.DataFrame(rows)).set_index(["flow_veh_h_lane", "planner"])
-    assert s.loc[(400, "stplan"), "runs"] == 6 and s.loc[(400, "stplan"), "ok"] == 4
+    assert s.loc[(400, "stplan"), "runs"] == 6 and s.loc[(400, "stplan"), "ran"] == 4
     assert s.loc[(400, "stplan"), "success_rate"] == 1.0
     assert s.loc[(400, "sumo"), "success_rate"] == 0.75  # one collision
     assert s.loc[(2200, "stplan"), "success_rate"] == 0.5

@@ -469,3 +469,58 @@ def test_outcome_table_orders_outcomes_whatever_run_comes_first():
     t = outcome_table(groups)
     assert list(t.columns) == ["results", "planner", "runs", "success", "rollover", "failed", "not finished"]
     assert t.iloc[1][["runs", "success", "failed", "not finished"]].tolist() == [3, 1, 1, 1]
+
+
+# ---------------------------------------------------------------- issue 23: simulation, not status
+
+def _as_earlier_version(out: Path) -> None:
+    """Rewrite a batch folder as an earlier version wrote it: ``status`` ("ok", "failed", "error") for ``simulation``."""
+    old = {"ran": "ok", "failed": "failed", "not_finished": "error", "pending": "pending"}
+    m = json.loads((out / "manifest.json").read_text())
+    for r in m["runs"]:
+        r["status"] = old[r.pop("simulation")]
+    (out / "manifest.json").write_text(json.dumps(m))
+    for p in (out / "runs").glob("*/summary.json"):
+        s = json.loads(p.read_text())
+        s["status"] = old[s.pop("simulation")]
+        p.write_text(json.dumps(s))
+    wide = pd.read_parquet(out / "results_wide.parquet")
+    wide.assign(simulation=wide["simulation"].map(old)).rename(columns={"simulation": "status"}).to_parquet(
+        out / "results_wide.parquet", index=False)
+
+
+def test_a_batch_of_an_earlier_version_with_status_is_resumed_and_reported(tmp_path):
+    """Folders written before ``status`` became ``simulation`` still resume, tabulate and report; the new
+    manifest and tables say ``simulation`` only."""
+    from analysis.report import write_report
+    from analysis.tables import read_wide
+
+    from analysis.batch import run_batch
+    from analysis.sweep import load_sweep
+
+    p = _project(tmp_path)
+    out = tmp_path / "out"
+    n = run_batch(load_sweep(p), out, workers=1, progress=False).n_ok
+    _as_earlier_version(out)
+    assert read_wide(out)["simulation"].tolist() == ["ran"] * n  # an old table read as the current one
+    o = run_batch(load_sweep(p), out, workers=1, resume=True, progress=False)
+    assert (o.n_runs, o.n_skipped, o.n_ok, o.n_failed, o.n_error) == (n, n, n, 0, 0)
+    m = read_manifest(out)
+    assert all(r["simulation"] == "ran" and "status" not in r for r in m["runs"])
+    md, _ = write_report(out)
+    text = md.read_text()
+    assert f"(simulations: {n} ran)" in text and "runs did not succeed" not in text and "did not run" not in text
+    assert "status" not in pd.read_parquet(out / "results_wide.parquet").columns
+
+
+def test_simulation_of_reads_the_current_and_the_earlier_key():
+    from analysis.tables import current_columns
+    from sumo_bridge.runfolder import simulation_of, simulation_ran
+
+    assert simulation_of({"simulation": "ran", "outcome": "rollover"}) == "ran"
+    assert [simulation_of({"status": s}) for s in ("ok", "failed", "error", "pending")] == ["ran", "failed", "not_finished", "pending"]
+    assert simulation_of({}) is None and simulation_of({}, "ran") == "ran" and not simulation_ran({})
+    assert simulation_ran({"status": "ok", "outcome": "collision"}) and not simulation_ran({"simulation": "failed"})
+    old = pd.DataFrame({"run_id": ["a", "b", "c"], "status": ["ok", "failed", "error"], "ltr_max": [0.3, None, None]})
+    new = current_columns(old)
+    assert list(new.columns) == ["run_id", "simulation", "ltr_max"] and new["simulation"].tolist() == ["ran", "failed", "not_finished"]
