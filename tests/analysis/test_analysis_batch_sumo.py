@@ -102,7 +102,7 @@ def test_dask_local_cluster_gives_the_same_table(local_batch, tmp_path):
     from dask.distributed import LocalCluster
 
     p, out, _ = local_batch
-    if any(r["status"] != "ok" for r in read_manifest(out)["runs"]):
+    if any(r["simulation"] != "ran" for r in read_manifest(out)["runs"]):
         pytest.skip("the local batch failed (see the test above)")
     with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:
         rc = main(["batch", str(p), "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address, "--no-progress"])
