@@ -185,7 +185,7 @@ class EgoGeometry:
     """SUMO footprint of the ego (one rectangle behind the front bumper, docs/sumo_notes.md#ego-vehicle-type).
 
     The defaults are the shortest truck the roll model makes; the loop makes the real one from
-    the truck's parameters (``sumo_bridge.loop.ego_geometry``). Here, beside the scripted
+    the truck's parameters (``sumo_bridge.setup.ego_geometry``). Here, beside the scripted
     vehicles' sizes, because the scenario's checks (no overlap at the departure) need it as
     much as the route writer (:mod:`sumo_bridge.demand`) does.
     """

@@ -7,7 +7,7 @@
 * :mod:`~stplan.traffic.machine` - the state machine that combines them;
 * :mod:`~stplan.traffic.config` - the settings, recorded in every run.
 
-The SUMO bridge (``sumo_bridge.loop``) observes, calls :func:`~stplan.traffic.machine.step`
+The SUMO bridge (``sumo_bridge.loop``, one ``sumo_bridge.controller`` per truck) observes, calls :func:`~stplan.traffic.machine.step`
 and applies the action; ``docs/traffic_policy.md`` explains the rules and their readings.
 """
 from .braking import leader_braking, min_gap, needed_decel, smooth_decel, stopping_distance
