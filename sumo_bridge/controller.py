@@ -25,11 +25,10 @@ import math
 from typing import Any
 
 from stplan.errors import SimulationError
-from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow
-from stplan.traffic import step as policy_step
-
 from stplan.evasion import EvasionPaths
 from stplan.services import AbortPaths, PathSource, PlanService
+from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow
+from stplan.traffic import step as policy_step
 from stplan.transitions import change_curvatures, change_stretch, replay_path
 
 from .control import EgoControl
@@ -71,18 +70,18 @@ def make_truck(api, setup: RunSetup, rec: RunRecord, paths: PathSource | None) -
     control.cruise(sc.ego.speed_mps)
     if paths is None:
         return SumoTruck(api, setup, rec)
-    return PolicyTruck(api, setup, rec, paths, control)
+    return PolicyTruck(setup, rec, paths, control)
 
 
 class PolicyTruck:
     """A truck driven by the stplan policy (see the module docstring)."""
 
-    def __init__(self, api, setup: RunSetup, rec: RunRecord, paths: PathSource, control: EgoControl):
+    def __init__(self, setup: RunSetup, rec: RunRecord, paths: PathSource, control: EgoControl):
         from stplan.boundary import LTR_THRESHOLD, TRACKING_LIMIT_M
         from stplan.decision import decide
 
         sc, net = setup.sc, setup.net
-        self.api, self.setup, self.rec, self.control = api, setup, rec, control
+        self.setup, self.rec, self.control = setup, rec, control
         cfg = policy_config(sc)
         self.drive = ModelDrive(setup, _truck_model(sc))
         road = None if setup.frame.straight else net.reference
