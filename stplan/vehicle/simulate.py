@@ -224,6 +224,11 @@ def _run_roads(road, road_curvature, n: int, s_lo: np.ndarray, s_hi: np.ndarray,
     return roads, ridx
 
 
+#: below this |curvature| [1/m] (a radius of 100,000 km) a reset is straight running: the steady turn's
+#: lateral acceleration at 40 m/s is under 2e-5 m/s^2
+STRAIGHT_CURVATURE = 1e-8
+
+
 @functools.lru_cache(maxsize=1024)
 def _cornering(payload_kg: float, payload_cg_m: float | None, speed: float, mu: float, curvature: float) -> np.ndarray | None:
     """The state vector (pose zero) of steady cornering on a path of ``curvature``, and beta_rear last;
@@ -867,6 +872,10 @@ class TruckModel:
             raise InputError(f"TruckModel needs a forward speed > 0.5 m/s, got {speed}")
         kappa = float(curvature)
         _check_curvature(np.array([kappa]))
+        if abs(kappa) < STRAIGHT_CURVATURE:
+            # zero up to round-off (2.2e-10 1/m seen on the straight after a curve), where the steady-turn
+            # solve may not converge: straight running is that turn to within round-off
+            kappa = 0.0
         if kappa == 0.0:
             y0 = _initial_state(self.params, float(x), float(y), float(heading))
             road = _straight_road((float(x), float(y)), float(heading))

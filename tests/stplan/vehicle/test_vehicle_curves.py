@@ -308,3 +308,15 @@ def test_previewed_points_are_the_mapped_paths_local_ordinates():
         expected = float(np.dot(mapped(s) - origin, [-sn, c])) - fr[2]
         assert w == pytest.approx(expected, abs=1e-8), i
     assert drv[K.D_SR] == pytest.approx(s_r, abs=1e-6)  # the projection found the rear axle's station
+
+
+def test_truck_model_reset_at_a_round_off_curvature_is_straight_running():
+    """The straight after a curve has a road curvature of zero up to round-off (2.2e-10 1/m seen): the
+    reset there is straight running, not an error; a real, if gentle, curvature is still a steady turn."""
+    m = TruckModel(payload_kg=40_000.0, mu=0.9)
+    for speed in (27.0, U100):  # the steady-turn solve failed at 27 m/s, not at 27.8
+        straight = m.reset(10.0, -5.0, 0.0, speed)
+        assert m.reset(10.0, -5.0, 0.0, speed, curvature=2.2e-10) == straight
+        assert m.reset(10.0, -5.0, 0.0, speed, curvature=-2.2e-10) == straight
+    gentle = m.reset(10.0, -5.0, 0.0, U100, curvature=1e-4)  # R 10 km
+    assert gentle.ltr_total > 0.0 and gentle.yaw_rate == pytest.approx(U100 * 1e-4, rel=0.02)
