@@ -153,7 +153,7 @@ class SurrogateBoundary:
         """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q).
 
         ``road_curvature`` [1/m] is the road's curvature in the candidates' frame (+ = the road
-        turns left); within +-1/500 1/m, else an :class:`~stplan.errors.InputError`.
+        turns left); beyond the training range (+-1/500 1/m) the candidates go to the fallback.
         """
         ratios = np.asarray(ratios, dtype=float)
         n = ratios.size

@@ -76,14 +76,17 @@ def relative_curvature(road_curvature, lateral_offset) -> np.ndarray:
 
 
 def check_road_curvature(road_curvature) -> float:
-    """``road_curvature`` as a float, or an :class:`InputError` when it is not finite or beyond :data:`KAPPA_REL_MAX`."""
+    """``road_curvature`` as a float, or an :class:`InputError` when it is not a finite number.
+
+    A curvature beyond the surrogate's domain (:data:`KAPPA_REL_MAX`) is not an error: the
+    boundary judges such candidates by its fallback, as any condition outside its training ranges.
+    """
     try:
         k = float(road_curvature)
     except (TypeError, ValueError):
         raise InputError(f"road_curvature must be a number [1/m], got {road_curvature!r}") from None
-    if not np.isfinite(k) or abs(k) > KAPPA_REL_MAX * (1 + 1e-9):
-        raise InputError(f"road_curvature must be within +-{KAPPA_REL_MAX:g} 1/m (radius >= {1 / KAPPA_REL_MAX:.0f} m), "
-                         f"the surrogate's domain, got {road_curvature!r}")
+    if not np.isfinite(k):
+        raise InputError(f"road_curvature must be finite [1/m], got {road_curvature!r}")
     return k
 
 

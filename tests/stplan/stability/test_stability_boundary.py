@@ -133,14 +133,32 @@ def test_straight_road_is_the_default_and_needs_no_geometry(tiny_model):
         b.evaluate([None] * RATIOS.size, RATIOS, 0.6, 25.0, 20_000.0, road_curvature=1 / 800)
 
 
-@pytest.mark.parametrize("k", [1 / 499, -1 / 400, 0.01, float("nan"), float("inf"), "sharp"])
-def test_road_curvature_outside_the_domain_is_a_one_line_input_error(tiny_model, k):
+@pytest.mark.parametrize("k", [float("nan"), float("inf"), "sharp"])
+def test_a_road_curvature_that_is_no_finite_number_is_a_one_line_input_error(tiny_model, k):
     from stplan.errors import InputError
 
     b = SurrogateBoundary(tiny_model)
     with pytest.raises(InputError) as exc:
         b.evaluate(_changes(3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=k)
     assert "road_curvature" in str(exc.value) and "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("k", [1 / 499, -1 / 400, 0.01])
+def test_a_road_curvature_beyond_the_domain_goes_to_the_fallback_with_one_warning(tiny_model, k):
+    """An interchange ramp (R < 500 m) is not an error: its candidates go to the fallback (the planner's is the
+    physics boundary; any boundary stands for it here), said once."""
+    fallback = UnconstrainedBoundary()
+    b = SurrogateBoundary(tiny_model, fallback=fallback)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        v = b.evaluate(_changes(3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=k)
+        b.evaluate(_changes(3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=k)
+    said = [w for w in caught if issubclass(w.category, OutOfDomainWarning)]
+    assert len(said) == 1 and "road curvature" in str(said[0].message)  # one line per boundary
+    assert v.feasible.all() and b.judged["fallback"] == 2 * RATIOS.size and b.judged["surrogate"] == 0
+    bare = SurrogateBoundary(tiny_model)  # without a fallback: infeasible, said once
+    with pytest.warns(OutOfDomainWarning, match="marked infeasible"):
+        assert not bare.evaluate(_changes(3.75), RATIOS, 0.6, 25.0, 20_000.0, road_curvature=k).feasible.any()
 
 
 def test_curvature_at_the_ends_of_the_domain_is_answered(tiny_model, synth_df):
