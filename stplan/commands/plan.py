@@ -7,7 +7,7 @@ import math
 import click
 
 from stplan.commands._options import in_limit
-from stplan.limits import MU, PAYLOAD, TRUCK_SPEED
+from stplan.limits import MU, PAYLOAD, PAYLOAD_CG, TRUCK_SPEED
 from stplan.units import kmh_to_mps, t_to_kg
 
 
@@ -22,11 +22,31 @@ def _weight(ctx, param, value):
     return value
 
 
+def _boundary(name: str | None, payload_cg_m: float | None):
+    """The boundary to plan with, as in a simulation: the surrogate hands conditions outside its training
+    ranges to the physics boundary; a payload CG other than the default rule is the physics boundary's."""
+    from stplan.boundaries import default_boundary_name, make_boundary
+    from stplan.errors import InputError
+
+    if payload_cg_m is not None:
+        if name == "surrogate":
+            raise InputError("--payload-cg: the surrogate boundary knows only the default payload CG; "
+                             "use --boundary physics (the default with --payload-cg)")
+        if name in (None, "physics"):
+            return make_boundary("physics", payload_cg_m=payload_cg_m)
+        return make_boundary(name)
+    name = name or default_boundary_name()
+    return make_boundary(name, fallback=make_boundary("physics")) if name == "surrogate" else make_boundary(name)
+
+
 @click.command("plan")
 @click.option("--mu", type=float, required=True, callback=in_limit(MU), help=f"Road friction coefficient, in {MU.text()}.")
 @click.option("--load", "load_t", type=float, required=True, callback=in_limit(PAYLOAD), help=f"Semitrailer payload, in {PAYLOAD.text()}.")
 @click.option("--speed", "speed_kmh", type=float, required=True, callback=in_limit(TRUCK_SPEED), help=f"Truck speed, in {TRUCK_SPEED.text()}.")
-@click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="Roll-stability boundary (default: surrogate when a trained surrogate is available, else unconstrained).")
+@click.option("--payload-cg", "payload_cg_m", type=float, default=None, callback=in_limit(PAYLOAD_CG),
+              help=f"Height of the payload's CG above the ground [m], in {PAYLOAD_CG.text()} (default: the payload rule of "
+                   "docs/roll_model.md). The surrogate knows the default rule only: another CG is planned on the physics boundary.")
+@click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="Roll-stability boundary (default: surrogate when a trained surrogate is available, else unconstrained; physics with --payload-cg).")
 @click.option("--direction", type=click.Choice(["left", "right"]), default="left", show_default=True, help="Target lane side.")
 @click.option("--cluster", "cluster_path", type=click.Path(exists=True, file_okay=False), default=None, help="Path-cluster folder (default: the shipped one).")
 @click.option("--w-comfort", type=float, default=1.0, show_default=True, callback=_weight, help="Weight of the normalised comfort (jerk) term.")
@@ -39,8 +59,8 @@ def _weight(ctx, param, value):
               help="Side the road turns to (with --curve-radius); a change to the same side is to the inside of the curve.")
 @click.option("--fixed-speed", is_flag=True, help="Plan at SPEED only; by default, when nothing is feasible there, the highest feasible lower speed is planned.")
 @click.option("--json", "as_json", is_flag=True, help="Print the plan as JSON.")
-def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_speed, w_offset, w_efficiency,
-        curve_radius_m, curve_direction, fixed_speed, as_json):
+def cli(mu, load_t, speed_kmh, payload_cg_m, boundary, direction, cluster_path, w_comfort, w_speed, w_offset,
+        w_efficiency, curve_radius_m, curve_direction, fixed_speed, as_json):
     """Plan a lane change for friction MU, payload LOAD and speed SPEED.
 
     Every candidate of the path cluster gets a roll-stability verdict (LTR_max < 0.9)
@@ -52,7 +72,6 @@ def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_s
     from stplan.cluster import load_cluster
     from stplan.cost import CostWeights
     from stplan.errors import InputError
-    from stplan.boundaries import default_boundary_name, make_boundary
     from stplan.planner import Planner
 
     try:
@@ -60,9 +79,7 @@ def cli(mu, load_t, speed_kmh, boundary, direction, cluster_path, w_comfort, w_s
     except ValueError as exc:
         raise InputError(str(exc)) from None
     cluster = load_cluster(cluster_path)
-    name = boundary or default_boundary_name()
-    # as in a simulation: conditions outside the surrogate's training ranges go to the physics boundary
-    made = make_boundary(name, fallback=make_boundary("physics")) if name == "surrogate" else make_boundary(name)
+    made = _boundary(boundary, payload_cg_m)
     planner = Planner(cluster=cluster, boundary=made, weights=weights)
     base = abs(planner.paths[0].lateral_offset)
     kappa = 0.0 if curve_radius_m is None else (1.0 if curve_direction == "left" else -1.0) / curve_radius_m

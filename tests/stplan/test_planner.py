@@ -100,6 +100,26 @@ def test_cli_plan_json_contract(capsys):
     assert set(cand["cost"]) >= {"comfort", "speed", "offset", "efficiency", "total"}
 
 
+def _plan_json(capsys, *args) -> dict:
+    rc = main(["plan", "--mu", "0.9", "--load", "40", "--speed", "90", "--fixed-speed", "--json", *args])
+    assert rc == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_cli_plan_payload_cg_is_planned_on_the_physics_boundary(capsys):
+    """A higher payload CG loads the same paths more (the roll moment's arm): every candidate's LTR_max is at
+    least that of the default rule's, and some are higher; the surrogate, which knows the rule only, is refused."""
+    low = _plan_json(capsys, "--payload-cg", "1.6")
+    high = _plan_json(capsys, "--payload-cg", "2.6")
+    assert low["boundary"] == high["boundary"] == "physics"
+    lo = np.array([c["ltr_max"] for c in low["candidates"]])
+    hi = np.array([c["ltr_max"] for c in high["candidates"]])
+    assert np.all(hi >= lo - 1e-9) and np.any(hi > lo + 0.02)
+    assert main(["plan", "--mu", "0.9", "--load", "40", "--speed", "90", "--payload-cg", "2.0", "--boundary", "surrogate"]) == 2
+    err = capsys.readouterr().err
+    assert "default payload CG" in err and err.count("\n") == 1
+
+
 @pytest.mark.parametrize("args", [["--mu", "1.5", "--load", "40", "--speed", "100"], ["--mu", "0.6", "--load", "-1", "--speed", "100"], ["--mu", "0.6", "--load", "40", "--speed", "-5"], ["--mu", "0.6", "--load", "40", "--speed", "100", "--bogus"]])
 def test_cli_plan_bad_arguments_one_line_exit_2(capsys, args):
     rc = main(["plan", *args])
