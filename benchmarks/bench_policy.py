@@ -14,7 +14,7 @@ must equal the recorded one exactly (floats bit for bit, NaN equal to NaN). With
 earlier version of the policy then checks that a change of the policy left its results
 unchanged.
 
-Usage: ``python benchmarks/bench_policy.py [--cache /tmp/policy_rec.pkl] [--repeat 5] [--json]``
+Usage: ``python benchmarks/bench_policy.py [--cache FILE] [--repeat 5] [--json]``
 """
 from __future__ import annotations
 

@@ -62,8 +62,10 @@ GUI_AHEAD_M = 150.0  # sumo-gui centres the view this far ahead of the truck [m]
 
 @dataclass
 class _Watch:
-    """What the loop remembers between steps to end the run and to log SUMO's braking."""
+    """What the loop keeps between steps: the lanes its rows record, and what it remembers to end the run
+    and to log SUMO's braking."""
 
+    row_lanes: tuple[tuple[str, int], ...]  # (("origin", lane), ("target", lane)): whose neighbours each row records
     standing_since: float = math.nan  # SUMO time the truck came to a stand (NaN: it moves)
     sumo_braking: bool = False  # SUMO brakes the truck beyond its service deceleration
 
@@ -93,10 +95,9 @@ def _watch_braking(setup: RunSetup, rec: RunRecord, t: float, obs, truck, watch:
 
 
 def _step(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck: PolicyTruck | SumoTruck,
-          collisions: CollisionWatch, watch: _Watch) -> bool:
-    """One SUMO step of the co-simulation; False when the run ends."""
+          collisions: CollisionWatch, watch: _Watch, t: float) -> bool:
+    """The SUMO step from time ``t`` of the co-simulation; False when the run ends."""
     dt = setup.sc.simulation.step_s
-    t = api.simulation.getTime()
     try:
         obs = observer.observe()
     except Exception as exc:  # the ego left the simulation
@@ -113,7 +114,7 @@ def _step(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck: Polic
     drive = truck.drive
     sumo_now = None if drive.active and drive.st is not None else (observer.ego_now() or (obs.x, obs.y, obs.speed))
     rec.rows.append(step_row(t + dt, obs, record, drive.columns(truck.path, sumo_now), observer.measured_accel,
-                             (("origin", setup.sc.ego.lane), ("target", setup.sc.target_lane))))
+                             watch.row_lanes))
     if not go_on:
         return False
     truck.after_step(t + dt)
@@ -127,13 +128,15 @@ def _drive(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck, coll
     sim = setup.sc.simulation
     n_steps = int(math.ceil(sim.duration_s / sim.step_s))
     n_max = n_steps + int(math.ceil(MAX_OVERRUN_S / sim.step_s))
-    scripts, watch = ScriptQueue.of(setup), _Watch()
+    scripts = ScriptQueue.of(setup)
+    watch = _Watch((("origin", setup.sc.ego.lane), ("target", setup.sc.target_lane)))
     for i in range(n_max + 1):
         if i >= n_steps and (i == n_max or not truck.under_way()):
             rec.end_reason = "duration"
             break
-        scripts.apply(api, rec, api.simulation.getTime())
-        if not _step(api, setup, rec, observer, truck, collisions, watch):
+        t = api.simulation.getTime()
+        scripts.apply(api, rec, t)
+        if not _step(api, setup, rec, observer, truck, collisions, watch, t):
             break
     rec.t_end = api.simulation.getTime()
     try:
