@@ -22,6 +22,7 @@ from stplan.boundary import LTR_THRESHOLD, BoundaryVerdict, StabilityBoundary, U
 from stplan.cost import TERMS, CostWeights, cost_terms, normalise_terms, path_integrals, total_cost
 from stplan.errors import InputError
 from stplan.path import ReferencePath
+from stplan.plancheck import CheckResult, PlanCheck, make_check
 
 __all__ = [
     "LTR_THRESHOLD",
@@ -58,6 +59,9 @@ class Candidate:
     cost_raw: dict  # comfort [m^2/s^5], speed [m], offset [m^2 s], efficiency [s]
     cost: dict  # normalised terms and "total" [-]
     failure_probability: float = float("nan")  # surrogate: estimated P(off path / wheel lift / rollover) [-]; NaN if none
+    # the roll model's check of this candidate before it was chosen (stplan.plancheck); None: not checked.
+    # A candidate the check rejected is not feasible, whatever the boundary said
+    check: CheckResult | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the ``stplan plan --json`` candidate layout)."""
@@ -74,6 +78,7 @@ class Candidate:
             "ltr_upper": _nan_to_none(self.ltr_upper),
             "feasible": self.feasible,
             "failure_probability": _nan_to_none(self.failure_probability),
+            "physics_check": None if self.check is None else self.check.to_dict(),
             "cost": {k: float(v) for k, v in self.cost.items()},
             "cost_raw": {k: float(v) for k, v in self.cost_raw.items()},
         }
@@ -99,6 +104,8 @@ class Plan:
     paths: tuple[ReferencePath, ...] = field(repr=False)
     road_curvature: float = 0.0  # road curvature at the change [1/m], + = the road turns left
     speed_choice: "SpeedChoice | None" = None  # set by Planner.plan_speed: why the plan is at this speed
+    checked_by: str | None = None  # who checked the chosen candidate before it was chosen ("physics"); None: no check
+    checks: tuple[CheckResult, ...] = ()  # the checks of this call, in the order made (the last one passed if chosen)
 
     @property
     def chosen_path(self) -> ReferencePath | None:
@@ -122,6 +129,8 @@ class Plan:
             "candidates": [c.to_dict() for c in self.candidates],
             "chosen": self.chosen,
             "feasible_count": self.feasible_count,
+            "checked_by": self.checked_by,
+            "plan_check": [c.to_dict() for c in self.checks],
         }
 
 
@@ -207,9 +216,16 @@ class Planner:
         Default ``unconstrained``.
     weights : CostWeights, optional
         Weights of the normalised cost terms.
+    check : "auto", bool or PlanCheck
+        The plan-level guarantee (:mod:`stplan.plancheck`): the candidate about to be chosen is
+        driven in the roll model at the plan's conditions and, if it fails there, the next
+        cheapest is checked. ``"auto"`` (default) checks a learnt boundary's choice, not the
+        physics or the unconstrained boundary's; ``False`` never checks (the boundary's verdict
+        alone, as the candidate-level evaluation measures it).
     """
 
-    def __init__(self, cluster=None, boundary: StabilityBoundary | str | None = None, weights: CostWeights | None = None):
+    def __init__(self, cluster=None, boundary: StabilityBoundary | str | None = None, weights: CostWeights | None = None,
+                 check="auto"):
         if cluster is None:
             from stplan.cluster import load_cluster
 
@@ -220,6 +236,7 @@ class Planner:
             boundary = make_boundary(boundary)
         self.cluster = cluster
         self.boundary = boundary
+        self.checker: PlanCheck | None = make_check(check, boundary)
         self.weights = weights or CostWeights()
         self.paths: tuple[ReferencePath, ...] = tuple(cluster.paths())
         self._mirrored: tuple[ReferencePath, ...] | None = None
@@ -240,7 +257,8 @@ class Planner:
             return self._mirrored
         raise InputError(f"lateral offset {lateral_offset} m is not +/- the cluster's {base} m")
 
-    def _candidates(self, n: int, verdict: BoundaryVerdict, feasible, raw: dict, norm: dict, total) -> tuple:
+    def _candidates(self, n: int, verdict: BoundaryVerdict, feasible, raw: dict, norm: dict, total,
+                    checks: dict[int, CheckResult]) -> tuple:
         """The plan's candidates (lists instead of per-element numpy indexing: a plan call is on the co-simulation's step)."""
         ltr, upper = np.asarray(verdict.ltr_max, dtype=float).tolist(), np.asarray(verdict.upper, dtype=float).tolist()
         p = verdict.failure_probability
@@ -251,12 +269,13 @@ class Planner:
             Candidate(index=i, ratio=r, k1=k1, k2=k2, length=length, x_length=xl, mean_curvature=mk, max_curvature=xk,
                       ltr_max=ltr[i], ltr_upper=upper[i], feasible=feas[i],
                       cost_raw={k: raw_l[k][i] for k in TERMS},
-                      cost={**{k: norm_l[k][i] for k in TERMS}, "total": tot[i]}, failure_probability=p_fail[i])
+                      cost={**{k: norm_l[k][i] for k in TERMS}, "total": tot[i]}, failure_probability=p_fail[i],
+                      check=checks.get(i))
             for i, (r, k1, k2, length, xl, mk, xk) in zip(range(n), self._static)
         )
 
     def plan(self, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None,
-             road_curvature: float = 0.0) -> Plan:
+             road_curvature: float = 0.0, check: bool = True) -> Plan:
         """Plan a lane change.
 
         Parameters
@@ -276,6 +295,9 @@ class Planner:
             will cover, e.g. on a clothoid) make a candidate feasible only where it is
             feasible at every one of them. The cost is the same on every road (it is taken
             along the lane, in the road frame); the roll boundary sees the curve.
+        check : bool
+            Apply the planner's plan-level check (``Planner(check=...)``) to the choice. False:
+            the caller checks the candidate it commits itself (:meth:`check_candidate`).
 
         Returns
         -------
@@ -285,18 +307,18 @@ class Planner:
         validate_conditions(mu, speed, payload_kg)
         paths = self.paths if lateral_offset is None else self._paths_for(lateral_offset)
         verdict = self._verdict(mu, speed, payload_kg, float(paths[0].lateral_offset), road_curvature)
-        feasible = np.asarray(verdict.feasible, dtype=bool)
+        feasible = np.array(verdict.feasible, dtype=bool)  # a copy: the check may reject some
         raw = cost_terms(self.integrals, float(speed))
         norm = normalise_terms(raw, feasible)
         total = total_cost(norm, self.weights)
-        chosen = None
-        if feasible.any():
-            masked = np.where(feasible, total, np.inf)
-            chosen = int(np.argmin(masked))
-        candidates = self._candidates(len(paths), verdict, feasible, raw, norm, total)
+        # the surrogate hands conditions outside its training ranges to its fallback: name who judged
+        judged_by = getattr(self.boundary, "last_used", None) or self.boundary.name
+        checker = self.checker_for(judged_by) if check else None
+        chosen, checks = _checked_choice(feasible, total, None if checker is None else lambda i: self._check(
+            i, mu, speed, payload_kg, float(paths[0].lateral_offset), road_curvature, checker))
+        candidates = self._candidates(len(paths), verdict, feasible, raw, norm, total, {c.index: c for c in checks})
         return Plan(
-            # the surrogate hands conditions outside its training ranges to its fallback: name who judged
-            boundary=getattr(self.boundary, "last_used", None) or self.boundary.name,
+            boundary=judged_by,
             threshold=float(self.boundary.threshold),
             mu=float(mu),
             speed=float(speed),
@@ -307,7 +329,37 @@ class Planner:
             weights=self.weights,
             paths=paths,
             road_curvature=_signed_max(road_curvature),
+            checked_by=None if checker is None else "physics",
+            checks=checks,
         )
+
+    def checker_for(self, judged_by: str) -> PlanCheck | None:
+        """The plan-level check that applies to a plan whose candidates ``judged_by`` judged (``Plan.boundary``).
+
+        None without a check, and when the physics boundary judged every candidate already (the
+        surrogate's fallback, outside its training ranges): the check would drive the same runs again.
+        """
+        return None if judged_by == "physics" else self.checker
+
+    def check_candidate(self, index: int, mu: float, speed: float, payload_kg: float, lateral_offset: float | None = None,
+                        road_curvature: float = 0.0) -> CheckResult | None:
+        """The roll model's check of candidate ``index`` at these conditions (memoised); None without a check.
+
+        For a caller that commits another feasible candidate than the plan's cheapest (the traffic
+        policy takes the cheapest one that fits the gap): the plan-level guarantee then holds for
+        the one it commits.
+        """
+        if self.checker is None:
+            return None
+        offset = float(self.paths[0].lateral_offset) if lateral_offset is None else float(lateral_offset)
+        return self._check(int(index), mu, speed, payload_kg, offset, road_curvature, self.checker)
+
+    def _check(self, index: int, mu: float, speed: float, payload_kg: float, lateral_offset: float, road_curvature,
+               checker: PlanCheck) -> CheckResult:
+        """Drive canonical candidate ``index`` at the plan's conditions (curvatures in its own frame, as :meth:`_verdict`)."""
+        sign = math.copysign(1.0, lateral_offset)
+        kappas = sorted({sign * _curvature(k) for k in _values(road_curvature)})
+        return checker.check(self.paths[index], index, float(mu), float(speed), float(payload_kg), kappas)
 
     def _verdict(self, mu: float, speed: float, payload_kg: float, lateral_offset: float, road_curvature: float) -> BoundaryVerdict:
         """The boundary's verdict on the canonical (left-changing) paths.
@@ -368,6 +420,29 @@ class Planner:
         return replace(found, speed_choice=SpeedChoice(float(speed), float(found.speed), "slow_down", tuple(tried)))
 
 
+def _checked_choice(feasible: np.ndarray, total, check) -> tuple[int | None, tuple]:
+    """The cheapest feasible candidate that passes ``check(index)``, and the checks made (cheapest first).
+
+    A candidate the check rejects is set infeasible in ``feasible`` (in place); with ``check``
+    None the cheapest feasible candidate is chosen unchecked.
+    """
+    if not feasible.any():
+        return None, ()
+    masked = np.where(feasible, np.asarray(total, dtype=float), np.inf)
+    if check is None:
+        return int(np.argmin(masked)), ()
+    checks = []
+    for i in np.argsort(masked, kind="stable").tolist():
+        if not feasible[i]:
+            break
+        res = check(i)
+        checks.append(res)
+        if res.ok:
+            return i, tuple(checks)
+        feasible[i] = False
+    return None, tuple(checks)
+
+
 def _values(road_curvature) -> list[float]:
     """One curvature or several as a list of floats (a plain number needs no numpy: a plan call is on the SUMO step)."""
     if isinstance(road_curvature, (int, float)):
@@ -412,7 +487,8 @@ def _column_lists(d: dict) -> dict:
 
 
 def plan(mu: float, speed: float, payload_kg: float, cluster=None, boundary: StabilityBoundary | str | None = None,
-         weights: CostWeights | None = None, lateral_offset: float | None = None, road_curvature: float = 0.0) -> Plan:
+         weights: CostWeights | None = None, lateral_offset: float | None = None, road_curvature: float = 0.0,
+         check="auto") -> Plan:
     """One-shot planning call (builds a :class:`Planner`; reuse a Planner in loops)."""
-    return Planner(cluster=cluster, boundary=boundary, weights=weights).plan(
+    return Planner(cluster=cluster, boundary=boundary, weights=weights, check=check).plan(
         mu, speed, payload_kg, lateral_offset=lateral_offset, road_curvature=road_curvature)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -169,7 +170,9 @@ class PathSource:
             path = getattr(baselines, f"{self.name}_path")(speed=speed, lateral_offset=self.offset)
             path = stretched(path, self._stretch(road_curvature))  # its length along the origin lane, as stplan's
             return [PathOption.of(0, path, 0.0)], {"boundary": "none", "path": path.summary()}
-        plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=self._use, road_curvature=road_curvature)
+        # the option the policy commits is checked then (PathOption.check), not the plan's cheapest now:
+        # the policy may take a longer one that fits the gap, and most plans are never committed
+        plan = self.planner.plan(mu, speed, payload_kg, lateral_offset=self._use, road_curvature=road_curvature, check=False)
         info = plan.to_dict()
         paths = plan.paths
         if not math.isclose(self._scale, 1.0, rel_tol=1e-6):
@@ -181,7 +184,20 @@ class PathSource:
         feasible = [c for c in plan.candidates if c.feasible]
         feasible.sort(key=lambda c: c.cost["total"])
         stretch = self._stretch(road_curvature)
-        return [PathOption.of(c.index, stretched(paths[c.index], stretch), c.cost["total"]) for c in feasible], info
+        checked = self.planner.checker_for(plan.boundary) is not None
+        return [PathOption.of(c.index, stretched(paths[c.index], stretch), c.cost["total"],
+                              partial(self._check, c.index, mu, speed, payload_kg, road_curvature) if checked else None)
+                for c in feasible], info
+
+    def _check(self, index: int, mu: float, speed: float, payload_kg: float, road_curvature) -> dict:
+        """The roll model's check of candidate ``index`` at the plan's conditions (memoised by the planner's PlanCheck)."""
+        return self.planner.check_candidate(index, mu, speed, payload_kg, lateral_offset=self._use,
+                                            road_curvature=road_curvature).to_dict()
+
+    def check_stats(self) -> dict | None:
+        """The plan-level checks of the run: made, rejected, wall time (None: no check, a physics or no boundary)."""
+        checker = None if self.planner is None else self.planner.checker
+        return None if checker is None else checker.stats()
 
     def _stretch(self, road_curvature) -> float:
         """Stations of the road's reference line per metre along the origin lane's centre.

@@ -35,6 +35,7 @@ NOT_COMPARED: dict[str, str] = {
     "wall_time_s": "wall-clock time of the run",
     "wall_s": "wall-clock times of its phases (set-up, warm-up, loop)",
     "plan_compute_s": "wall-clock time of the planner calls",
+    "plan_check_s": "wall-clock time of the plan-level checks",
     "run_dir": "path of the run folder",
     "net_file": "path of the net (its content is compared: net_sha256)",
     "state_file": "path of the saved state (its content is compared: state_sha256)",

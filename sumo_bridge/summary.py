@@ -203,7 +203,10 @@ SUMMARY_FIELDS: dict[str, str] = {
     "relative_speed_mps": "|collider speed - victim speed| at that collision [m/s]",
     "t_depart_s": "SUMO time of the truck's departure [s]",
     "plan_chosen": "cluster index of the chosen candidate", "plan_compute_s": "time of the planning calls [s]",
-    "plan_calls": "planner calls (cached per rounded speed) [count]", "plan_speed_kmh": "speed the chosen plan was made for [km/h]",
+    "plan_calls": "planner calls (cached per rounded speed) [count]",
+    "plan_checks": "roll-model checks of options about to be committed (the plan-level guarantee; 0 on a physics boundary) [count]",
+    "plan_checks_rejected": "of those, options the roll model rejected (the next option was taken) [count]",
+    "plan_check_s": "wall-clock time of those checks [s]", "plan_speed_kmh": "speed the chosen plan was made for [km/h]",
     "plan_feasible": "candidates inside the boundary [count]", "plan_candidates": "candidates [count]",
     "plan_boundary": "boundary of the plan", "plan_ltr_predicted": "boundary's LTR_max estimate of the chosen path [-]",
     "plan_ltr_upper": "its conformal upper bound [-]", "plan_ratio": "w2/w1 of the chosen path",
@@ -342,7 +345,7 @@ def _collision(rec: RunRecord) -> dict[str, Any]:
                 "collision_other": "", "impact_speed_mps": math.nan, "collision_other_speed_mps": math.nan,
                 "relative_speed_mps": math.nan}
     c = rec.collisions[0]
-    ego = c["collider"] == "ego"
+    ego = c["collider"] == rec.truck_id
     return {"collision_time_s": c["time"] - rec.t_depart, "collision_type": str(c["type"]),
             "collision_collider": c["collider"], "collision_victim": c["victim"], "collision_other": c["other"],
             "impact_speed_mps": float(c["ego_speed"]),
@@ -398,7 +401,10 @@ def _lane_change(rec: RunRecord) -> tuple[dict[str, Any], dict | None, dict | No
 
 def _plan(rec: RunRecord, start) -> dict[str, Any]:
     plans = rec.events_of("plan")
-    out: dict[str, Any] = {"plan_calls": rec.plan_calls, "plan_compute_s": rec.plan_compute_s,
+    chk = rec.planning.check
+    out: dict[str, Any] = {"plan_calls": rec.planning.calls, "plan_compute_s": rec.planning.compute_s,
+                           "plan_checks": chk.get("checks", 0), "plan_checks_rejected": chk.get("rejected", 0),
+                           "plan_check_s": chk.get("seconds", 0.0),
                            # one event carries the candidates of each abort check (the policy's events)
                            "abort_checks": sum("abort_candidates" in e for e in rec.events)}
     plan = [p for p in plans if start is not None and p["time"] <= start["time"]]

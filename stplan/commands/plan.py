@@ -97,7 +97,7 @@ def cli(mu, load_t, speed_kmh, payload_cg_m, boundary, direction, cluster_path, 
         ltr = "-" if c.ltr_max != c.ltr_max else f"{c.ltr_max:.3f}"
         up = "-" if c.ltr_upper != c.ltr_upper else f"{c.ltr_upper:.3f}"
         pf = "-" if c.failure_probability != c.failure_probability else f"{c.failure_probability:.3f}"
-        mark = "<-" if c.index == result.chosen else ""
+        mark = "<-" if c.index == result.chosen else ("rejected by the roll model" if c.check is not None and not c.check.ok else "")
         cost = c.cost
         click.echo(
             f"{c.index:>3} {c.ratio:>8.0f} {c.k1:>6.2f} {c.k2:>6.2f} {c.x_length:>8.2f} {c.mean_curvature:>11.5f} {ltr:>8} {up:>7} {pf:>7} {'y' if c.feasible else 'n':>3} "
@@ -109,3 +109,18 @@ def cli(mu, load_t, speed_kmh, payload_cg_m, boundary, direction, cluster_path, 
         c = result.candidates[result.chosen]
         click.echo(f"chosen: #{c.index} ratio {c.ratio:.0f} (k1 {c.k1:.2f} m, k2 {c.k2:.2f} m, {c.x_length:.1f} m long) "
                    f"at {result.speed * 3.6:.1f} km/h")
+    _check_line(result, planner.checker)
+
+
+def _check_line(result, checker) -> None:
+    """What the plan-level check (stplan.plancheck) did: the chosen candidate driven in the roll model."""
+    if checker is None:
+        return
+    st = checker.stats()
+    rejected = [c for c in result.checks if not c.ok]
+    txt = ", ".join(f"#{c.index} {c.status} LTR_max {c.ltr_max:.3f}" for c in rejected)
+    chosen = next((c for c in result.checks if c.ok), None)
+    head = ("no candidate passed" if chosen is None else
+            f"#{chosen.index} driven in the roll model at the plan's conditions: LTR_max {chosen.ltr_max:.3f}, {chosen.status}")
+    click.echo(f"plan check: {head}" + (f"; rejected there: {txt}" if txt else "") +
+               f" ({st['checks']} checks over the speed search, {1e3 * st['seconds']:.0f} ms)")

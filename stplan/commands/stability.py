@@ -2,7 +2,7 @@
 
     stplan stability dataset --out data/ltr.parquet            # the grid at 5 road curvatures + off-grid runs
     stplan stability train --data data/ltr.parquet --out model  # Transformer + conformal q + failure threshold
-    stplan stability evaluate [--model DIR] [--json]            # table 3, per curvature, baselines, figure 10
+    stplan stability evaluate [--model DIR] [--json] [--plan-conditions N]   # table 3, per curvature, baselines, plan level
 """
 from __future__ import annotations
 
@@ -174,8 +174,15 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
 @click.option("--figure", default=None, callback=through_link, type=click.Path(dir_okay=False), help="Write the predicted-vs-true figure (PNG) here.")
 @click.option("--no-baselines", is_flag=True, help="Skip the gradient-boosting and physics baselines.")
 @click.option("--no-physics", is_flag=True, help="Skip only the physics baseline (needs the roll model and the cluster).")
+@click.option("--plan-conditions", default=1000, show_default=True, type=click.IntRange(0, 100_000),
+              help="Held-out conditions of the plan-level section (each planned with and without the plan check, "
+                   "the chosen plans driven in the roll model; about 1 s each); 0 skips it.")
+@click.option("--plan-table", default=None, callback=through_link, type=click.Path(dir_okay=False),
+              help="Write the plan-level rows (one per condition) as parquet here.")
 @overwrite_option
-def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, overwrite):
+@no_progress_option
+def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, plan_conditions, plan_table, overwrite,
+                 no_progress):
     """Regression, failure head, conformal coverage, verdicts vs physics, paper table 3, per road curvature, timings, goals."""
     from stplan.stability.artefact import load_model
     from stplan.stability.dataset import read_dataset
@@ -183,6 +190,10 @@ def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, ove
 
     if figure:
         check_out_file(figure, overwrite=overwrite, inputs=[model_dir, data], option="--figure", what="figure file")
+    if plan_table:
+        if not plan_conditions:
+            raise InputError("--plan-table needs --plan-conditions above 0")
+        check_out_file(plan_table, overwrite=overwrite, inputs=[model_dir, data], option="--plan-table", what="table file")
     with _warnings_to_stderr():
         model = load_model(model_dir)
     if data is None:
@@ -190,7 +201,15 @@ def evaluate_cmd(model_dir, data, as_json, figure, no_baselines, no_physics, ove
         if not data.is_file():
             raise InputError(f"model {model.path} carries no ltr_dataset.parquet: pass --data")
     df, _ = read_dataset(data)
-    rep = evaluate_model(model, df, baselines=not no_baselines, physics=not (no_baselines or no_physics))
+    rep = evaluate_model(model, df, baselines=not no_baselines, physics=not (no_baselines or no_physics),
+                         plan_conditions=plan_conditions, progress=not no_progress)
+    rows = rep.get("plan_level", {}).pop("rows", None)
+    if plan_table and rows is not None:
+        from stplan.io import atomic_path
+
+        with atomic_path(plan_table) as tmp:
+            rows.to_parquet(tmp, index=False)
+        click.echo(f"plan-level rows: {plan_table}", err=True)
     if figure:
         plot_predictions(model, df, figure)
         click.echo(f"figure: {figure}", err=True)

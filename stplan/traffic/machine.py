@@ -108,10 +108,13 @@ class PathOption:
     path: Any  # stplan.path.ReferencePath of the rear axle
     cost: float
     profile: PathProfile
+    # () -> dict with "ok": the roll model's check of this option before it is committed (the plan-level
+    # guarantee, stplan.plancheck; memoised by the service); None: none needed (a physics-judged option)
+    check: Callable[[], dict] | None = None
 
     @classmethod
-    def of(cls, index: int, path, cost: float) -> "PathOption":
-        return cls(index, path, float(cost), PathProfile.of(path, 0.0))
+    def of(cls, index: int, path, cost: float, check: Callable[[], dict] | None = None) -> "PathOption":
+        return cls(index, path, float(cost), PathProfile.of(path, 0.0), check)
 
 
 @dataclass(frozen=True, eq=False)
@@ -528,7 +531,7 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
         if key not in state.postponed:
             events.append(("lane_change_postponed", {"reason": reason, "gap": lead.gap, "speed": v, **details}))
         return None, key
-    opt, need, verdict = choice
+    opt, need, verdict, check, rejected = choice
     g = ctx.geom
     dx = inp.truck.x_rear + plan.lead_in
     man = Manoeuvre("lane_change", opt.path.translated(dx, g.y_origin), PathProfile(opt.profile.x + dx, opt.profile.offset),
@@ -539,7 +542,9 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
                                          "gap_leader": lead.gap, "leader": lead.id, "start_gap_needed": need,
                                          "D_sp": d_sp, "brake_point_gap": gap_brake, "start_mode": cfg.start,
                                          "attempt": state.attempt + 1, "candidate": opt.index,
-                                         "path": opt.path.summary(), "target_lane": verdict.to_dict()}))
+                                         "path": opt.path.summary(), "target_lane": verdict.to_dict(),
+                                         **({} if check is None else {"plan_check": check}),
+                                         **({"plan_check_rejected": list(rejected)} if rejected else {})}))
     rec.update(policy_mode=CHANGING, start_gap_needed=need)
     new = _with(state, mode=CHANGING, man=man, attempt=state.attempt + 1, aborts=0, postponed=(),
                   conflict_logged=False, speed_cap=math.inf, change_speed=math.nan, braking=False)
@@ -547,34 +552,48 @@ def _try_start(state, inp, ctx, lead, gap_brake, d_sp, rec, events) -> tuple[Ste
 
 
 def _choose_path(plan: PlanResult, inp: StepInput, ctx: PolicyContext, lead: Neighbour, d_sp: float):
-    """The cheapest option that clears the leader from the current gap, if the target lane allows it.
+    """The cheapest option that clears the leader from the current gap, if the target lane and the roll model allow it.
 
     Options are tried cheapest first against the start distance (cheap); the target lane is
     then checked for the first one that passes. Other options enter the lane at about the
-    same time, so a lane that refuses it is not tried again with them in the same step.
+    same time, so a lane that refuses it is not tried again with them in the same step. Last,
+    the option about to be committed is driven in the roll model (its ``check``, the plan-level
+    guarantee; the costliest test, so made only when everything else allows the start); when
+    the roll model rejects it, the next option that fits the gap is tried the same way.
     """
     cfg, g, v = ctx.cfg, ctx.geom, inp.truck.speed
     if not plan.options:
         return None, plan.reason, {}
     x_front = g.front_to_rear_axle - plan.lead_in  # the truck's front in the path's frame
-    need = math.inf
+    need, start_dist, rejected = math.inf, math.inf, []
     for opt in plan.options:
         need = clear_gap_needed(opt.profile, x_front, v, lead, g.ego_width, cfg, margin_s=_clear_margin(lead, ctx))
         start_dist = max(d_sp, need) if cfg.start == "path" else need
-        if lead.gap >= start_dist:
-            break
-    else:
-        return None, f"gap {lead.gap:.1f} m below the {start_dist:.1f} m the path needs", \
-            {"start_gap_needed": need, "key": "start gap"}
-    # a gap another vehicle has announced it is taking is not free to start into
+        if lead.gap < start_dist:
+            continue
+        verdict = _target_lane(opt, plan, inp, ctx, x_front)
+        if not verdict.ok:
+            return None, f"target lane: {verdict.reason}", \
+                {"target_lane": verdict.to_dict(), "key": f"target lane {verdict.conflict_with} {verdict.vehicle}"}
+        check = opt.check() if opt.check is not None else None  # the plan-level guarantee (stplan.plancheck)
+        if check is None or check["ok"]:
+            return (opt, need, verdict, check, tuple(rejected)), "", {}
+        rejected.append(check)
+    if rejected:
+        worst = ", ".join(f"#{c['index']} {c['status']} LTR {c['ltr_max']:.3f}" for c in rejected)
+        return None, f"the roll model rejected the options that fit the gap ({worst})", \
+            {"start_gap_needed": need, "plan_check": rejected, "key": "plan check"}
+    return None, f"gap {lead.gap:.1f} m below the {start_dist:.1f} m the path needs", \
+        {"start_gap_needed": need, "key": "start gap"}
+
+
+def _target_lane(opt: PathOption, plan: PlanResult, inp: StepInput, ctx: PolicyContext, x_front: float):
+    """The target lane's verdict for a start on ``opt`` now (a gap another vehicle has announced is not free)."""
+    cfg, g, v = ctx.cfg, ctx.geom, inp.truck.speed
     tl, tf = inp.obs.leader(ctx.target, announced=True), inp.obs.follower(ctx.target, announced=True)
     t_in = opt.profile.time_to_offset(x_front, v, g.intrusion_offset)
     t_out = (plan.lead_in + opt.profile.x_end) / max(v, 1e-6) + cfg.after_change_s
-    verdict = assess_lane(tl, tf, v, t_in, t_out, cfg.enter, cfg)
-    if verdict.ok:
-        return (opt, need, verdict), "", {}
-    return None, f"target lane: {verdict.reason}", \
-        {"target_lane": verdict.to_dict(), "key": f"target lane {verdict.conflict_with} {verdict.vehicle}"}
+    return assess_lane(tl, tf, v, t_in, t_out, cfg.enter, cfg)
 
 
 # --------------------------------------------------------------------------- during the manoeuvre

@@ -53,7 +53,10 @@ class PhysicsBoundary:
         ``lateral_offset > 0`` changes to the left, so with ``road_curvature > 0`` it changes to
         the inside of the curve); 0 = the straight road. The run starts in steady cornering.
         """
-        res = self.simulate(paths, mu, speed, payload_kg, road_curvature)
+        return self.verdict(self.simulate(paths, mu, speed, payload_kg, road_curvature))
+
+    def verdict(self, res: BatchResult) -> BoundaryVerdict:
+        """The boundary's verdict on runs it simulated (:meth:`simulate`): LTR_max below the threshold and status ok."""
         ltr = np.asarray(res.ltr_max, dtype=float)
         feasible = (ltr < self.threshold) & (res.status == "ok")
         return BoundaryVerdict(ltr_max=ltr, upper=ltr.copy(), feasible=np.asarray(feasible, dtype=bool))

@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from stplan.cli import main
+from sumo_bridge.replay import NOT_COMPARED
 
 from analysis.batch import read_manifest
 from analysis.paths import scenario_dir
@@ -40,7 +41,7 @@ base_seed = 11
 """
 
 # measured, not asked: these change from run to run
-_VOLATILE = {"wall_time_s", "plan_compute_s"}
+_VOLATILE = set(NOT_COMPARED)  # wall-clock times and paths: the keys a replay does not compare either
 
 
 def _sweep(tmp_path: Path) -> Path:

@@ -44,8 +44,8 @@ def _all_commands():
 
 WRITERS = {"simulate", "batch", "case-studies", "demo", "stability dataset", "stability train", "stability evaluate",
            "cluster build", "cluster show", "vehicle lane-change", "vehicle frf", "replay"}
-PROGRESS = {"simulate", "batch", "case-studies", "demo", "stability dataset", "stability train", "cluster build",
-            "replay"}
+PROGRESS = {"simulate", "batch", "case-studies", "demo", "stability dataset", "stability train", "stability evaluate",
+            "cluster build", "replay"}
 
 
 def test_progress_and_overwrite_flags_are_named_the_same_everywhere():

@@ -10,7 +10,7 @@ from stplan.path import bspline_path
 from stplan.road import RoadReference
 from stplan.traffic import Manoeuvre, PathProfile
 from stplan.vehicle import TruckModel
-from stplan.services import AbortPaths, _quantised
+from stplan.services import AbortPaths, PathSource, _quantised
 from stplan.transitions import lane_stretch, stretched
 
 V = 90 / 3.6
@@ -54,3 +54,24 @@ def test_curvature_ranges_are_cached_widened_outwards():
     lo, hi = _quantised((1.1e-4, 1 / 809.375))
     assert lo <= 1.1e-4 and hi >= 1 / 809.375 and math.isclose(hi - 1 / 809.375, 1.45e-5, abs_tol=1e-5)
     assert _quantised((-1.3e-3, 1e-4)) == (pytest.approx(-1.3e-3), pytest.approx(1e-4))
+
+
+class _Planner:
+    """The fields of the scenario's planner table that PathSource reads (sumo_bridge.scenario_tables.PlannerConfig)."""
+
+    def __init__(self, boundary: str):
+        self.name, self.cluster, self.surrogate, self.boundary = "stplan", "", "", boundary
+
+
+def test_surrogate_options_carry_the_roll_model_check_and_physics_options_none():
+    src = PathSource(_Planner("surrogate"), 3.75)
+    options, info = src.candidates(0.3, 100 / 3.6, 40_000.0)
+    assert options and all(o.check is not None for o in options) and info["checked_by"] is None
+    first = options[0].check()
+    assert set(first) >= {"index", "ok", "ltr_max", "status"} and first["index"] == options[0].index
+    assert first["ok"] == (first["ltr_max"] < LTR_THRESHOLD and first["status"] == "ok")
+    assert src.check_stats()["checks"] == 1
+    options[0].check()  # memoised: no second simulation
+    assert src.check_stats()["checks"] == 1
+    phys = PathSource(_Planner("physics"), 3.75)
+    assert all(o.check is None for o in phys.candidates(0.3, 100 / 3.6, 40_000.0)[0]) and phys.check_stats() is None

@@ -23,7 +23,8 @@ def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     assert (out / "model.pt").is_file() and (out / "model.onnx").is_file() and (out / "ltr_dataset.parquet").is_file()
     capsys.readouterr()
     fig = tmp_path / "fig10.png"
-    rc = main(["stability", "evaluate", "--model", str(out), "--json", "--no-physics", "--figure", str(fig)])
+    rc = main(["stability", "evaluate", "--model", str(out), "--json", "--no-physics", "--figure", str(fig),
+               "--plan-conditions", "1", "--no-progress"])
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     rep = json.loads(cap.out)  # stdout holds the JSON alone
@@ -47,6 +48,10 @@ def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     assert g["by_curvature"]["curved"]["value"] == pytest.approx(rep["sets"]["heldout"]["by_curvature"]["curved"]["regression"]["rmse"])
     assert "by_curvature" not in rep["goals"]["plan call [ms]"] and rep["timing"]["boundary_curved_ms"] > 0
     assert fig.stat().st_size > 10_000
+    # the plan-level section: both planners' plans driven in the roll model, the goal among the goals
+    plan = rep["plan_level"]
+    assert plan["conditions"] == 1 and "rows" not in plan and plan["checked"]["rejected"] == 0
+    assert rep["goals"]["no chosen plan the roll model rejects"]["met"] is True
     # training recorded the metrics that evaluate recomputes
     doc = json.loads((out / "model.json").read_text())
     assert rep["sets"]["test"]["regression"]["rmse"] == pytest.approx(doc["metrics"]["sets"]["test"]["regression"]["rmse"], rel=1e-6)
@@ -60,7 +65,7 @@ def test_text_report_has_the_curvature_table_and_goals_per_road(small_dataset, t
     out = tmp_path / "m"
     assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
     capsys.readouterr()
-    assert main(["stability", "evaluate", "--model", str(out), "--no-physics"]) == 0
+    assert main(["stability", "evaluate", "--model", str(out), "--no-physics", "--plan-conditions", "0"]) == 0
     text = capsys.readouterr().out
     assert "Per road curvature" in text and "outside" in text and "inside" in text
     goals = text[text.index("Goals"):]
@@ -99,3 +104,4 @@ def test_corrupted_parquet_is_one_line(tmp_path, capsys):
     rc = main(["stability", "train", "--data", str(bad), "--out", str(tmp_path / "m")])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error:") and "parquet" in err
+

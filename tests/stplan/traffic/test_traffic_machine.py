@@ -377,3 +377,51 @@ def test_the_plan_service_is_asked_at_the_road_curvature_of_the_step_input():
     asked.clear()
     step(PolicyState(), StepInput(o.time, o, truck_at(o)), ctx)  # the default: the straight road
     assert asked and all(k == (0.0,) for _, k in asked)
+
+
+def _checked_plan(ok_by_index: dict[int, bool], calls: list[int]):
+    """Two options, cheapest first; each carries a check that says what ``ok_by_index`` says (and logs its call)."""
+    def check_of(i):
+        def check():
+            calls.append(i)
+            return {"index": i, "ok": ok_by_index[i], "ltr_max": 0.6 if ok_by_index[i] else 0.93, "status": "ok"}
+        return check
+
+    def plan(speed, road_curvature=(0.0,)):
+        opts = (PathOption.of(21, PATH, 1.0, check_of(21)), PathOption.of(22, PATH, 2.0, check_of(22)))
+        return PlanResult(speed, speed * 1.0 + 10.0, opts, info={"boundary": "test"})
+    return plan
+
+
+def test_the_option_the_roll_model_rejects_is_not_committed_and_the_next_one_is():
+    calls: list[int] = []
+    ctx = context(plan=_checked_plan({21: False, 22: True}, calls))
+    res = run(PolicyState(), obs(lead=lead_truck(90.0)), ctx)
+    assert res.state.mode == CHANGING and res.action.start.option == 22
+    start = dict(res.events)["lane_change_start"]
+    assert start["candidate"] == 22 and start["plan_check"]["ok"]
+    assert [c["index"] for c in start["plan_check_rejected"]] == [21]
+    assert calls == [21, 22]  # checked cheapest first, only up to the one committed
+
+
+def test_when_the_roll_model_rejects_every_option_that_fits_the_change_waits_and_says_why():
+    ctx = context(plan=_checked_plan({21: False, 22: False}, []))
+    res = run(PolicyState(), obs(lead=lead_truck(90.0)), ctx)
+    assert res.state.mode != CHANGING and res.action.start is None
+    post = dict(res.events)["lane_change_postponed"]
+    assert "roll model rejected" in post["reason"] and len(post["plan_check"]) == 2
+
+
+def test_an_option_that_does_not_fit_the_gap_is_not_checked():
+    calls: list[int] = []
+    ctx = context(plan=_checked_plan({21: True, 22: True}, calls))
+    run(PolicyState(), obs(lead=lead_truck(400.0)), ctx)  # far ahead: the window is not reached, nothing is committed
+    assert calls == []
+
+
+def test_no_roll_model_check_while_the_target_lane_refuses_the_start():
+    calls: list[int] = []
+    ctx = context(plan=_checked_plan({21: True, 22: True}, calls))
+    blocker = Neighbour("blk", -5.0, V, 0.0, 2.55, 16.5)  # alongside in the target lane
+    res = run(PolicyState(), obs(lead=lead_truck(90.0), tf=blocker), ctx)
+    assert res.state.mode != CHANGING and calls == []  # the costly check waits for a start the traffic allows
