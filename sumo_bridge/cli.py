@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import click
 
@@ -12,6 +13,7 @@ from stplan.errors import SimulationError
 
 from .runfolder import simulation_ran
 from .scenario import LATERAL_MODES, PLANNERS
+from .session import SCREENSHOT_PX, SCREENSHOT_WINDOW_PX
 
 __all__ = ["simulate", "replay", "scenario"]
 
@@ -135,9 +137,9 @@ def scenario(scenario_file, schema, fmt, sets):
               help="Keep the rerun's run folder here (default: a temporary folder, removed after the check).")
 @click.option("--screenshot", type=click.Path(dir_okay=False), default=None, metavar="FILE.png",
               help="With --gui: save sumo-gui's view at the truck's insertion as this picture (SUMO's own screenshot) "
-                   "and close the window at the end (unless --keep-open). The window opens at 1200 x 600 px; the "
-                   "picture is its view area, without menus, toolbar and status bar: about 1190 x 385 px under "
-                   "xvfb-run.")
+                   "and close the window at the end (unless --keep-open). The picture is "
+                   f"{SCREENSHOT_PX[0]} x {SCREENSHOT_PX[1]} px: the middle of sumo-gui's view, without menus, "
+                   f"toolbars and status bar (the window opens at {SCREENSHOT_WINDOW_PX[0]} x {SCREENSHOT_WINDOW_PX[1]} px).")
 @click.option("--keep-open", is_flag=True, help="With --gui --screenshot: keep the window open at the end; close it to finish.")
 @click.option("--close-gui", is_flag=True, hidden=True, help="For tests: close sumo-gui at the end of the run.")
 @overwrite_option
@@ -147,12 +149,12 @@ def replay(run_dir, gui, delay_ms, out_dir, screenshot, keep_open, close_gui, ov
 
     The rerun uses the folder's scenario.toml (seed included), its net and the saved traffic
     state it started from. Its summary.json must equal the recorded one in every key except
-    wall-clock times and paths (wall_time_s, wall_s, plan_compute_s, run_dir, net_file,
-    state_file, traceback); if it does not, the command names the keys that differ and exits
+    wall-clock times and paths (wall_time_s, wall_s, plan_compute_s, plan_check_s, run_dir,
+    net_file, state_file, traceback); if it does not, the command names the keys that differ and exits
     with code 1.
     """
     from .replay import check, replay_run
-    from .session import GuiOptions
+    from .session import GuiOptions, fit_screenshot
 
     if not gui and (delay_ms is not None or screenshot or close_gui or keep_open):
         raise click.UsageError("--delay, --screenshot and --keep-open go with --gui")
@@ -163,8 +165,12 @@ def replay(run_dir, gui, delay_ms, out_dir, screenshot, keep_open, close_gui, ov
         # a screenshot is for a script (xvfb-run ... --screenshot F): it must return, so the window closes
         stays = keep_open or not (screenshot or close_gui)
         opts = GuiOptions(delay_ms=delay_ms, keep_open=stays, screenshot=screenshot,
-                          window_size=(1200, 600) if screenshot else None)
+                          window_size=SCREENSHOT_WINDOW_PX if screenshot else None)
     if overwrite and out_dir is None:
         raise click.UsageError("--overwrite goes with --out")
     result = replay_run(run_dir, out_dir, gui=opts, progress=not no_progress and not gui, overwrite=overwrite)
+    if screenshot and Path(screenshot).is_file():  # sumo-gui's view, cut to the picture's size
+        note = fit_screenshot(screenshot)
+        if note:
+            click.echo(f"warning: {note}", err=True)
     click.echo(check(result), err=True)

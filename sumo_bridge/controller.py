@@ -12,12 +12,15 @@ next step, and records its events in the run's :class:`~sumo_bridge.record.RunRe
   abort check (:class:`stplan.services.AbortPaths`) and the evasion check
   (:class:`stplan.evasion.EvasionPaths`): what they tried comes back in the policy's events.
 * :class:`SumoTruck` (the ``sumo`` planner) has no policy: SUMO's own lane-change model moves
-  the truck; the controller follows its lateral motion (:mod:`sumo_bridge.sumo_changes`) and,
-  after the run, replays SUMO's rear-axle trajectory through the same driver and roll model
-  to obtain its LTR.
+  the truck, never to the other side of the origin lane (those lanes are closed to it); the
+  controller follows its lateral motion (:mod:`sumo_bridge.sumo_changes`) and, after the
+  run, replays SUMO's rear-axle trajectory through the same driver and roll model to obtain
+  its LTR.
 
-Both have the same face to the runner loop: ``act`` (before SUMO's step: go on?, the policy's
-record), ``after_step``, ``under_way``, ``path`` (being driven, for the rows) and ``finish``.
+Both have the same face to the runner loop: ``vid`` (the SUMO id of the truck it controls), ``act``
+(before SUMO's step: go on?, the policy's record), ``after_step``, ``under_way``, ``path`` (being
+driven, for the rows) and ``finish``. A controller knows its truck only by the id it was made
+for, so a run could hold several, each for its own vehicle.
 """
 from __future__ import annotations
 
@@ -32,14 +35,14 @@ from stplan.traffic import step as policy_step
 from stplan.transitions import change_curvatures, change_stretch, replay_path
 
 from .control import EgoControl
-from .demand import EGO_ID, truck_brake_capacity
+from .demand import truck_brake_capacity
 from .drive import ModelDrive
 from .insertion import road_position
-from .record import RunRecord
+from .record import PlanStats, RunRecord
 from .setup import RunSetup
-from .sumo_changes import SumoChangeTracker
+from .sumo_changes import EGO_LANE_CLASS, SumoChangeTracker, closed_lanes
 
-__all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config"]
+__all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config", "keep_to_the_requested_side"]
 
 def policy_config(sc) -> PolicyConfig:
     """The :class:`stplan.traffic.PolicyConfig` of a scenario (its ``planner.start`` and ``[policy]``)."""
@@ -61,20 +64,21 @@ def _truck_model(sc):
     return TruckModel(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu, payload_cg_m=sc.ego.payload_cg_m or None)
 
 
-def make_truck(api, setup: RunSetup, rec: RunRecord, paths: PathSource | None) -> "PolicyTruck | SumoTruck":
-    """The controller of the scenario's truck (its planner's kind), with its SUMO control set up."""
+def make_truck(api, setup: RunSetup, rec: RunRecord, paths: PathSource | None, vid: str) -> "PolicyTruck | SumoTruck":
+    """The controller of the truck with SUMO id ``vid`` (its planner's kind), with its SUMO control set up."""
     sc = setup.sc
-    control = EgoControl(api, EGO_ID, sc.simulation.lateral_mode, sc.simulation.step_s,
+    control = EgoControl(api, vid, sc.simulation.lateral_mode, sc.simulation.step_s,
                          sumo_driven=paths is None, frame=setup.frame)
     control.setup()
     control.cruise(sc.ego.speed_mps)
     if paths is None:
-        return SumoTruck(api, setup, rec)
+        return SumoTruck(api, setup, rec, vid)
     return PolicyTruck(setup, rec, paths, control)
 
 
 class PolicyTruck:
-    """A truck driven by the stplan policy (see the module docstring)."""
+    """A truck driven by the stplan policy (see the module docstring); ``control`` commands the
+    SUMO vehicle it drives (its ``ego``: the truck's SUMO id, :attr:`vid`)."""
 
     def __init__(self, setup: RunSetup, rec: RunRecord, paths: PathSource, control: EgoControl):
         from stplan.boundary import LTR_THRESHOLD, TRACKING_LIMIT_M
@@ -82,8 +86,9 @@ class PolicyTruck:
 
         sc, net = setup.sc, setup.net
         self.setup, self.rec, self.control = setup, rec, control
+        self.vid = control.ego  # the SUMO id of the truck
         cfg = policy_config(sc)
-        self.drive = ModelDrive(setup, _truck_model(sc))
+        self.drive = ModelDrive(setup, _truck_model(sc), self.vid)
         road = None if setup.frame.straight else net.reference
         self.plans = PlanService(paths, sc.ego.mu, sc.ego.payload_kg, cfg.plan_speed_step, self.drive.truck.driver)
         self.aborts = AbortPaths(self.drive.truck, LTR_THRESHOLD, TRACKING_LIMIT_M, road=road)
@@ -193,17 +198,39 @@ class PolicyTruck:
 
     def finish(self) -> None:
         """What the planning services did, into the record."""
-        self.rec.plan_calls = self.plans.calls
-        self.rec.plan_compute_s = self.plans.compute_s
+        self.rec.planning = PlanStats(self.plans.calls, self.plans.compute_s, self.plans.source.check_stats() or {})
+
+
+def keep_to_the_requested_side(api, setup: RunSetup, vid: str) -> tuple[int, ...]:
+    """Close the lanes on the other side of the origin lane to the truck ``vid`` alone; the lanes closed.
+
+    The truck's vehicle becomes :data:`~sumo_bridge.sumo_changes.EGO_LANE_CLASS` (``setVehicleClass``
+    changes only the class: its type's parameters, speed limits and lane-change parameters stay
+    as the route file set them, no vClass default is applied again) and the other lanes of the
+    road's edge there disallow that class besides what they disallowed before (no other vehicle
+    has it). SUMO's lane-change model then never takes the truck there, whatever its motive
+    (:func:`~sumo_bridge.sumo_changes.closed_lanes`, docs/sumo_notes.md#the-sumo-planner).
+    """
+    sc = setup.sc
+    lanes = closed_lanes(setup.net.lanes, sc.ego.lane, sc.target_lane)
+    if not lanes:  # a left change from lane 0, a right one from the leftmost lane: nothing to close
+        return lanes
+    api.vehicle.setVehicleClass(vid, EGO_LANE_CLASS)
+    for i in lanes:
+        lane = f"{setup.net.edge_id}_{i}"
+        api.lane.setDisallowed(lane, [*api.lane.getDisallowed(lane), EGO_LANE_CLASS])
+    return lanes
 
 
 class SumoTruck:
     """A truck driven by SUMO's own lane-change model (the ``sumo`` planner; see the module docstring)."""
 
-    def __init__(self, api, setup: RunSetup, rec: RunRecord):
+    def __init__(self, api, setup: RunSetup, rec: RunRecord, vid: str):
         sc = setup.sc
-        self.api, self.setup, self.rec = api, setup, rec
-        self.drive = ModelDrive(setup, None)  # the roll model rests during the run and replays SUMO's path after it
+        self.api, self.setup, self.rec, self.vid = api, setup, rec, vid  # vid: the SUMO id of the truck
+        self.closed = keep_to_the_requested_side(api, setup, vid)  # to the requested side only
+        rec.event("sumo_lanes_closed", rec.t_depart, lanes=list(self.closed), vclass=api.vehicle.getVehicleClass(vid))
+        self.drive = ModelDrive(setup, None, vid)  # the roll model rests during the run and replays SUMO's path after it
         self.changes = SumoChangeTracker(setup.net.lane_centres_y, sc.ego.lane, sc.target_lane)
         self.trajectory: list[tuple[float, float, float, float, float]] = []  # t, x, y, angle [deg], speed
         self.started = False
@@ -219,17 +246,17 @@ class SumoTruck:
 
     def after_step(self, t: float) -> None:
         """Follow SUMO's lateral motion of the step that ended at ``t``: its lane changes."""
-        ex, ey = road_position(self.api, self.setup, EGO_ID)
-        self.trajectory.append((t, ex, ey, self._angle(ex, ey), self.api.vehicle.getSpeed(EGO_ID)))
+        ex, ey = road_position(self.api, self.setup, self.vid)
+        self.trajectory.append((t, ex, ey, self._angle(ex, ey), self.api.vehicle.getSpeed(self.vid)))
         self._detect_change(t, ex, ey)
 
     def _angle(self, s_front: float, d_front: float) -> float:
-        """SUMO's angle of the ego [deg], relative to the road on a curve.
+        """SUMO's angle of the truck [deg], relative to the road on a curve.
 
         SUMO's angle is the direction from the rear bumper to the front bumper; on a curve it is
         taken relative to the road's heading at the middle of that chord (docs/sumo_notes.md#curved-roads).
         """
-        ang = self.api.vehicle.getAngle(EGO_ID)
+        ang = self.api.vehicle.getAngle(self.vid)
         if self.setup.frame.straight:
             return ang
         road = self.setup.frame.to_world(s_front - 0.5 * self.setup.geom.length, d_front)[2]
@@ -239,8 +266,8 @@ class SumoTruck:
         """The ``sumo`` planner's lane changes from SUMO's lateral motion (sumo_bridge/sumo_changes.py)."""
         step = self.changes.update(t, x, y)
         sc, rec, d_fr = self.setup.sc, self.rec, self.setup.geom.front_to_rear_axle
-        if step.lc_mode is not None:  # to the requested side only, and only one change
-            self.api.vehicle.setLaneChangeMode(EGO_ID, step.lc_mode)
+        if step.lc_mode is not None:  # SUMO's own until the requested change is made, then none (only one)
+            self.api.vehicle.setLaneChangeMode(self.vid, step.lc_mode)
         if step.start:
             self.started = True
             lead = rec.rows[-1].get("origin_leader_gap", math.nan) if rec.rows else math.nan

@@ -27,17 +27,24 @@ resampled uniformly in arc length (about 0.5 m) on SUMO's polyline, heading and 
 from a cubic smoothing spline (``scipy.interpolate.make_smoothing_spline``, lam = 30 m^3,
 an equivalent kernel of a few metres) through its vertices, which filters the 0.1 mm
 rounding of the stored coordinates. :func:`check_network` compares them with the
-generator (the alignment's line offset by each lane's lateral offset, its curvature
-kappa / (1 - d kappa)): every lane centre must lie on it within 1 cm and span it from entry
-to end, head along it within 5e-4 rad and have a curvature inside the generator's range over
-+-10 m widened by 1e-5 1/m (the range, because the spline rounds the kinks of the curvature
-at the clothoids' ends). Not compared: the first and last 10 m, where the spline's natural
-ends pull the curvature to zero, and 20 m either side of a curvature jump (an arc without a
-clothoid, custom alignments only), where the spline rounds the heading by about
-1 m x the jump and rings. Measured on the shipped alignments (three 3.75 m lanes): position
-within 5.0 mm (the chord error), heading within 3.0e-5 rad, curvature within 5e-6 1/m of
-the range and 1.1e-5 1/m of the exact value (at the clothoids' ends; 1e-6 rms), against
-1.25e-3 1/m for R = 800 m. Hand-written because sumolib gives lane polylines only; scipy
+generator (the alignment's line offset by each lane's lateral offset): every lane centre
+must lie on it within 1 cm and span it from entry to end, and its heading and curvature must
+be within 5e-4 rad and 1e-5 1/m of the generator's line *as built*: the offset line at the
+stations of netconvert's vertices, read back through the same smoothing spline
+(:func:`_as_built`). So what the spline does to any line, exact or not, is not taken for
+netconvert's error: it rounds a curvature jump (an arc without a clothoid, custom alignments
+only) over about 20 m either side, the curvature still 1.4 % of the jump off 20 m away (1.5e-5
+1/m at R = 1000 m, 4.6e-5 at 300 m), and pulls the curvature to zero at the road's ends.
+The check compared with the exact line before, leaving out 20 m either side of a jump, and
+refused every straight running into an arc, even at R = 1000 m, for the rounding at 20 m,
+while netconvert's vertices lay within 0.14 mm of the offset lines (its 0.1 mm precision)
+at R 1000, 600, 300 and 50 m. What netconvert does not build as asked: a road that begins or
+ends in a curve (it cuts the lanes at the node: lane 0 started 5 cm into the road at the start of an
+R 300 m arc), refused at load. Measured on the shipped alignments (three 3.75 m lanes):
+position within 5.0 mm (the chord error), heading within 1.5e-5 rad and curvature within
+5e-6 1/m of the line as built; against the exact line, heading within 3.0e-5 rad, curvature
+within 1.1e-5 1/m (at the clothoids' ends; 1e-6 rms), against 1.25e-3 1/m for R = 800 m.
+Hand-written because sumolib gives lane polylines only; scipy
 provides the splines and the nearest-sample search.
 
 Nets are cached by their parameters (and the netconvert version) in
@@ -86,7 +93,6 @@ POSITION_TOL_M = 0.01  # read-back lane centre vs the generator's offset line [m
 HEADING_TOL_RAD = 5e-4  # [rad]
 CURVATURE_TOL = 1e-5  # [1/m]
 _CURVATURE_WINDOW = 10.0  # generator curvature range compared with, and the ends left out [m]
-_JUMP_ZONE = 20.0  # not compared within this of a curvature jump (the spline rings over ~15 m) [m]
 
 
 def cache_dir() -> Path:
@@ -140,6 +146,7 @@ class Network:
     speed_limit: float  # [m/s]
     reference: RoadReference | None = None  # the road's reference line (the node line, its left edge), read back
     centrelines: tuple[RoadReference, ...] = ()  # each lane's centre line read back from the net, lane 0 first
+    lane_shapes: tuple[tuple[tuple[float, float], ...], ...] = ()  # each lane's polyline as netconvert wrote it [m]
     alignment: Alignment | None = None  # the alignment the net was built from and checked against (build / place)
 
     @property
@@ -287,6 +294,7 @@ def read_network(net_file: Path) -> Network:
         speed_limit=float(lanes[0].getSpeed()),
         reference=reference,
         centrelines=tuple(_line_from_shape(lane.getShape(), lane.getID()) for lane in lanes),
+        lane_shapes=tuple(tuple((float(x), float(y)) for x, y in lane.getShape()) for lane in lanes),
     )
 
 
@@ -389,32 +397,39 @@ def place_network(road: RoadConfig, root: Path, source: Path | None = None) -> N
     return check_network(net, road)
 
 
-def _lane_mismatch(line: RoadReference, generator: RoadReference, offset: float, jumps: np.ndarray) -> str:
+def _as_built(shape, generator: RoadReference, offset: float, name: str) -> RoadReference:
+    """The lane as it should read back: the alignment's line offset by ``offset`` at the stations of
+    netconvert's vertices, through the same smoothing spline as the lane itself (:func:`_line_from_shape`)."""
+    pts = np.asarray(shape, dtype=float)
+    s, _ = generator.to_frenet(pts[:, 0], pts[:, 1])
+    at = generator.at(np.clip(s, 0.0, generator.s_end))
+    exact = np.column_stack([at.x - offset * np.sin(at.heading), at.y + offset * np.cos(at.heading)])
+    return _line_from_shape(exact, name)
+
+
+def _lane_mismatch(line: RoadReference, shape, generator: RoadReference, offset: float) -> str:
     """Why a read-back lane centre is not the generator's line offset by ``offset``; "" if it is.
 
-    ``jumps``: stations of the generator's curvature jumps, where the smoothing spline rounds
-    the heading over a few metres.
+    Positions: SUMO's polyline (``line``'s samples on it) against the offset line. Heading and
+    curvature: ``line`` against :func:`_as_built`, the offset line read back the same way, so
+    that what the smoothing spline does to the exact line (it rounds a curvature jump over
+    about 20 m either side, the curvature overshooting by about 1.4 % of the jump 20 m away)
+    is not taken for netconvert's error.
     """
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
-
     s, d = generator.to_frenet(line.x, line.y)
     worst = int(np.argmax(np.abs(d - offset)))
-    if abs(d[worst] - offset) > POSITION_TOL_M or abs(s[0]) > POSITION_TOL_M or abs(s[-1] - generator.s_end) > POSITION_TOL_M:
-        return (f"lies {abs(d[worst] - offset):.3f} m off the alignment's line offset by {offset:g} m at station "
-                f"{s[worst]:.1f} m, or does not span it (from {s[0]:.3f} to {s[-1]:.3f} m of {generator.s_end:.3f} m)")
-    dtheta = np.abs(line.heading - np.interp(s, generator.s, generator.heading))
-    for jump in jumps:
-        dtheta[np.abs(s - jump) < _JUMP_ZONE] = 0.0
+    if abs(d[worst] - offset) > POSITION_TOL_M:
+        return f"lies {abs(d[worst] - offset):.3f} m off the alignment's line offset by {offset:g} m at station {s[worst]:.1f} m"
+    short = [k for k, gap in ((0, abs(s[0])), (-1, abs(s[-1] - generator.s_end))) if gap > POSITION_TOL_M]
+    if short:
+        why = ("; netconvert cuts the lanes at a node where the road curves: begin and end the road with a straight or a clothoid"
+               if any(generator.curvature[k] != 0.0 for k in short) else "")
+        return f"does not span the alignment: it runs from station {s[0]:.3f} to {s[-1]:.3f} m of {generator.s_end:.3f} m{why}"
+    built = _as_built(shape, generator, offset, line.name)
+    dtheta = np.abs(line.heading - np.interp(line.s, built.s, built.heading))
     if dtheta.max() > HEADING_TOL_RAD:
         return f"heads {dtheta.max():.2e} rad off the alignment at station {s[np.argmax(dtheta)]:.1f} m"
-    expected = generator.curvature / (1.0 - offset * generator.curvature)  # of the offset line
-    w = int(round(_CURVATURE_WINDOW / generator.ds))
-    hi = np.interp(s, generator.s, maximum_filter1d(expected, 2 * w + 1))
-    lo = np.interp(s, generator.s, minimum_filter1d(expected, 2 * w + 1))
-    dk = np.maximum(line.curvature - hi, lo - line.curvature)
-    dk[(s < _CURVATURE_WINDOW) | (s > generator.s_end - _CURVATURE_WINDOW)] = 0.0
-    for jump in jumps:
-        dk[np.abs(s - jump) < _JUMP_ZONE] = 0.0
+    dk = np.abs(line.curvature - np.interp(line.s, built.s, built.curvature))
     if dk.max() > CURVATURE_TOL:
         return f"has a curvature {dk.max():.2e} 1/m off the alignment's at station {s[np.argmax(dk)]:.1f} m"
     return ""
@@ -435,8 +450,6 @@ def check_network(net: Network, road: RoadConfig) -> Network:
     """
     alignment = road.road_alignment()
     generator = alignment.reference()
-    s_k, k_k = alignment.knots()
-    jumps = s_k[1:-1:2][k_k[1:-1:2] != k_k[2::2]]
     n, w = road.lanes, road.lane_width_m
     if net.lanes != n:
         raise SimulationError(f"{net.net_file}: the net has {net.lanes} lanes, the road {n}")
@@ -445,7 +458,7 @@ def check_network(net: Network, road: RoadConfig) -> Network:
         if abs(net.lane_centres_y[i] - offset) > POSITION_TOL_M:
             raise SimulationError(f"{net.net_file}: lane {i} starts {net.lane_centres_y[i]:g} m from the road's reference "
                                   f"line, the road puts it at {offset:g} m")
-        why = _lane_mismatch(line, generator, offset, jumps)
+        why = _lane_mismatch(line, net.lane_shapes[i], generator, offset)
         if why:
             raise SimulationError(f"{net.net_file}: lane {i} {why} (alignment {alignment.name!r})")
     return dataclasses.replace(net, alignment=alignment)

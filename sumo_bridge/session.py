@@ -13,6 +13,14 @@ sets sumo-gui's delay per step and whether the window closes at the end (``--qui
 the default of ``stplan simulate --gui``) or stays open until the user closes it
 (``stplan replay --gui``): sumo-gui writes the run's SUMO outputs (tripinfo, SSM log) only
 when its simulation is closed, so the session then waits for the window to be closed.
+
+A screenshot (``stplan replay --gui --screenshot F``) is :data:`SCREENSHOT_PX`: sumo-gui
+saves its view, the window less its menus, toolbars, message window and status bar, so the
+window opens a little larger (:data:`SCREENSHOT_WINDOW_PX`) and :func:`fit_screenshot` cuts
+the picture to that size about its centre. Handing the size to ``gui.screenshot(view, file,
+width, height)`` instead distorts the picture (SUMO #5455, open: the canvas is resized but
+not the visible area; measured: the road drawn 16 px high instead of 25, a blank strip at
+the right; docs/sumo_notes.md#sumo-gui-screenshots).
 """
 from __future__ import annotations
 
@@ -26,10 +34,15 @@ from stplan.errors import SimulationError
 
 from .network import sumo_binary
 
-__all__ = ["SumoSession", "GuiOptions", "sumo_version", "first_error_line", "GUI_VIEW"]
+__all__ = ["SumoSession", "GuiOptions", "sumo_version", "first_error_line", "fit_screenshot", "GUI_VIEW",
+           "SCREENSHOT_PX", "SCREENSHOT_WINDOW_PX"]
 
 _ACTIVE = False  # a libsumo simulation is running in this process
 GUI_VIEW = "View #0"  # sumo-gui's main view (traci.gui.DEFAULT_VIEW)
+SCREENSHOT_PX = (1200, 600)  # the picture of a screenshot, width x height [px]
+#: sumo-gui's window for a screenshot [px]: its view is 10 x 215 px smaller under xvfb-run (186 px when
+#: the toolbar fits on one row), so at least SCREENSHOT_PX, and the window fits xvfb-run's default 1280 x 1024 screen
+SCREENSHOT_WINDOW_PX = (1230, 855)
 
 
 @dataclass(frozen=True)
@@ -78,6 +91,38 @@ def sumo_version() -> str:
         return str(libsumo.getVersion()[1])
     except Exception:  # noqa: BLE001 - version is informational
         return ""
+
+
+def fit_screenshot(path: str | Path, size: tuple[int, int] = SCREENSHOT_PX) -> str:
+    """Cut sumo-gui's picture at ``path`` to ``size`` about its centre; a warning line if it is smaller ("" if not).
+
+    Parameters
+    ----------
+    path : path
+        The picture sumo-gui wrote (any format Pillow reads and writes; PNG by the file name).
+    size : (int, int)
+        Width and height [px].
+
+    Returns
+    -------
+    str
+        "" when the picture is ``size`` now; else why not (sumo-gui's view was smaller: a
+        screen, a window manager or fonts that leave it less room), the picture then cut to
+        what it has.
+    """
+    from PIL import Image
+
+    path = Path(path)
+    with Image.open(path) as img:
+        w, h = img.size
+        cw, ch = min(w, size[0]), min(h, size[1])
+        if (w, h) != (cw, ch):
+            left, top = (w - cw) // 2, (h - ch) // 2
+            img.crop((left, top, left + cw, top + ch)).save(path)
+    if (cw, ch) == tuple(size):
+        return ""
+    return (f"sumo-gui's view was {w} x {h} px, smaller than the {size[0]} x {size[1]} px picture asked for "
+            f"(its window left it less room here): {path} is {cw} x {ch} px")
 
 
 def first_error_line(log: Path | None) -> str:

@@ -15,11 +15,14 @@ that trace into lane changes, one at a time:
   that went 1 -> 2 -> 1 -> 0 for a right change reports three changes, and the requested
   one (1 -> 0) with its own duration, not one change of 35 s.
 
-It also says which SUMO lane-change mode keeps SUMO to the request (:func:`lane_change_mode`):
-SUMO's default (1621) but without the motive that changes to the other side (keep-right for
-a left change, speed gain for a right change), and 0 (no change of its own) once the
-requested change is done, so that it makes only one. The loop applies it
-(``libsumo.vehicle.setLaneChangeMode``).
+It also says how SUMO is held to the request while its own lane-change model chooses when:
+the lanes on the other side of the origin lane are closed to the truck (:func:`closed_lanes`:
+to its vehicle class :data:`EGO_LANE_CLASS`, which no other vehicle has), so that no motive of
+SUMO's, cooperative ones included, can take it there; SUMO's default lane-change mode (1621)
+until the requested change is done and 0 (no change of its own) from then on, so that it
+makes only one and never goes past the target lane (:func:`lane_change_mode`). The controller applies both
+(``libsumo.vehicle.setVehicleClass``, ``libsumo.lane.setDisallowed``,
+``libsumo.vehicle.setLaneChangeMode``; docs/sumo_notes.md#the-sumo-planner).
 """
 from __future__ import annotations
 
@@ -27,38 +30,61 @@ import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
-__all__ = ["LaneChange", "SumoStep", "SumoChangeTracker", "lane_change_mode", "detect_changes", "SUMO_DEFAULT_LC_MODE",
-           "TOL_M"]
+__all__ = ["LaneChange", "SumoStep", "SumoChangeTracker", "lane_change_mode", "closed_lanes", "detect_changes",
+           "SUMO_DEFAULT_LC_MODE", "EGO_LANE_CLASS", "TOL_M"]
 
 #: SUMO's default lane-change mode: strategic, cooperative, speed gain and keep-right changes unless
 #: they conflict with TraCI, TraCI requests honoured, sublane alignment (SUMO docs, "lane change mode")
 SUMO_DEFAULT_LC_MODE = 1621
-_SPEED_GAIN = 0b01 << 4  # 16: changes for speed (overtaking: to the left on a right-hand-traffic road)
-_KEEP_RIGHT = 0b01 << 6  # 64: changes back to the right
+#: the SUMO vehicle class the ``sumo`` planner's truck is given (no other vehicle has it), so that lane
+#: permissions can close lanes to the truck alone; only the class changes, every parameter of its type stays
+EGO_LANE_CLASS = "custom1"
 TOL_M = 0.05  # lateral distance from a lane centre that counts as leaving it / having arrived [m]
 
 
-def lane_change_mode(direction: str, done: bool) -> int:
-    """SUMO lane-change mode for the ``sumo`` planner.
+def lane_change_mode(done: bool) -> int:
+    """SUMO lane-change mode of the ``sumo`` planner's truck.
 
     Parameters
     ----------
-    direction : {"left", "right"}
-        The requested side (``ego.change_direction``; left = towards higher lane indices).
     done : bool
         The requested change has been made.
 
     Returns
     -------
     int
-        0 once ``done`` (no further change of SUMO's own); before it SUMO's default without
-        the motive that moves the truck to the other side.
+        SUMO's default (:data:`SUMO_DEFAULT_LC_MODE`: every motive of SUMO's own, which chooses
+        when) before; 0 (no change of SUMO's own) once ``done``, so that it makes only one. The
+        side is held by the lanes closed to the truck (:func:`closed_lanes`), not by the mode.
     """
-    if done:
-        return 0
-    if direction not in ("left", "right"):
-        raise ValueError(f"direction must be 'left' or 'right', got {direction!r}")
-    return SUMO_DEFAULT_LC_MODE - (_KEEP_RIGHT if direction == "left" else _SPEED_GAIN)
+    return 0 if done else SUMO_DEFAULT_LC_MODE
+
+
+def closed_lanes(lanes: int, origin: int, target: int) -> tuple[int, ...]:
+    """The lanes closed to the ``sumo`` planner's truck: those on the other side of the origin lane.
+
+    A change to them would leave the origin lane away from the target. The lanes beyond the
+    target stay open: the truck reaches them only through the target lane, and once it is there
+    SUMO makes no change of its own (:func:`lane_change_mode`); closing them too changed SUMO's
+    own choice of the requested change (it moves towards the lane beyond the target as well:
+    with it closed, 3 of the 46 changes of the density sweep were not made).
+
+    Parameters
+    ----------
+    lanes : int
+        Lanes of the road.
+    origin, target : int
+        The requested change's lanes (``ego.lane`` and the target lane, next to it).
+
+    Returns
+    -------
+    tuple of int
+        Lane indices (0 = rightmost), ascending; empty for a left change from lane 0 or a
+        right change from the leftmost lane.
+    """
+    if not (0 <= origin < lanes and 0 <= target < lanes) or abs(origin - target) != 1:
+        raise ValueError(f"origin {origin} and target {target} must be two neighbouring lanes of {lanes}")
+    return tuple(range(origin + 1, lanes)) if target < origin else tuple(range(origin))
 
 
 @dataclass(frozen=True)
@@ -140,7 +166,7 @@ class SumoChangeTracker:
     def update(self, t: float, x: float, y: float) -> SumoStep:
         """One step: time [s], front-bumper position along the road and lateral offset [m]."""
         step = SumoStep()
-        mode = lane_change_mode(self.direction, self.done)
+        mode = lane_change_mode(self.done)
         if mode != self._mode_sent:
             step.lc_mode = self._mode_sent = mode
         if self._moving is None:
@@ -163,7 +189,7 @@ class SumoChangeTracker:
         if requested and k == self.target:
             step.end = True
             self.done, self.t_done = True, t
-            step.lc_mode = self._mode_sent = lane_change_mode(self.direction, True)
+            step.lc_mode = self._mode_sent = lane_change_mode(True)
         elif requested:
             step.abort = True  # back in the origin lane (or past the target: not the change asked for)
         return step

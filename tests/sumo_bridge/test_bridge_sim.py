@@ -278,12 +278,12 @@ def test_the_observer_gives_each_neighbour_its_sumo_top_speed(tmp_path):
 
     sc = load_scenario(CASE1, {"traffic.flow_veh_h_lane": 1500.0, "traffic.truck_share": 0.5, "planner.name": "sumo"})
     folder = RunFolder(tmp_path / "obs")
-    rec = RunRecord()
+    rec = RunRecord(EGO_ID)
     setup = prepare_run(sc, folder.dir, rec)
     seen: dict[str, float] = {}
     with SumoSession(list(setup.sumo_args), log=setup.log) as api:
         warm_up(api, setup, rec, CollisionWatch(EGO_ID))
-        assert insert_vehicles(api, setup, rec, CollisionWatch(EGO_ID)), rec.invalid
+        assert insert_vehicles(api, setup, rec, CollisionWatch(EGO_ID), EGO_ID), rec.invalid
         obs = Observer(api, setup.net, EGO_ID, 200.0, trend=AccelTrend(0.05))
         obs.subscribe()
         for _ in range(100):
@@ -296,3 +296,28 @@ def test_the_observer_gives_each_neighbour_its_sumo_top_speed(tmp_path):
     folder.finish({"simulation": "ran", "test": True})
     assert seen.get("bg_truck") == pytest.approx(sc.traffic.truck_max_speed_kmh / 3.6)
     assert seen.get("bg_car", 0.0) > 50.0
+
+
+@pytest.mark.parametrize("planner", ["stplan", "sumo"])
+def test_the_truck_under_another_sumo_id_drives_the_same_run(tmp_path, monkeypatch, planner):
+    """Nothing below the runner assumes the ego's id: the truck inserted, observed, controlled,
+    watched for collisions and recorded under another SUMO id gives the same run, field by field."""
+    import sumo_bridge.loop as loop
+    from sumo_bridge.replay import compare_summaries
+
+    follower = {"id": "tf", "type": "car", "lane": 1, "offset_m": -120.0, "speed_kmh": 115.0}
+    sc = _quiet_case1(**{"vehicles": [LEAD, follower], "planner.name": planner})
+    runs = {}
+    for vid in ("ego", "truck_7"):
+        monkeypatch.setattr(loop, "EGO_ID", vid)
+        s = run_scenario(sc, tmp_path / vid)
+        assert s["simulation"] == "ran" and s["lane_change_executed"], s.get("error")
+        runs[vid] = s, pd.read_parquet(tmp_path / vid / "timeseries.parquet"), _events(tmp_path / vid)
+    (s0, ts0, ev0), (s1, ts1, ev1) = runs["ego"], runs["truck_7"]
+    assert compare_summaries(s0, s1)[0] == []
+    pd.testing.assert_frame_equal(ts0, ts1, check_exact=True)
+    assert [(e["event"], e["time"]) for e in ev0] == [(e["event"], e["time"]) for e in ev1]
+    ssm = pd.read_parquet(tmp_path / "truck_7" / "ssm.parquet")
+    assert set(ssm["ego"]) <= {"truck_7"}  # SUMO's SSM device went on the truck under its id
+    trip = pd.read_parquet(tmp_path / "truck_7" / "tripinfo.parquet")
+    assert "truck_7" in set(trip["tripinfo_id"]) and "ego" not in set(trip["tripinfo_id"])

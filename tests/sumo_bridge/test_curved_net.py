@@ -118,6 +118,37 @@ def test_a_net_that_is_not_the_roads_alignment_is_a_one_line_simulation_error(tm
         assert "\n" not in str(err.value) and re.search(r"lane \d", str(err.value))
 
 
+@pytest.mark.parametrize("radius, direction", [(1000.0, "left"), (600.0, "right"), (300.0, "left")])
+def test_a_straight_straight_into_an_arc_builds_and_reads_back_as_netconvert_built_it(tmp_path, radius, direction):
+    """A curvature jump: netconvert's lane vertices lie on the offset lines (0.1 mm, its stored precision); the
+    read-back rounds the jump over about 20 m either side, which the check allows for, and not more."""
+    arc = RoadSegment(kind="arc", length_m=min(300.0, radius), radius_m=radius, direction=direction)
+    road = RoadConfig(alignment="custom", length_m=1500.0, segments=(RoadSegment(kind="straight", length_m=300.0), arc))
+    net = build_network(road, cache=tmp_path)  # checked: no error
+    generator = road.road_alignment().reference()
+    sign = 1.0 if direction == "left" else -1.0
+    for i, (line, shape) in enumerate(zip(net.centrelines, net.lane_shapes)):
+        pts = np.asarray(shape)
+        s, d = generator.to_frenet(pts[:, 0], pts[:, 1])
+        assert np.abs(d - _offset(road, i)).max() < 2e-4  # netconvert built it as asked
+        k = sign / (radius - sign * _offset(road, i))  # the lane's own curvature on the arc
+        s_line, _ = generator.to_frenet(line.x, line.y)
+        on_straight = (s_line > 20.0) & (s_line < 270.0)
+        on_arc = (s_line > 330.0) & (s_line < 300.0 + arc.length_m - 30.0)
+        assert np.abs(line.curvature[on_straight]).max() < 2 * CURVATURE_TOL
+        assert np.abs(line.curvature[on_arc] - k).max() < 2 * CURVATURE_TOL
+        # next to the jump the read-back is the spline's rounding of it, not the alignment's step
+        near = np.abs(s_line - 300.0) < 3.0
+        assert np.abs(line.curvature[near]).min() > 0.1 * abs(k) and np.abs(line.curvature[near]).max() < 0.9 * abs(k)
+
+
+def test_a_road_that_begins_in_an_arc_is_refused_netconvert_cuts_its_lanes_at_the_node(tmp_path):
+    road = RoadConfig(alignment="custom", length_m=1500.0,
+                      segments=(RoadSegment(kind="arc", length_m=300.0, radius_m=300.0, direction="left"),))
+    with pytest.raises(SimulationError, match=r"lane 0 does not span the alignment: it runs from station 0\.051 to 1500\.000 m"):
+        build_network(road, cache=tmp_path)
+
+
 def test_a_custom_alignment_from_a_scenario_file(tmp_path):
     p = tmp_path / "custom.toml"
     p.write_text(

@@ -285,18 +285,76 @@ def test_an_alignment_that_runs_into_itself_is_refused_at_load(one_error, tmp_pa
     assert not out.exists() and not Path(f"{out}.partial").exists()
 
 
-def test_an_alignment_netconvert_cannot_build_is_refused_before_any_folder(one_error, tmp_path, capsys):
-    # a straight followed by an arc (a curvature jump): netconvert's lanes are not where the alignment puts them
+@pytest.mark.parametrize("radius", [1000.0, 600.0, 300.0])
+def test_a_straight_straight_into_an_arc_is_accepted_at_load(tmp_path, capsys, radius):
+    """A curvature jump is allowed (docs/scenario.md) and netconvert builds it: its lanes lie within 0.14 mm of the
+    alignment's offset lines. The check refused it: the read-back's smoothing spline rounds the jump past 20 m."""
     scen = _segments(tmp_path, 'kind = "straight"\nlength_m = 300.0',
-                     'kind = "arc"\nlength_m = 300.0\nradius_m = 600.0\ndirection = "left"')
+                     f'kind = "arc"\nlength_m = 300.0\nradius_m = {radius}\ndirection = "left"')
+    assert main(["scenario", str(scen)]) == 0, capsys.readouterr().err
+
+
+def test_an_alignment_netconvert_cannot_build_is_refused_before_any_folder(one_error, tmp_path, capsys):
+    # a road that begins in an arc: netconvert cuts the lanes at the entry node, lane 0 (inside) 5 cm into the road
+    scen = _segments(tmp_path, 'kind = "arc"\nlength_m = 300.0\nradius_m = 300.0\ndirection = "left"')
     out = tmp_path / "run"
     assert main(["simulate", str(scen), "--out", str(out), *SHORT]) == 2
     msg = one_error()
     assert msg.startswith("error: road: netconvert cannot build this alignment as asked: lane 0"), msg
+    assert "does not span the alignment: it runs from station 0.051 to 2500.000 m of 2500.000 m" in msg, msg
     assert ".net.xml" not in msg  # the cache's file means nothing to the user
     assert not out.exists() and not Path(f"{out}.partial").exists() and not Path(f"{out}.failed").exists()
     assert main(["scenario", str(scen)]) == 2  # checking the file finds it too
     assert one_error().startswith("error: road: netconvert cannot build this alignment as asked")
+
+
+# ---------------------------------------------------------------- issue 22: automated trucks in the flow
+
+@pytest.mark.parametrize("value, expected", [
+    ("traffic.automated_truck_share=1.5", "traffic.automated_truck_share = 1.5 is out of range [0, 1]"),
+    ("traffic.automated_truck_share=-0.1", "traffic.automated_truck_share = -0.1 is out of range [0, 1]"),
+    ("traffic.automated_payload_t=[10, 50]", "traffic.automated_payload_t = [10, 50] is out of range: low and high "
+                                             "must each lie in [0, 40]"),
+    ("traffic.automated_payload_t=[-1, 10]", "traffic.automated_payload_t = [-1, 10] is out of range"),
+    ("traffic.automated_payload_t=[30, 10]", "traffic.automated_payload_t = [30, 10] is reversed: low must not exceed high"),
+    ("traffic.automated_payload_t=[10]", "traffic.automated_payload_t = [10] must be two numbers [low, high]"),
+    ("traffic.automated_payload_t=20", "traffic.automated_payload_t must be an array of two numbers [low, high]"),
+])
+def test_automated_truck_keys_out_of_range_are_refused_at_load(one_error, tmp_path, value, expected):
+    out = tmp_path / "run"
+    assert main(["simulate", str(CASE1), "--out", str(out), *SHORT, "--set", value]) == 2
+    assert expected in one_error()
+    assert not list(tmp_path.iterdir())  # no run folder, no .partial, no .failed
+
+
+@pytest.mark.parametrize("value, why", [("traffic.truck_share=0", "traffic.truck_share = 0"),
+                                        ("traffic.flow_veh_h_lane=0", "traffic.flow_veh_h_lane = 0")])
+def test_an_automated_share_without_trucks_in_the_flow_is_refused_at_load(one_error, tmp_path, value, why):
+    out = tmp_path / "run"
+    argv = ["simulate", str(CASE1), "--out", str(out), "--no-progress", "--set", "traffic.automated_truck_share=0.25"]
+    assert main([*argv, "--set", value]) == 2
+    msg = one_error()
+    assert f"traffic.automated_truck_share = 0.25 needs trucks in the flow, but there are none ({why})" in msg, msg
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_automated_share_is_refused_until_the_fleet_is_built(one_error, tmp_path):
+    """A share above 0 is never silently ignored: until the automated trucks exist (issue 22) it is refused,
+    by every command that loads the scenario, a batch before its first run included."""
+    expected = ("traffic.automated_truck_share = 0.1: automated trucks in the flow are not implemented yet "
+                "(only the ego is controlled; docs/fleet.md); set it to 0")
+    out = tmp_path / "run"
+    assert main(["simulate", str(CASE1), "--out", str(out), "--no-progress", "--set", "traffic.automated_truck_share=0.1"]) == 2
+    assert expected in one_error()
+    assert main(["scenario", str(CASE1), "--set", "traffic.automated_truck_share=0.1"]) == 2
+    assert expected in one_error()
+    shutil.copy(CASE1, tmp_path / "base.toml")
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "fleet"\nbase = "base.toml"\n[axes]\n"traffic.automated_truck_share" = [0.0, 0.1]\n'
+                     '[fixed]\n"simulation.duration_s" = 5\n')
+    assert main(["batch", str(sweep), "--out", str(tmp_path / "batch"), "--workers", "1", "--no-progress"]) == 2
+    assert expected in one_error()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["base.toml", "sweep.toml"]  # nothing ran, nothing written
 
 
 # ---------------------------------------------------------------- issue 23: outcomes first
@@ -428,20 +486,139 @@ def test_sumo_change_detection_keeps_changes_apart_and_reports_the_requested_one
 
 
 def test_sumo_tracker_events_and_lane_change_modes():
-    from sumo_bridge.sumo_changes import SUMO_DEFAULT_LC_MODE, SumoChangeTracker, lane_change_mode
+    from sumo_bridge.sumo_changes import SUMO_DEFAULT_LC_MODE, SumoChangeTracker, closed_lanes, lane_change_mode
 
-    assert lane_change_mode("left", False) == SUMO_DEFAULT_LC_MODE - 64  # no keep-right changes
-    assert lane_change_mode("right", False) == SUMO_DEFAULT_LC_MODE - 16  # no speed-gain (overtaking) changes
-    assert lane_change_mode("left", True) == lane_change_mode("right", True) == 0  # only one change
+    assert lane_change_mode(False) == SUMO_DEFAULT_LC_MODE  # SUMO's own model chooses when (the side: closed lanes)
+    assert lane_change_mode(True) == 0  # only one change
+    # the lanes on the other side of the origin are closed to the truck; those beyond the target stay open
+    assert closed_lanes(3, 1, 0) == (2,) and closed_lanes(3, 1, 2) == (0,) and closed_lanes(4, 2, 3) == (0, 1)
+    assert closed_lanes(3, 0, 1) == () and closed_lanes(3, 2, 1) == () and closed_lanes(4, 1, 0) == (2, 3)
+    for bad in ((3, 1, 1), (3, 0, 2), (3, 3, 2)):
+        with pytest.raises(ValueError):
+            closed_lanes(*bad)
     c0, c1, c2 = CENTRES
     tr = SumoChangeTracker(CENTRES, origin=0, target=1)
     t, x, y = _trace((c0, 0), (c0, 1), (c1, 4), (c1, 1), (c2, 4), (c2, 1))
     steps = [tr.update(*p) for p in zip(t, x, y)]
-    assert steps[0].lc_mode == lane_change_mode("left", False)
+    assert steps[0].lc_mode == lane_change_mode(False)
     assert sum(s.start for s in steps) == 1 and sum(s.end for s in steps) == 1 and not any(s.abort for s in steps)
     end = next(i for i, s in enumerate(steps) if s.end)
     assert steps[end].lc_mode == 0 and all(s.lc_mode is None for s in steps[end + 1:])
     assert [s.finished.to_lane for s in steps if s.finished] == [1, 2]  # a second change is seen, never merged
+
+
+SIDE = {"id": "side", "type": "truck", "lane": 0, "offset_m": 200.0, "speed_kmh": 80.0}
+SLOW = {"id": "lead", "type": "truck", "lane": 1, "offset_m": 250.0, "speed_kmh": 70.0}
+
+
+def _events(run: Path, kind: str) -> list[dict]:
+    return [e for e in map(json.loads, (run / "events.jsonl").read_text().splitlines()) if e["event"] == kind]
+
+
+def _quiet_sumo(**overrides):
+    """Case 1 with the sumo planner, no background traffic (deterministic, short)."""
+    from sumo_bridge import load_scenario
+
+    return load_scenario(CASE1, {"traffic.flow_veh_h_lane": 0.0, "planner.name": "sumo", "simulation.after_change_s": 6.0,
+                                 "simulation.duration_s": 60.0, **overrides})
+
+
+def _asked_right_from_the_middle(tmp_path, mode: str, name: str):
+    """The sumo planner asked for a right change from lane 1 behind a 70 km/h truck, an 80 km/h truck
+    ahead in lane 0 and the left lane free: SUMO's own model finds the left lane the attractive one."""
+    import pandas as pd
+
+    from sumo_bridge import run_scenario
+
+    sc = _quiet_sumo(**{"ego.lane": 1, "ego.change_direction": "right", "simulation.lateral_mode": mode,
+                        "vehicles": [SLOW, SIDE]})
+    s = run_scenario(sc, tmp_path / name)
+    return s, _events(tmp_path / name, "sumo_lane_change"), pd.read_parquet(tmp_path / name / "timeseries.parquet")
+
+
+@pytest.mark.parametrize("mode", ["sublane", "fast"])
+def test_sumo_planner_asked_right_never_enters_the_attractive_left_lane_and_changes_once(tmp_path, mode, monkeypatch):
+    """Lane permissions hold SUMO to the requested side; SUMO's own lane-change model still chooses when."""
+    s, changes, ts = _asked_right_from_the_middle(tmp_path, mode, "asked")
+    assert s["outcome"] == "success" and s["lane_change_executed"], s
+    assert [(c["from_lane"], c["to_lane"]) for c in changes] == [(1, 0)], changes  # exactly one change, to the right
+    # never in the left lane, not even partly: the body's left side stays right of the lane 1 / lane 2 line
+    assert (ts["lane"] != 2).all() and (ts["obs_y"] + 1.3 <= -3.75 + 0.01).all()
+    assert set(ts["lane"].unique()) == {0, 1} and (ts["lane"].iloc[-20:] == 0).all()
+    closed = _events(tmp_path / "asked", "sumo_lanes_closed")
+    assert [(e["lanes"], e["vclass"]) for e in closed] == [([2], "custom1")]
+    # the same run with every lane left open to the truck: SUMO's model takes it left first (the attraction is real)
+    import sumo_bridge.controller as controller
+
+    monkeypatch.setattr(controller, "closed_lanes", lambda lanes, origin, target: ())
+    _, changes, ts = _asked_right_from_the_middle(tmp_path, mode, "open")
+    assert changes and (changes[0]["from_lane"], changes[0]["to_lane"]) == (1, 2) and (ts["lane"] == 2).any()
+
+
+@pytest.mark.parametrize("mode", ["sublane", "fast"])
+def test_sumo_planner_asked_left_from_lane_0_stops_in_the_target_lane_where_the_next_is_free(tmp_path, mode, monkeypatch):
+    """Lanes beyond the target stay open (closing them changed SUMO's own choice of the change), and
+    lane-change mode 0 once the truck is in the target lane keeps it there: one change, not 0 -> 1 -> 2."""
+    import pandas as pd
+
+    import sumo_bridge.sumo_changes as sumo_changes
+    from sumo_bridge import run_scenario
+
+    slow_in_1 = {"id": "slow1", "type": "truck", "lane": 1, "offset_m": 320.0, "speed_kmh": 75.0}
+
+    def run(name):
+        sc = _quiet_sumo(**{"simulation.lateral_mode": mode, "vehicles": [{**SLOW, "lane": 0}, slow_in_1],
+                            "simulation.after_change_s": 30.0, "simulation.duration_s": 90.0})
+        s = run_scenario(sc, tmp_path / name)
+        return s, _events(tmp_path / name, "sumo_lane_change"), pd.read_parquet(tmp_path / name / "timeseries.parquet")
+
+    s, changes, ts = run("asked")
+    assert s["outcome"] == "success" and [(c["from_lane"], c["to_lane"]) for c in changes] == [(0, 1)], changes
+    assert (ts["lane"] != 2).all() and (ts["lane"].iloc[-20:] == 1).all()
+    assert _events(tmp_path / "asked", "sumo_lanes_closed")[0]["lanes"] == []  # nothing on the other side of lane 0
+    # SUMO's own model left in its default mode after the change goes on into the free lane 2
+    monkeypatch.setattr(sumo_changes, "lane_change_mode", lambda done: sumo_changes.SUMO_DEFAULT_LC_MODE)
+    _, changes, _ = run("free")
+    assert [(c["from_lane"], c["to_lane"]) for c in changes][:2] == [(0, 1), (1, 2)], changes
+
+
+def test_sumo_planner_lane_permissions_change_nothing_but_the_class(tmp_path):
+    """The truck's type parameters are the same after the class change; the closed lane is closed to it alone."""
+    from sumo_bridge.controller import keep_to_the_requested_side
+    from sumo_bridge.demand import EGO_ID
+    from sumo_bridge.insertion import insert_vehicles
+    from sumo_bridge.loop import warm_up
+    from sumo_bridge.record import CollisionWatch, RunRecord
+    from sumo_bridge.runfolder import RunFolder
+    from sumo_bridge.session import SumoSession
+    from sumo_bridge.setup import prepare_run
+
+    getters = ("getMaxSpeed", "getSpeedFactor", "getSpeedDeviation", "getAccel", "getDecel", "getEmergencyDecel",
+               "getApparentDecel", "getTau", "getImperfection", "getMinGap", "getLength", "getWidth", "getHeight",
+               "getMaxSpeedLat", "getLateralAlignment", "getMinGapLat", "getActionStepLength", "getEmissionClass",
+               "getShapeClass", "getMass", "getAllowedSpeed", "getLaneChangeMode", "getSpeedMode")
+    lc = ("lcStrategic", "lcCooperative", "lcSpeedGain", "lcKeepRight", "lcSublane", "lcAssertive", "lcSigma",
+          "lcAccelLat", "lcSpeedGainRight", "lcLookaheadLeft")
+    sc = _quiet_sumo(**{"ego.lane": 1, "ego.change_direction": "right", "vehicles": [SLOW]})
+    folder = RunFolder(tmp_path / "perm")
+    rec = RunRecord(EGO_ID)
+    setup = prepare_run(sc, folder.dir, rec)
+    with SumoSession(list(setup.sumo_args), log=setup.log) as api:
+        warm_up(api, setup, rec, CollisionWatch(EGO_ID))
+        assert insert_vehicles(api, setup, rec, CollisionWatch(EGO_ID), EGO_ID), rec.invalid
+        v = api.vehicle
+
+        def params():
+            return ({g: getattr(v, g)(EGO_ID) for g in getters},
+                    {k: v.getParameter(EGO_ID, f"laneChangeModel.{k}") for k in lc})
+
+        before, cls = params(), v.getVehicleClass(EGO_ID)
+        assert keep_to_the_requested_side(api, setup, EGO_ID) == (2,)  # a right change from the middle lane
+        assert cls == "trailer" and v.getVehicleClass(EGO_ID) == "custom1" and params() == before
+        assert api.lane.getDisallowed("hw_2") == ("custom1",)
+        assert api.lane.getDisallowed("hw_0") == api.lane.getDisallowed("hw_1") == ()
+        assert {"passenger", "trailer"} <= set(api.lane.getAllowed("hw_2"))  # the background traffic as before
+    folder.finish({"simulation": "ran", "test": True})
 
 
 def test_summary_ltr_bound_by_names_the_end_of_a_run_that_set_ltr_max_to_1():
@@ -498,13 +675,37 @@ def test_replay_screenshot_closes_the_window_unless_keep_open(good_run, tmp_path
         main(["replay", str(good_run), "--gui", *extra])
     assert seen["gui"].keep_open is stays  # xvfb-run ... --screenshot F never returned
     if extra:
-        assert seen["gui"].window_size == (1200, 600)
+        from sumo_bridge.session import SCREENSHOT_WINDOW_PX
+
+        assert seen["gui"].window_size == SCREENSHOT_WINDOW_PX
 
 
 def test_replay_help_states_the_pictures_size(capsys):
     assert main(["replay", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
-    assert "about 1190 x 385 px" in text and "--keep-open" in text
+    assert "The picture is 1200 x 600 px" in text and "1230 x 855 px" in text and "--keep-open" in text
+    assert "1190 x 385" not in text
+
+
+def test_fit_screenshot_cuts_the_view_to_the_pictures_size(tmp_path):
+    """sumo-gui's view (larger than the picture: its window is) is cut about its centre; a smaller one says so."""
+    from PIL import Image
+
+    from sumo_bridge.session import SCREENSHOT_PX, fit_screenshot
+
+    big = tmp_path / "view.png"
+    img = Image.new("RGB", (1220, 640), "white")
+    img.putpixel((610, 320), (255, 102, 0))  # the view's centre
+    img.save(big)
+    assert fit_screenshot(big) == ""
+    with Image.open(big) as out:
+        assert out.size == SCREENSHOT_PX == (1200, 600) and out.getpixel((600, 300)) == (255, 102, 0)
+    assert fit_screenshot(big) == "" and Image.open(big).size == SCREENSHOT_PX  # already the size: unchanged
+    small = tmp_path / "small.png"
+    Image.new("RGB", (1190, 700), "white").save(small)
+    note = fit_screenshot(small)
+    assert "1190 x 700 px, smaller than the 1200 x 600 px picture" in note and "\n" not in note
+    assert Image.open(small).size == (1190, 600)
 
 
 def test_a_run_folder_of_an_earlier_version_with_status_replays_and_reports(good_run, tmp_path, capsys):

@@ -18,6 +18,7 @@ import pandas as pd
 import pytest
 
 from stplan.cli import main
+from stplan.errors import SimulationError
 from sumo_bridge.network import sumo_binary
 from sumo_bridge.replay import NOT_COMPARED, compare_summaries
 
@@ -128,17 +129,39 @@ def test_replay_in_sumo_gui_with_a_screenshot(recorded, tmp_path):
     # sumo-gui wrote SUMO's outputs when it closed: the same as libsumo's
     for name in ("tripinfo.parquet", "ssm.parquet"):
         pd.testing.assert_frame_equal(pd.read_parquet(run / name), pd.read_parquet(tmp_path / "rerun" / name))
-    # SUMO's own screenshot of the view: not blank, the truck on it
+    # SUMO's own screenshot of the view: the size the help states, not blank, the truck on it
     img = Image.open(shot).convert("RGB")
-    assert img.width >= 400 and img.height >= 200
+    assert img.size == (1200, 600)
     colours = img.getcolors(maxcolors=1 << 20)
     assert len(colours) >= 4
-    assert max(n for n, _ in colours) < 0.95 * img.width * img.height  # not one uniform colour
+    # not one uniform colour: the road and the vehicles cover about 4.5 % of the 1200 x 600 view at this zoom
+    assert max(n for n, _ in colours) < 0.98 * img.width * img.height
     assert any(n >= 20 and all(abs(c - e) <= 40 for c, e in zip(rgb, EGO_RGB)) for n, rgb in colours)
     # sumo-gui opens the run's own configuration (it validates the files against SUMO's schemas)
     proc = subprocess.run([_xvfb_run(), "-a", sumo_binary("sumo-gui"), "-c", str(run / "run.sumocfg"), "--start",
                            "--quit-on-end", "--end", "25"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and "Error" not in proc.stdout + proc.stderr, proc.stdout + proc.stderr
+
+
+def test_replay_screenshot_under_plain_xvfb_run_is_1200_by_600_and_returns(recorded, tmp_path):
+    """``xvfb-run -a stplan replay RUN --gui --screenshot F`` (xvfb-run's own 1280 x 1024 screen): the command
+    returns, and the picture is the 1200 x 600 px the help states (it was sumo-gui's view, 1190 x 385 px)."""
+    from PIL import Image
+
+    run, _ = recorded
+    shot = tmp_path / "plain.png"
+    try:
+        sumo_binary("sumo-gui")
+    except SimulationError:
+        pytest.skip("sumo-gui is not installed")
+    proc = subprocess.run([_xvfb_run(), "-a", str(STPLAN), "replay", str(run), "--gui", "--delay", "0", "--screenshot",
+                           str(shot)], capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    assert "the same summary" in proc.stderr and "warning: sumo-gui" not in proc.stderr, proc.stderr
+    with Image.open(shot) as img:
+        assert img.size == (1200, 600) and img.format == "PNG"
+        colours = img.convert("RGB").getcolors(maxcolors=1 << 20)
+    assert any(n >= 20 and all(abs(c - e) <= 40 for c, e in zip(rgb, EGO_RGB)) for n, rgb in colours)  # the truck
 
 
 def _session_processes(sid: int) -> dict[int, str]:
