@@ -51,7 +51,7 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
     """
     sc = sc.replace(**{"planner.name": "sumo"})
     folder = RunFolder(tmp / name)
-    rec = RunRecord()
+    rec = RunRecord(EGO_ID)
     setup = prepare_run(sc, folder.dir, rec, RunInputs(shared_dir=tmp / "shared"))
     args = list(setup.sumo_args)
     if "--lanechange.duration" in args:  # same lateral model as the co-simulation run
@@ -60,7 +60,7 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
     with SumoSession(args, log=setup.log) as api:
         collisions = CollisionWatch(EGO_ID)
         warm_up(api, setup, rec, collisions)
-        if not insert_vehicles(api, setup, rec, collisions):
+        if not insert_vehicles(api, setup, rec, collisions, EGO_ID):
             raise SystemExit(f"plain SUMO: the scenario cannot be realised: {rec.invalid}")
         t0 = time.perf_counter()
         for _ in range(steps):

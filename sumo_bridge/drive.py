@@ -62,8 +62,18 @@ def straight_columns(x: float, y: float, front_x: float, speed: float) -> dict[s
 class ModelDrive:
     """One truck's roll model and whether it drives.
 
+    Parameters
+    ----------
+    setup : RunSetup
+    truck : stplan.vehicle.TruckModel or None
+        The truck's roll model (None: made later, the ``sumo`` planner's replay).
+    vid : str
+        SUMO id of the truck the model drives.
+
     Attributes
     ----------
+    vid : str
+        SUMO id of the truck the model drives (its pose goes to that vehicle).
     truck : stplan.vehicle.TruckModel
     active : bool
         The model is integrated (a manoeuvre or braking); False: SUMO drives and the model rests.
@@ -73,9 +83,10 @@ class ModelDrive:
         The model's state after the last step while it is active.
     """
 
-    def __init__(self, setup: RunSetup, truck):
+    def __init__(self, setup: RunSetup, truck, vid: str):
         sc = setup.sc
         self.setup = setup
+        self.vid = vid
         self.truck = truck
         self.road = None if setup.frame.straight else setup.net.reference
         # the roll model's state at rest while SUMO drives on a curve (steady cornering)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .demand import EGO_ID, EGO_TYPE, ROUTE_ID, scripted_type_id
+from .demand import EGO_TYPE, ROUTE_ID, scripted_type_id
 from .record import CollisionWatch, RunRecord
 from .setup import RunSetup
 
@@ -117,10 +117,11 @@ def _own_type(api, v) -> str:
     return own
 
 
-def insert_vehicles(api, setup: RunSetup, rec: RunRecord, collisions: CollisionWatch) -> bool:
-    """Insert the truck and the scripted vehicles; False (and ``rec.invalid`` set) if the scenario
-    cannot be realised. Sets ``rec.t_depart``; positions are stations along the road, so that
-    vehicles the scenario puts side by side are side by side on a curve too."""
+def insert_vehicles(api, setup: RunSetup, rec: RunRecord, collisions: CollisionWatch, truck_id: str) -> bool:
+    """Insert the truck (SUMO id ``truck_id``, where ``sc.ego`` puts it) and the scripted vehicles;
+    False (and ``rec.invalid`` set) if the scenario cannot be realised. Sets ``rec.t_depart``;
+    positions are stations along the road, so that vehicles the scenario puts side by side are
+    side by side on a curve too."""
     sc = setup.sc
     t = api.simulation.getTime()
     close = _too_close(setup)
@@ -129,7 +130,7 @@ def insert_vehicles(api, setup: RunSetup, rec: RunRecord, collisions: CollisionW
         return False
     removed = _clear_zone(api, setup, sc.ego.lane, sc.ego.depart_pos_m, setup.geom.length, sc.ego.speed_mps,
                           sc.policy.service_decel_mps2)
-    refused = [_add(api, setup, EGO_ID, EGO_TYPE, sc.ego.lane, setup.frame.lane_position(sc.ego.lane, sc.ego.depart_pos_m),
+    refused = [_add(api, setup, truck_id, EGO_TYPE, sc.ego.lane, setup.frame.lane_position(sc.ego.lane, sc.ego.depart_pos_m),
                     sc.ego.speed_mps)]
     for v in sc.vehicles:
         front = sc.ego.depart_pos_m + v.offset_m
@@ -139,31 +140,32 @@ def insert_vehicles(api, setup: RunSetup, rec: RunRecord, collisions: CollisionW
     if removed:
         rec.event("insertion_zone_cleared", t, removed=removed)
     api.simulationStep()
-    wanted = {EGO_ID, *(v.id for v in sc.vehicles)}
+    wanted = {truck_id, *(v.id for v in sc.vehicles)}
     overlap = [f"{c.collider} and {c.victim}" for c in api.simulation.getCollisions() if {c.collider, c.victim} & wanted]
     collisions.poll(api, rec, count_only=True)  # contacts made by the insertion itself are the scenario's
     refused = [r for r in refused if r]
     rec.t_depart = api.simulation.getTime()
     invalid = (refused[0] if refused else f"{overlap[0]} overlap at the insertion" if overlap
-               else _check_insertion(api, setup))
+               else _check_insertion(api, setup, truck_id))
     if invalid:
         rec.set_invalid(invalid, rec.t_depart)
         return False
     for v in sc.vehicles:  # the scripted vehicles take up their roles
         api.vehicle.setLaneChangeMode(v.id, 0)
         api.vehicle.setSpeed(v.id, v.speed_mps)
-    x, y = road_position(api, setup, EGO_ID)
+    x, y = road_position(api, setup, truck_id)
     rec.x_depart = x
-    rec.event("ego_inserted", rec.t_depart, x=x, y=y, lane=sc.ego.lane, speed=api.vehicle.getSpeed(EGO_ID),
+    rec.event("ego_inserted", rec.t_depart, x=x, y=y, lane=sc.ego.lane, speed=api.vehicle.getSpeed(truck_id),
               sumo_length=setup.geom.length, sumo_width=setup.geom.width)
     return True
 
 
-def _check_insertion(api, setup: RunSetup) -> str:
-    """Why the road does not look as the scenario says after the insertion ("" if it does)."""
+def _check_insertion(api, setup: RunSetup, truck_id: str) -> str:
+    """Why the road does not look as the scenario says after the insertion of the truck ``truck_id``
+    and the scripted vehicles ("" if it does)."""
     sc = setup.sc
     step = sc.simulation.step_s
-    wanted = [(EGO_ID, sc.ego.lane, sc.ego.depart_pos_m, sc.ego.speed_mps)]
+    wanted = [(truck_id, sc.ego.lane, sc.ego.depart_pos_m, sc.ego.speed_mps)]
     wanted += [(v.id, v.lane, sc.ego.depart_pos_m + v.offset_m, v.speed_mps) for v in sc.vehicles]
     present = set(api.vehicle.getIDList())
     for vid, lane, front, speed in wanted:

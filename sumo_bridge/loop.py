@@ -140,15 +140,15 @@ def _drive(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck, coll
             break
     rec.t_end = api.simulation.getTime()
     try:
-        rec.x_end = road_position(api, setup, EGO_ID)[0]
+        rec.x_end = road_position(api, setup, truck.vid)[0]
     except Exception:  # noqa: BLE001 - the ego may have left the simulation
         rec.x_end = math.nan
     rec.event("end", rec.t_end, reason=rec.end_reason)
 
 
-def _observer(api, setup: RunSetup) -> Observer:
-    """The truck's observer: the manoeuvre's two lanes and those either side of the truck's (an
-    evasion may go to either), accelerations predicted with the policy's trend."""
+def _observer(api, setup: RunSetup, vid: str) -> Observer:
+    """The observer of the truck ``vid``: the manoeuvre's two lanes and those either side of the
+    truck's (an evasion may go to either), accelerations predicted with the policy's trend."""
     from stplan.traffic import AccelTrend
 
     from .controller import policy_config
@@ -157,21 +157,21 @@ def _observer(api, setup: RunSetup) -> Observer:
     cfg = policy_config(sc)
     lanes = tuple(sorted({sc.ego.lane, sc.target_lane, *(x for x in (sc.ego.lane - 1, sc.ego.lane + 1)
                                                         if 0 <= x < setup.net.lanes)}))
-    observer = Observer(api, setup.net, EGO_ID, sc.simulation.sensing_range_m, lanes=lanes,
+    observer = Observer(api, setup.net, vid, sc.simulation.sensing_range_m, lanes=lanes,
                         trend=AccelTrend(sc.simulation.step_s, cfg.accel_trend_s, cfg.accel_hard_brake), frame=setup.frame)
     observer.subscribe()
     return observer
 
 
-def _show_in_gui(api, setup: RunSetup, gui: bool | GuiOptions) -> None:
-    """sumo-gui: follow the truck; the screenshot asked for (written by the next step)."""
+def _show_in_gui(api, setup: RunSetup, gui: bool | GuiOptions, vid: str) -> None:
+    """sumo-gui: follow the truck ``vid``; the screenshot asked for (written by the next step)."""
     opts = gui if isinstance(gui, GuiOptions) else GuiOptions()
     if opts.track_truck:
-        s, d = road_position(api, setup, EGO_ID)
+        s, d = road_position(api, setup, vid)
         x, y, _ = setup.frame.to_world(s + GUI_AHEAD_M, d)
         api.gui.setZoom(GUI_VIEW, GUI_ZOOM)
         api.gui.setOffset(GUI_VIEW, x, y)  # the truck and the road ahead of it
-        api.gui.trackVehicle(GUI_VIEW, EGO_ID)
+        api.gui.trackVehicle(GUI_VIEW, vid)
     if opts.screenshot is not None:
         api.gui.screenshot(GUI_VIEW, str(Path(opts.screenshot).absolute()))
 
@@ -186,19 +186,24 @@ def warm_up(api, setup: RunSetup, rec: RunRecord, collisions: CollisionWatch) ->
 
 
 def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
-    """SUMO from the warm-up to the end of the run; the truck's controller finishes after it."""
+    """SUMO from the warm-up to the end of the run; the truck's controller finishes after it.
+
+    The one controlled truck is the record's (``rec.truck_id``): its insertion, observer,
+    controller and collisions all take that id.
+    """
     sc = setup.sc
-    collisions = CollisionWatch(EGO_ID)
+    vid = rec.truck_id
+    collisions = CollisionWatch(vid)
     truck = None
     with SumoSession(list(setup.sumo_args), gui=gui, log=setup.log) as api:
         t1 = _time.perf_counter()
         warm_up(api, setup, rec, collisions)
         rec.wall["warmup_s"] += _time.perf_counter() - t1
-        if insert_vehicles(api, setup, rec, collisions):
-            observer = _observer(api, setup)
-            truck = make_truck(api, setup, rec, rec.paths)
+        if insert_vehicles(api, setup, rec, collisions, vid):
+            observer = _observer(api, setup, vid)
+            truck = make_truck(api, setup, rec, rec.paths, vid)
             if gui:
-                _show_in_gui(api, setup, gui)
+                _show_in_gui(api, setup, gui, vid)
         t2 = _time.perf_counter()
         if truck is not None:
             _drive(api, setup, rec, observer, truck, collisions)
@@ -297,7 +302,7 @@ def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs)
     """Run the loop and write the outputs into the partial folder; the summary and the run's error."""
     from .progress import RunProgress
 
-    rec = RunRecord(sink=folder.event)
+    rec = RunRecord(EGO_ID, sink=folder.event)  # the one controlled truck of a run, for now
     folder.write_text("scenario.toml", dump_toml(scenario_to_dict(scenario)))
     t0 = _time.perf_counter()
     error: StplanError | None = None

@@ -15,11 +15,20 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-__all__ = ["RunRecord", "CollisionWatch"]
+__all__ = ["RunRecord", "PlanStats", "CollisionWatch"]
 
 
 def _no_sink(kind: str, time: float | None, **data: Any) -> None:
     """An event sink that keeps nothing outside the record (tests, benchmarks)."""
+
+
+@dataclass(frozen=True)
+class PlanStats:
+    """What the planning services of a controlled truck did (:meth:`sumo_bridge.controller.PolicyTruck.finish`)."""
+
+    calls: int = 0  # plans the policy asked for
+    compute_s: float = 0.0  # wall-clock seconds spent making them
+    check: dict[str, Any] = field(default_factory=dict)  # the plan-level checks (stplan.plancheck.PlanCheck.stats)
 
 
 @dataclass(eq=False)
@@ -28,15 +37,20 @@ class RunRecord:
 
     Parameters
     ----------
+    truck_id
+        SUMO id of the controlled truck whose rows, collisions and outcome the record holds
+        (the runner's ego, ``sumo_bridge.demand.EGO_ID``); the parts below the runner take it
+        from here or from their own arguments, never from a constant.
     sink
         Called with every event as it happens (the run folder's ``events.jsonl``), so that an
         event survives a failure that comes after it.
     """
 
+    truck_id: str
     sink: Callable[..., None] = _no_sink
     rows: list[dict[str, Any]] = field(default_factory=list)  # one per SUMO step (timeseries.parquet)
     events: list[dict[str, Any]] = field(default_factory=list)  # every event, in order (events.jsonl)
-    collisions: list[dict[str, Any]] = field(default_factory=list)  # the truck's contacts
+    collisions: list[dict[str, Any]] = field(default_factory=list)  # the contacts of the truck truck_id
     other_collisions: int = 0  # contacts between other vehicles (and those made by the insertion)
     t_depart: float = math.nan  # SUMO time the truck was on the road [s]
     x_depart: float = math.nan  # ... and its front-bumper station then [m]
@@ -48,8 +62,7 @@ class RunRecord:
     wall: dict[str, float] = field(default_factory=dict)  # wall-clock seconds per phase (setup, warm-up, loop)
     inputs: dict[str, Any] = field(default_factory=dict)  # summary keys naming the run's net and saved state
     paths: Any = None  # the lane-change path source planned with (stplan.services.PathSource), None: sumo planner
-    plan_calls: int = 0  # plans the policy asked for
-    plan_compute_s: float = 0.0  # wall-clock seconds spent making them
+    planning: PlanStats = field(default_factory=PlanStats)  # what the truck's planning services did
     path_world_curvature: float = math.nan  # mean |curvature| of the started change's world curve (curved road) [1/m]
     replay_path: Any = None  # the sumo planner: SUMO's rear-axle path the roll model replayed (a ReferencePath)
 
@@ -76,10 +89,15 @@ class CollisionWatch:
 
     A contact that stays (the same pair, still overlapping) is counted once. The truck's are
     recorded with both speeds and the other vehicle; the others are only counted.
+
+    Parameters
+    ----------
+    truck_id
+        SUMO id of the controlled truck whose contacts are recorded (the record's ``truck_id``).
     """
 
-    def __init__(self, ego_id: str):
-        self.ego_id = ego_id
+    def __init__(self, truck_id: str):
+        self.truck_id = truck_id
         self._pairs: set[tuple[str, str]] = set()
 
     def poll(self, api, rec: RunRecord, count_only: bool = False) -> int:
@@ -99,7 +117,7 @@ class CollisionWatch:
             current.add(pair)
             if pair in self._pairs:
                 continue  # the same contact, still overlapping
-            if self.ego_id in pair and not count_only:
+            if self.truck_id in pair and not count_only:
                 rec.collisions.append({"time": t, **self._describe(c)})
                 rec.event("collision", t, **self._describe(c))
                 n_new += 1
@@ -109,8 +127,8 @@ class CollisionWatch:
         return n_new
 
     def _describe(self, c) -> dict[str, Any]:
-        ego_speed = c.colliderSpeed if c.collider == self.ego_id else c.victimSpeed
+        ego_speed = c.colliderSpeed if c.collider == self.truck_id else c.victimSpeed
         return {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane, "pos": c.pos,
                 "collider_speed": c.colliderSpeed, "victim_speed": c.victimSpeed, "ego_speed": ego_speed,
                 "relative_speed": abs(c.colliderSpeed - c.victimSpeed),
-                "other": c.victim if c.collider == self.ego_id else c.collider}
+                "other": c.victim if c.collider == self.truck_id else c.collider}

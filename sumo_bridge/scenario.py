@@ -123,8 +123,11 @@ def _num(x) -> str:
 
 def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:  # noqa: C901 - legacy, see tests/test_code_style.py
     """Check type, range and choices of one value; return it converted (int -> float)."""
-    typ = f.type if isinstance(f.type, type) else {"float": float, "int": int, "str": str, "bool": bool}[f.type]
+    typ = f.type if isinstance(f.type, type) else {"float": float, "int": int, "str": str, "bool": bool,
+                                                   "tuple[float, ...]": tuple}[f.type]
     md = f.metadata
+    if typ is tuple:
+        return _check_range_pair(key, md, value)
     if typ is bool:
         if not isinstance(value, bool):
             raise InputError(f"{key} must be true or false, got {value!r}")
@@ -153,6 +156,24 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:  # noqa: C9
     if choices is not None and value not in choices:
         raise InputError(f"{key} = {value!r} is not one of {', '.join(map(str, choices))}")
     return value
+
+
+def _check_range_pair(key: str, md: Mapping[str, Any], value: Any) -> tuple[float, ...]:
+    """A range ``[low, high]`` of numbers, each within the field's [lo, hi], low <= high; or ``[]`` (not given)."""
+    if not isinstance(value, (list, tuple)) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in value):
+        raise InputError(f"{key} must be an array of two numbers [low, high] (or [] for the default), got {value!r}")
+    if len(value) == 0:
+        return ()
+    pair = tuple(float(x) for x in value)
+    shown = "[" + ", ".join(_num(x) for x in pair) + "]"
+    if len(pair) != 2:
+        raise InputError(f"{key} = {shown} must be two numbers [low, high] (or [] for the default)")
+    lo, hi = md.get("lo"), md.get("hi")
+    if not all(math.isfinite(x) and lo <= x <= hi for x in pair):
+        raise InputError(f"{key} = {shown} is out of range: low and high must each lie in [{_num(lo)}, {_num(hi)}]")
+    if pair[0] > pair[1]:
+        raise InputError(f"{key} = {shown} is reversed: low must not exceed high")
+    return pair
 
 
 def _unset_meaning(f: dataclasses.Field) -> str:
@@ -285,6 +306,20 @@ def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/
         raise InputError("policy: the keep thresholds must not be stricter than the enter thresholds (hysteresis)")
     if sc.outputs.fcd_period_s and sc.outputs.fcd_period_s < sc.simulation.step_s:
         raise InputError("outputs.fcd_period_s must be 0 or at least simulation.step_s")
+    _check_fleet(sc.traffic)
+
+
+def _check_fleet(t: TrafficConfig) -> None:
+    """Automated trucks come from the flow's trucks; a share above 0 is refused until they are built (issue 22)."""
+    share = t.automated_truck_share
+    if share <= 0.0:
+        return
+    if t.flow_veh_h_lane <= 0.0 or t.truck_share <= 0.0:
+        why = "traffic.flow_veh_h_lane = 0" if t.flow_veh_h_lane <= 0.0 else "traffic.truck_share = 0"
+        raise InputError(f"traffic.automated_truck_share = {_num(share)} needs trucks in the flow, but there are none "
+                         f"({why})")
+    raise InputError(f"traffic.automated_truck_share = {_num(share)}: automated trucks in the flow are not implemented "
+                     "yet (only the ego is controlled; docs/fleet.md); set it to 0")
 
 
 def scripted_max_kmh(typ: str, speed_limit_kmh: float) -> tuple[float, str]:

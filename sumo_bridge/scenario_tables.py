@@ -71,7 +71,10 @@ class RoadSegment:
     right arc, makes the curvature continuous. An arc right after a straight, without a
     clothoid, is allowed (a curvature jump). Lengths are measured along the road's reference
     line, its left edge; the alignment starts at the road's entry and a straight extends it to
-    `road.length_m`. Write one `[[road.segments]]` table per element.
+    `road.length_m`. The road must not begin or end inside an arc: netconvert cuts the lanes at
+    a node where the road curves, which the scenario's check refuses at load (a first element
+    that is an arc, or elements that fill `road.length_m` and end in one; a clothoid starts and
+    ends straight). Write one `[[road.segments]]` table per element.
     """
 
     kind: str = _f("straight", choices=SEGMENT_KINDS, doc="kind of the element: straight, clothoid (a transition between its neighbours' curvatures) or arc")
@@ -139,12 +142,27 @@ class TrafficConfig:
 
     flow_veh_h_lane: float = _f(0.0, 0.0, 2600.0, doc="background flow per lane, inserted at the road's entry with exponential headways [veh/h/lane]; 0 = no background traffic")
     truck_share: float = _f(0.15, 0.0, 1.0, doc="share of SUMO trucks (vClass trailer) in the flow [-]")
+    automated_truck_share: float = _f(0.0, 0.0, 1.0, doc="share of the flow's trucks driven by the scenario's planner, each "
+                                      "with its own roll model (docs/fleet.md) [-]; 0 = only the ego is controlled. "
+                                      "Needs trucks in the flow (traffic.truck_share > 0); a share above 0 is refused "
+                                      "for now: automated trucks in the flow are not implemented yet")
+    automated_payload_t: tuple[float, ...] = _f((), PAYLOAD.lo, PAYLOAD.hi, unset=(),
+                                                doc="range [low, high] from which each automated truck's payload is "
+                                                    "drawn, uniformly and per truck [t]; its CG by the default rule; "
+                                                    "[] = the ego's payload (ego.payload_t) for every one")
     warmup_s: float = _f(60.0, 0.0, 3600.0, doc="time the background traffic runs before the truck enters [s]; skipped without background traffic")
     car_speed_factor: float = _f(1.0, 0.5, 1.5, doc="mean desired speed of the background cars as a multiple of the speed limit (SUMO speedFactor) [-]")
     car_speed_dev: float = _f(0.1, 0.0, 0.5, doc="standard deviation of the background cars' speed factor (SUMO speedDev) [-]")
     truck_max_speed_kmh: float = _f(90.0, 30.0, 130.0, doc="maximum speed of the background trucks (SUMO maxSpeed) [km/h]")
     sigma: float = _f(0.5, 0.0, 1.0, doc="driver imperfection of the background cars and trucks (SUMO Krauss sigma; 0 = perfect driving) [-]")
     overtake_right: bool = _f(False, doc="let background cars overtake on the right (SUMO lcOvertakeRight)")
+
+    def automated_payload_range_t(self, ego_payload_t: float) -> tuple[float, float]:
+        """The (low, high) payload of the automated trucks [t]: the key's, else the ego's payload for both."""
+        if not self.automated_payload_t:
+            return ego_payload_t, ego_payload_t
+        low, high = self.automated_payload_t
+        return low, high
 
 
 @dataclass(frozen=True)

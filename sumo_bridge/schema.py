@@ -60,16 +60,18 @@ def _key(f: dataclasses.Field, typ: type) -> dict[str, Any]:
     unit, text = _unit_and_text(md.get("doc", "") or "")
     choices = md.get("choices")
     array = _table_array(typ) is not None
+    numbers = typing.get_origin(typ) is tuple and not array  # a range [low, high] of numbers
+    default = _default(f)
     return {
         "key": f.name,
-        "type": "array of tables" if array else _TYPES.get(typ, getattr(typ, "__name__", str(typ))),
-        "default": list(_default(f)) if array else _default(f),
+        "type": "array of tables" if array else "array of numbers" if numbers else _TYPES.get(typ, getattr(typ, "__name__", str(typ))),
+        "default": list(default) if isinstance(default, tuple) else default,
         "unit": unit,
         "min": md.get("lo"),
         "min_excluded": bool(md.get("lo_open")),
         "max": md.get("hi"),
         "choices": list(choices) if choices is not None else None,
-        "unset": md.get("unset"),
+        "unset": list(md["unset"]) if isinstance(md.get("unset"), tuple) else md.get("unset"),
         "doc": text,
     }
 
@@ -131,6 +133,8 @@ def _literal(v: Any) -> str:
         return json.dumps(v)
     if isinstance(v, float) and v.is_integer() and abs(v) < 1e15:
         return f"{v:.1f}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_literal(x) for x in v) + "]"
     return repr(v)
 
 
@@ -148,8 +152,11 @@ def _bounds(k: dict[str, Any]) -> str:
         return (">" if k["min_excluded"] else ">=") + f" {_num(lo)}"
     if lo is None:
         return f"<= {_num(hi)}"
+    bounds = ("(" if k["min_excluded"] else "[") + f"{_num(lo)}, {_num(hi)}]"
+    if k["type"] == "array of numbers":  # a range [low, high]: each within the bounds, low <= high
+        return f"{_literal(k['unset'])} or [low, high], each in {bounds}, low <= high"
     unset = f"{_num(k['unset'])} or " if k.get("unset") is not None else ""
-    return unset + ("(" if k["min_excluded"] else "[") + f"{_num(lo)}, {_num(hi)}]"
+    return unset + bounds
 
 
 def _cell(text: str) -> str:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .demand import EGO_ID, write_routes
+from .demand import write_routes
 from .network import Network, place_network
 from .outputs import sumo_output_args
 from .record import RunRecord
@@ -58,18 +58,21 @@ class RunSetup:
         return self.net.length if self.frame.straight else self.net.reference.s_end
 
 
-def sumo_args(sc: Scenario, net: Network, routes: Path, state: TrafficState | None, run_dir: Path) -> list[str]:
-    """SUMO's command line for a run: the net, routes, traffic options, where it starts, its outputs."""
+def sumo_args(sc: Scenario, net: Network, routes: Path, state: TrafficState | None, run_dir: Path,
+              truck_id: str) -> list[str]:
+    """SUMO's command line for a run: the net, routes, traffic options, where it starts, its outputs
+    (the SSM device on the controlled truck ``truck_id``)."""
     start = ["--load-state", str(state.file)] if state is not None else ["--begin", "0"]
     args = ["-n", str(net.net_file), "-r", str(routes), *traffic_args(sc), *start]
-    return args + sumo_output_args(sc, run_dir, EGO_ID)
+    return args + sumo_output_args(sc, run_dir, truck_id)
 
 
 def prepare_run(sc: Scenario, run_dir: Path, rec: RunRecord, inputs: RunInputs | None = None) -> RunSetup:
     """Place the net and the saved state, write the routes and ``run.sumocfg``; the run's setup.
 
     The time spent making a saved state goes to ``rec.wall["warmup_s"]``, the rest to
-    ``rec.wall["setup_s"]``; the summary keys of the inputs to ``rec.inputs``.
+    ``rec.wall["setup_s"]``; the summary keys of the inputs to ``rec.inputs``. SUMO's SSM device
+    goes on the record's truck (``rec.truck_id``).
     """
     t0 = _time.perf_counter()
     inp = inputs or RunInputs()
@@ -92,7 +95,7 @@ def prepare_run(sc: Scenario, run_dir: Path, rec: RunRecord, inputs: RunInputs |
                   traffic_args(sc) + ([] if state else ["--begin", "0"]),
                   comment=f"{sc.name}: the road and the traffic of this run. The truck is driven by stplan "
                           "over TraCI: 'stplan replay' of this folder with its gui option shows it.")
-    setup = RunSetup(sc, run_dir, net, frame, geom, state, routes, tuple(sumo_args(sc, net, routes, state, run_dir)),
+    setup = RunSetup(sc, run_dir, net, frame, geom, state, routes, tuple(sumo_args(sc, net, routes, state, run_dir, rec.truck_id)),
                      run_dir / "sumo.log")
     rec.wall["setup_s"] = _time.perf_counter() - t0 - rec.wall["warmup_s"]
     return setup

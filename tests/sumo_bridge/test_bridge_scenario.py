@@ -123,3 +123,17 @@ def test_cli_simulate_line_says_the_outcome_and_why_no_change(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 0 and err.count("\n") == 1
     assert ": outcome=no_change (simulation ran) planner=" in err and "start_mode=path" in err and 'no_change_reason="' in err
+
+
+def test_automated_truck_keys_default_to_none_and_the_egos_payload_and_round_trip(tmp_path):
+    """traffic.automated_truck_share is 0 unless given; the payload range defaults to the ego's payload; a
+    range given is kept through the resolved file (refusals: tests/sumo_bridge/test_faults_run.py)."""
+    sc = load_scenario(CASES[0])
+    assert sc.traffic.automated_truck_share == 0.0 and sc.traffic.automated_payload_t == ()
+    assert sc.traffic.automated_payload_range_t(sc.ego.payload_t) == (40.0, 40.0)
+    sc = load_scenario(CASES[0], {"traffic.automated_payload_t": [0, 40], "ego.payload_t": 20.0})
+    assert sc.traffic.automated_payload_t == (0.0, 40.0) and sc.traffic.automated_payload_range_t(20.0) == (0.0, 40.0)
+    assert load_scenario(CASES[0], {"traffic.automated_payload_t": [25, 25]}).traffic.automated_payload_t == (25.0, 25.0)
+    for s in (sc, load_scenario(CASES[0])):
+        text = dump_toml(scenario_to_dict(s))
+        assert scenario_from_dict(tomllib.loads(text)) == s

@@ -90,7 +90,7 @@ def test_hard_brakes_caused_count_the_origin_lane_only_while_the_truck_overlaps_
     pulse("target", 19.0)  # the target-lane follower 4 s after the end: caused
     pulse("target", 25.0)  # ... 10 s after the end: not
     setup = SimpleNamespace(net=NET, sc=SimpleNamespace(ego=SimpleNamespace(lane=0)), geom=SimpleNamespace(width=2.55))
-    rec = RunRecord(events=[{"event": "lane_change_end", "time": 15.0}])
+    rec = RunRecord("ego", events=[{"event": "lane_change_end", "time": 15.0}])
     assert brakes_caused(setup, rec, df) == 3.0
     # pulses of one vehicle less than 1 s apart are one episode
     pulse("target", 12.5)
@@ -122,3 +122,15 @@ def test_a_run_records_the_surrogate_it_used():
     assert rec["onnx_sha256"] == doc["onnx_sha256"] and rec["seed"] == doc["training"]["config"]["seed"]
     assert 0.0 <= rec["failure_threshold"] <= 1.0 and rec["q"] == doc["conformal"]["q"]
     json.dumps(rec)  # it goes into versions.json as it is
+
+
+def test_only_the_runner_names_the_ego():
+    """The ego's SUMO id is the runner's choice: below it (insertion, observer, controllers, roll-model
+    drive, collisions, the record, the set-up) every part takes the id of its truck as an argument."""
+    import ast
+
+    bridge = Path(__file__).resolve().parents[2] / "sumo_bridge"
+    naming = sorted(p.name for p in bridge.glob("*.py")
+                    if any(isinstance(n, ast.Name) and n.id == "EGO_ID" or isinstance(n, ast.alias) and n.name == "EGO_ID"
+                           for n in ast.walk(ast.parse(p.read_text()))))
+    assert naming == ["demand.py", "loop.py"]  # where it is defined, and the runner that picks it

@@ -9,7 +9,7 @@ from stplan.traffic.observation import NONE, Neighbour, Observation
 
 def test_events_go_to_the_sink_at_once_and_stay_in_order():
     seen = []
-    rec = RunRecord(sink=lambda kind, t, **data: seen.append((kind, t, data)))
+    rec = RunRecord("ego", sink=lambda kind, t, **data: seen.append((kind, t, data)))
     rec.event("decision", 1.0, gap=50.0)
     rec.event("lane_change_start", 2.0, x=10.0)
     rec.event("decision", 3.0, gap=40.0)
@@ -19,12 +19,12 @@ def test_events_go_to_the_sink_at_once_and_stay_in_order():
 
 
 def test_an_invalid_scenario_ends_the_run_at_its_departure():
-    rec = RunRecord()
+    rec = RunRecord("ego")
     rec.set_invalid("SUMO refused car1", 12.5)
     assert rec.invalid == "SUMO refused car1" and rec.end_reason == "invalid_scenario"
     assert rec.t_depart == rec.t_end == 12.5
     assert rec.events == [{"event": "invalid_scenario", "time": 12.5, "reason": "SUMO refused car1"}]
-    rec2 = RunRecord(t_depart=10.0)
+    rec2 = RunRecord("ego", t_depart=10.0)
     rec2.set_invalid("overlap", 12.5)  # the truck had departed: that time stays
     assert rec2.t_end == 10.0
 
