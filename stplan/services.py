@@ -51,7 +51,9 @@ def _surrogate_record(model, path) -> dict:
     return {"path": path or "shipped", "onnx_sha256": meta.get("onnx_sha256"), "weights_sha256": meta.get("weights_sha256"),
             "created_utc": meta.get("created_utc"), "seed": training.get("config", {}).get("seed"),
             "cpu_capability": training.get("cpu_capability"), "roll_model_hash": model.roll_model_hash,
-            "q": model.q, "failure_threshold": model.failure_threshold, "threshold": model.threshold}
+            "q": model.q, "q_edges": list(model.q_edges), "q_bins": list(model.q_bins),
+            "recalibrated_utc": meta.get("recalibration", {}).get("created_utc"),
+            "failure_threshold": model.failure_threshold, "threshold": model.threshold}
 
 
 class PathSource:

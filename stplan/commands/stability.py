@@ -46,13 +46,29 @@ def _warnings_to_stderr():
 
 
 def _parse_grid(text: str) -> tuple[int, int, int]:
+    if text.strip().lower() == "none":  # off-grid designs only (a calibration set: stplan stability calibrate)
+        return (0, 0, 0)
     try:
         parts = tuple(int(p) for p in text.lower().split("x"))
     except ValueError:
         parts = ()
     if len(parts) != 3 or min(parts) < 1:
-        raise click.BadParameter(f"expected MUxSPEEDxPAYLOAD levels such as 4x4x4, got {text!r}", param_hint="--size")
+        raise click.BadParameter(f"expected MUxSPEEDxPAYLOAD levels such as 4x4x4 (or none), got {text!r}", param_hint="--size")
     return parts  # type: ignore[return-value]
+
+
+def _parse_bins(text: str) -> tuple[float, ...]:
+    """``none`` or increasing comma-separated bin edges of the estimate f in (0, 1)."""
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        edges = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        edges = ()
+    if not edges or any(not 0.0 < e < 1.0 for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise click.BadParameter(f"expected increasing edges in (0, 1) such as 0.7,0.8,0.85,0.9 (or none), got {text!r}",
+                                 param_hint="--bins")
+    return edges
 
 
 @click.group("stability")
@@ -62,7 +78,7 @@ def cli():
 
 @cli.command("dataset")
 @click.option("--out", "out", required=True, callback=through_link, type=click.Path(dir_okay=False), help="Parquet file to write (metadata JSON beside it).")
-@click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the 5 road curvatures and the cluster's ratios).")
+@click.option("--size", default="4x4x4", show_default=True, help="Grid levels mu x speed x payload (times the 5 road curvatures and the cluster's ratios); none: no grid.")
 @click.option("--heldout", "n_heldout", default=DEFAULT_DESIGN.n_heldout, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for evaluation.")
 @click.option("--calib", "n_calib", default=DEFAULT_DESIGN.n_calib, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs for the conformal bound and the failure threshold.")
 @click.option("--train", "n_train", default=DEFAULT_DESIGN.n_train, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs added to the training pool.")
@@ -121,11 +137,13 @@ def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, straight_shar
               help="What early stopping watches on the validation rows: the LTR_max MSE (default) or the whole loss.")
 @click.option("--alpha-failure", default=0.005, show_default=True, type=click.FloatRange(0, 1, min_open=True, max_open=True),
               help="Share of failed calibration runs the failure threshold may miss (0.005: recall 99.5 %).")
+@click.option("--bins", default="none", show_default=True, callback=lambda c, p, v: _parse_bins(v),
+              help="Edges of the bins of the estimate f for Mondrian conformal offsets, e.g. 0.7,0.8,0.85,0.9; none: one offset.")
 @click.option("--no-copy-data", is_flag=True, help="Do not copy the dataset into the model directory.")
 @overwrite_option
 @no_progress_option
 def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, norm_first, batch_size, max_seconds, dtype,
-              failure_weight, early_stop, alpha_failure, no_copy_data, overwrite, no_progress):
+              failure_weight, early_stop, alpha_failure, bins, no_copy_data, overwrite, no_progress):
     """Train the Transformer surrogate (LTR_max and failure heads) and calibrate its two margins."""
     from dataclasses import replace
 
@@ -153,7 +171,7 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
         raise InputError(str(exc)) from None
     with _warnings_to_stderr():
         model = train_surrogate(df, meta, model_config=model_config, config=config, progress=not no_progress,
-                                alpha_failure=alpha_failure)
+                                alpha_failure=alpha_failure, bins=bins)
     extra = {}
     if not no_copy_data:
         extra = {"ltr_dataset.parquet": data_path}
@@ -164,6 +182,51 @@ def train_cmd(data, out, epochs, seed, lr, patience, d_model, dim_ff, heads, nor
     t = model.meta["training"]
     click.echo(f"trained in {t['seconds']:.0f} s: best epoch {t['best_epoch']} of {t['epochs_run']} ({t['stopped_by']})", err=True)
     click.echo(format_report(model.meta["metrics"]), err=True)
+    click.echo(str(out))
+
+
+@cli.command("calibrate")
+@click.option("--model", "model_dir", default=None, type=click.Path(), help="Model directory (default: the shipped model).")
+@click.option("--data", "data", required=True, type=click.Path(), help="Dataset with a calib design (its heldout and verdict designs come along).")
+@click.option("--out", "out", required=True, callback=through_link, type=click.Path(file_okay=False), help="Model directory to write (may be --model, with --overwrite).")
+@click.option("--bins", default="none", show_default=True, callback=lambda c, p, v: _parse_bins(v),
+              help="Edges of the bins of the estimate f for Mondrian offsets, e.g. 0.7,0.8,0.85,0.9; none: one offset.")
+@overwrite_option
+def calibrate_cmd(model_dir, data, out, bins, overwrite):
+    """Recalibrate a trained surrogate's margins on a larger calibration set (the network unchanged).
+
+    The conformal offsets (marginal and per bin of the estimate, Mondrian) and the failure
+    threshold are computed anew from DATA's calib rows; DATA's heldout and verdict rows
+    replace the model's for evaluation, its training pool is kept. Make DATA with
+    `stplan stability dataset --size none --train 0 --calib N ...` (docs/stability.md#recalibration).
+    """
+    import tempfile
+
+    from stplan.stability.artefact import default_model_dir, load_model, save_model
+    from stplan.stability.dataset import read_dataset, write_dataset
+    from stplan.stability.recalibrate import recalibrate
+
+    src = Path(model_dir) if model_dir else default_model_dir()
+    data_path, out = Path(data), Path(out)
+    same = out.resolve() == src.resolve()
+    check_out_dir(out, "surrogate", overwrite=overwrite, inputs=[] if same else [src, data_path])
+    model = load_model(src)
+    pool_file = src / model.meta.get("dataset_file", "ltr_dataset.parquet")
+    pool_df, pool_meta = read_dataset(pool_file)
+    new_df, new_meta = read_dataset(data_path)
+    model.net  # noqa: B018 - the torch weights, read before the folder may be replaced
+    with _warnings_to_stderr():
+        model, df, meta = recalibrate(model, pool_df, pool_meta, new_df, new_meta, source=data_path.name, bins=bins)
+    with tempfile.TemporaryDirectory() as tmp:
+        pq, js = write_dataset(df, meta, Path(tmp) / "ltr_dataset.parquet")
+        model.meta["dataset_file"] = "ltr_dataset.parquet"
+        save_model(model, out, extra_files={"ltr_dataset.parquet": pq, "ltr_dataset.json": js}, overwrite=True)
+    before, table = model.meta["recalibration"]["before"], model.meta["conformal"].get("bins", {})
+    per_bin = (f", per bin of f (edges {table['edges']}) [{', '.join(f'{q:.4f}' for q in table['q'])}]"
+               if table else "")
+    click.echo(f"recalibrated on {model.meta['conformal']['n_calib']} calibration rows that did not fail and "
+               f"{model.meta['failure']['n_calib']} that failed: q {before['q']:.4f} -> {model.q:.4f}{per_bin}; "
+               f"failure threshold {before['failure_threshold']:.3g} -> {model.failure_threshold:.3g}", err=True)
     click.echo(str(out))
 
 

@@ -7,7 +7,8 @@ Layout of a model directory::
     model.pt      the same weights as a torch state dict, loaded with
                   torch.load(weights_only=True): for re-export and fine-tuning only
     model.json    format tag, architecture, feature scaling ranges, target scaling,
-                  conformal q and alpha, failure threshold, LTR threshold, metrics,
+                  conformal q and alpha (and the Mondrian offsets per bin of the
+                  estimate, ``conformal.bins``), failure threshold, LTR threshold, metrics,
                   training config and history summary, dataset metadata, roll-model
                   hash, sha256 of model.onnx and model.pt
     splits.json   row indices (into the training pool: grid + train design) of fit/val/calib/test
@@ -26,6 +27,7 @@ ONNX model, the one the planner runs.
 Loading checks, in order: model.json parses and carries the format tag (a foreign JSON
 is an :class:`~stplan.errors.ArtefactError`), its numbers can make a valid boundary
 (:func:`check_values`: conformal q finite and >= 0, alpha in (0, 1), threshold in (0, 1],
+Mondrian offsets, where given, finite and at least q over increasing bin edges,
 the six feature names in order, finite, ordered and physical scaling ranges, a positive
 target spread, a failure threshold in [0, 1]), model.onnx matches the recorded sha256 (a
 corrupted file is an ``ArtefactError``) and ONNX Runtime accepts it; model.pt is checked the
@@ -97,8 +99,12 @@ class SurrogateModel:
     scaling: MinMaxScaling
     y_mean: float  # target scaling of LTR_max, or of log LTR_max (fit rows that did not fail)
     y_std: float
-    q: float = float("nan")  # conformal offset of LTR_max [-]
+    q: float = float("nan")  # conformal offset of LTR_max [-] (marginal)
     alpha: float = 0.01  # miscoverage of the upper bound
+    #: Mondrian offsets (stplan.stability.conformal.binned_quantiles): edges of the bins of the
+    #: estimate f [-] and one offset per bin [-], each >= q; empty: q for every estimate
+    q_edges: tuple[float, ...] = ()
+    q_bins: tuple[float, ...] = ()
     threshold: float = 0.9  # LTR_max boundary
     log_target: bool = False  # the regression output is log LTR_max
     failure_threshold: float = 0.5  # p(failure) at or above which a candidate is unsafe
@@ -158,13 +164,23 @@ class SurrogateModel:
         """p(x): the estimated probability that the run fails (off path, wheel lift, rollover)."""
         return self.outputs(X)[1]
 
+    def offset(self, f: np.ndarray) -> np.ndarray | float:
+        """The conformal offset q(f) of each estimate: its bin's (Mondrian) offset, or the marginal q."""
+        if not self.q_bins:
+            return self.q
+        from stplan.stability.conformal import bin_offsets
+
+        return bin_offsets(f, self.q_edges, self.q_bins)
+
     def upper(self, X: np.ndarray) -> np.ndarray:
-        """Conservative bound U(x) = f(x) + q."""
-        return self.predict(X) + self.q
+        """Conservative bound U(x) = f(x) + q(f(x))."""
+        f = self.predict(X)
+        return f + self.offset(f)
 
     def safe(self, f: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The boundary's verdict from (f, p): p below the failure threshold and f + q below the LTR threshold."""
-        return (np.asarray(p) < self.failure_threshold) & (np.asarray(f) + self.q < self.threshold)
+        """The boundary's verdict from (f, p): p below the failure threshold and f + q(f) below the LTR threshold."""
+        f = np.asarray(f)
+        return (np.asarray(p) < self.failure_threshold) & (f + self.offset(f) < self.threshold)
 
     def combined(self, f: np.ndarray, p: np.ndarray) -> np.ndarray:
         """One LTR_max estimate per row in the dataset's convention: 1 for a predicted failure, else f."""
@@ -234,7 +250,9 @@ def save_model(model: SurrogateModel, out_dir, extra_files: dict[str, Path] | No
             "architecture": model.config.to_json(),
             "scaling": model.scaling.to_json(),
             "target_scaling": {"mean": model.y_mean, "std": model.y_std, "log": model.log_target},
-            "conformal": {**doc.get("conformal", {}), "q": model.q, "alpha": model.alpha},
+            "conformal": {**doc.get("conformal", {}), "q": model.q, "alpha": model.alpha,
+                          **({"bins": {**doc.get("conformal", {}).get("bins", {}), "edges": list(model.q_edges),
+                                       "q": list(model.q_bins)}} if model.q_bins else {})},
             "failure": {**doc.get("failure", {}), "threshold": model.failure_threshold, "alpha": model.alpha_failure},
             "threshold": model.threshold,
             "weights_sha256": _sha256(tmp / "model.pt"),
@@ -379,13 +397,30 @@ def _numbers(meta_path: Path, meta: dict) -> dict:
         log_target = bool(meta["target_scaling"].get("log", False))
         failure_threshold = float(meta["failure"]["threshold"])
         alpha_failure = float(meta["failure"]["alpha"])
+        bins = meta["conformal"].get("bins") or {}
+        q_edges = tuple(float(e) for e in bins.get("edges", ()))
+        q_bins = tuple(float("inf") if b is None else float(b) for b in bins.get("q", ()))
     except (KeyError, TypeError, ValueError) as exc:
         raise ArtefactError(f"{meta_path} is incomplete or malformed ({type(exc).__name__}: {exc})") from None
     check_values(meta_path, config, scaling, y_mean, y_std, q, alpha, threshold, meta.get("conformal", {}).get("n_calib"),
                  failure_threshold)
+    _check_bins(meta_path, q, q_edges, q_bins)
     return {"config": config, "scaling": scaling, "y_mean": y_mean, "y_std": y_std, "q": q, "alpha": alpha,
             "threshold": threshold, "failure_threshold": failure_threshold, "alpha_failure": alpha_failure,
-            "log_target": log_target}
+            "log_target": log_target, "q_edges": q_edges, "q_bins": q_bins}
+
+
+def _check_bins(meta_path: Path, q: float, edges: tuple[float, ...], q_bins: tuple[float, ...]) -> None:
+    """Mondrian offsets that make a valid bound: increasing finite edges, one finite offset >= q per bin."""
+    if not edges and not q_bins:
+        return
+    if len(q_bins) != len(edges) + 1:
+        raise _bad(meta_path, f"conformal.bins has {len(edges)} edges and {len(q_bins)} offsets (needs edges + 1)")
+    if not all(math.isfinite(e) for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise _bad(meta_path, f"conformal.bins.edges {list(edges)} are not finite and increasing")
+    if not all(math.isfinite(b) and b >= q for b in q_bins):
+        raise _bad(meta_path, f"conformal.bins.q {list(q_bins)} must be finite and at least the marginal q = {q!r} "
+                              "(a bin's bound below the marginal one would lose its guarantee)")
 
 
 def _read_splits(d: Path) -> dict | None:

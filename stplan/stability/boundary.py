@@ -3,8 +3,9 @@
 ``SurrogateBoundary`` evaluates every candidate of the path cluster in one forward
 pass: features (mu, v, payload, kappa_rel, w1 = 1, w2 = the candidate's weight ratio) -> the
 failure probability p(x) and the LTR_max estimate f(x) -> feasible iff p(x) < t (the
-failure threshold calibrated for a 99.5 % recall of failures) and U(x) = f(x) + q < 0.9
-(split-conformal, 99 % by default). A candidate called a failure reports LTR_max 1, the
+failure threshold calibrated for a 99.5 % recall of failures) and U(x) = f(x) + q(f) < 0.9
+(split-conformal, 99 % by default; q(f) the offset of f's bin where the model carries
+Mondrian offsets, else one q: docs/stability.md#coverage-by-predicted-ltr). A candidate called a failure reports LTR_max 1, the
 value the physics boundary gives a failed run. It follows
 :class:`stplan.boundary.StabilityBoundary`.
 
@@ -62,7 +63,7 @@ def load_surrogate(path=None, check_hash: bool = True, expected_hash: str | None
 
 
 class SurrogateBoundary:
-    """Conformal surrogate boundary: feasible iff f(x) + q < threshold.
+    """Conformal surrogate boundary: feasible iff f(x) + q(f) < threshold.
 
     Parameters
     ----------
@@ -150,7 +151,7 @@ class SurrogateBoundary:
 
     def evaluate(self, paths: Sequence, ratios: np.ndarray, mu: float, speed: float, payload_kg: float,
                  road_curvature: float = 0.0) -> BoundaryVerdict:
-        """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q).
+        """Verdict for each candidate (``ltr_max`` = f(x) or 1 for a predicted failure, ``upper`` = f(x) + q(f)).
 
         ``road_curvature`` [1/m] is the road's curvature in the candidates' frame (+ = the road
         turns left); beyond the training range (+-1/500 1/m) the candidates go to the fallback.
@@ -170,7 +171,8 @@ class SurrogateBoundary:
             f, p_all = self.model.raw(Xn, batch=n)
             fail = p_all >= self.model.failure_threshold
             ltr[inside] = np.where(fail, 1.0, f)[inside]
-            upper[inside] = np.where(fail, np.maximum(f + self.q, 1.0), f + self.q)[inside]
+            u = f + self.model.offset(f)
+            upper[inside] = np.where(fail, np.maximum(u, 1.0), u)[inside]
             p[inside] = p_all[inside]
         feasible = inside & (upper < self.threshold) & ~(p >= self.model.failure_threshold)
         self.judged["surrogate"] += int(inside.sum())
@@ -257,4 +259,5 @@ class SurrogateBoundary:
         return "surrogate"
 
     def __repr__(self) -> str:
-        return f"SurrogateBoundary(model={self.model.path}, q={self.q:.4f}, threshold={self.threshold})"
+        bins = f", q per bin {[round(b, 4) for b in self.model.q_bins]}" if self.model.q_bins else ""
+        return f"SurrogateBoundary(model={self.model.path}, q={self.q:.4f}{bins}, threshold={self.threshold})"

@@ -107,7 +107,8 @@ DEFAULT_DESIGN = DatasetDesign()
 def _check_design(design: DatasetDesign) -> tuple[np.ndarray, np.ndarray]:
     """The (lo, hi) condition bounds in SI units (mu, speed, payload, kappa_rel), or an InputError."""
     nm, nv, npay = design.grid
-    if min(nm, nv, npay) < 1 or min(design.n_heldout, design.n_calib, design.n_train, design.n_verdict) < 0:
+    no_grid = (nm, nv, npay) == (0, 0, 0)  # off-grid designs only (a calibration set)
+    if (min(nm, nv, npay) < 1 and not no_grid) or min(design.n_heldout, design.n_calib, design.n_train, design.n_verdict) < 0:
         raise InputError(f"bad design sizes: grid {design.grid}, heldout {design.n_heldout}, calib {design.n_calib}, "
                          f"train {design.n_train}, verdict {design.n_verdict}")
     lo = np.array([design.mu_range[0], kmh_to_mps(design.speed_range_kmh[0]), t_to_kg(design.payload_range_t[0]),
@@ -135,7 +136,7 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
                                      indexing="ij")
     grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(),
                          "payload_kg": p.ravel(), "kappa_rel": kappa.ravel()})
-    rows = [grid]
+    rows = [grid] if min(design.grid) > 0 else []  # grid (0, 0, 0): the off-grid designs only
     seeds = np.random.SeedSequence(design.seed).spawn(4)
     for name, count, ss in (("heldout", design.n_heldout, seeds[0]), ("calib", design.n_calib, seeds[1]),
                             ("train", design.n_train, seeds[2])):

@@ -41,16 +41,18 @@ from stplan.stability.pipeline import (TARGET, calibrate, calibration_rows, desi
 __all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_report", "plot_predictions",
            "GOALS", "GOAL_SCOPES", "check_goals"]
 
-# docs/stability.md#goals (issue "two questions, two answers"): name -> (measure, comparison, target)
+# docs/stability.md#goals (issues "two questions, two answers" and 21, the roll boundary where the
+# planner uses it): name -> (measure, comparison, target)
 GOALS = {
-    "test RMSE (no failure)": (("sets", "test", "regression", "rmse"), "<=", 0.010),
-    "off-grid RMSE (no failure)": (("sets", "heldout", "regression", "rmse"), "<=", 0.010),
+    "test RMSE (no failure)": (("sets", "test", "regression", "rmse"), "<=", 0.008),
+    "off-grid RMSE (no failure)": (("sets", "heldout", "regression", "rmse"), "<=", 0.008),
     "test MAPE % (no failure)": (("sets", "test", "regression", "mape"), "<=", 1.0),
     "off-grid MAPE % (no failure)": (("sets", "heldout", "regression", "mape"), "<=", 1.0),
     "off-grid failure recall": (("sets", "heldout", "failure", "recall"), ">=", 0.995),
-    "off-grid false-safe rate": (("sets", "heldout", "boundary", "false_safe_rate"), "<=", 0.002),
-    "verdict false-safe rate": (("sets", "verdict", "boundary", "false_safe_rate"), "<=", 0.002),
+    "off-grid false-safe rate": (("sets", "heldout", "boundary", "false_safe_rate"), "<=", 0.001),
+    "verdict false-safe rate": (("sets", "verdict", "boundary", "false_safe_rate"), "<=", 0.001),
     "off-grid conformal coverage": (("sets", "heldout", "conformal", "coverage"), ">=", 0.99),
+    "off-grid coverage, worst bin f >= 0.7": (("sets", "heldout", "conformal", "worst_bin_coverage"), ">=", 0.98),
     "verdict agreement with physics": (("sets", "verdict", "boundary", "agreement"), ">=", 0.995),
     "plan call [ms]": (("timing", "plan_ms"), "<=", 1.0),
 }
@@ -63,10 +65,12 @@ class _GbmModel:
         self.reg, self.clf = reg, clf
         self.alpha, self.alpha_failure, self.threshold = alpha, alpha_failure, threshold
         self.q, self.failure_threshold = float("nan"), 0.5
+        self.q_edges, self.q_bins = (), ()
 
     def outputs(self, X):
         return self.reg.predict(X), self.clf.predict_proba(X)[:, 1]
 
+    offset = SurrogateModel.offset
     safe = SurrogateModel.safe
     combined = SurrogateModel.combined
 
@@ -318,6 +322,24 @@ def _boundary_lines(rep: dict) -> list[str]:
     return lines
 
 
+def _bin_lines(rep: dict) -> list[str]:
+    """Coverage of the bound per bin of the estimate f (the Transformer's; off-grid and verdict rows)."""
+    sets = rep.get("sets", {})
+    rows = [(k, sets[k]["coverage_by_bin"]) for k in ("heldout", "verdict") if "coverage_by_bin" in sets.get(k, {})]
+    if not rows:
+        return []
+    edges = [b["lo"] for b in rows[0][1][1:]]
+    offs = f"Mondrian offsets per bin {[round(q, 4) for q in rep['q_bins']]}" if rep.get("q_bins") else \
+        f"one offset q = {rep['q']:.4f} for every bin"
+    heads = [f"f < {edges[0]:g}"] + [f"{a:g}-{b:g}" for a, b in zip(edges, edges[1:])] + [f">= {edges[-1]:g}"]
+    lines = [f"Coverage of f + q per bin of the estimate f (runs that did not fail; {offs})",
+             f"{'set':<10}" + "".join(f"{h:>17}" for h in heads)]
+    for key, bins in rows:
+        cells = "".join(f"{'-':>17}" if not b["n"] else f"{100 * b['coverage']:>8.2f}% ({b['n']:>5})" for b in bins)
+        lines.append(f"{_SET_NAMES[key]:<10}{cells}")
+    return lines
+
+
 def _curvature_lines(rep: dict) -> list[str]:
     """Regression, failure head, coverage and verdicts per road-curvature bucket."""
     hdr = (f"{'model':<22}{'set':<10}{'road':<10}{'n':>6}{'RMSE':>9}{'MAPE %':>8}{'recall':>9}{'(missed)':>9}"
@@ -371,7 +393,7 @@ def format_report(rep: dict) -> str:
     """The evaluation as plain-text tables: regression, failure head, boundary, paper table 3, timings, goals."""
     blocks = [_regression_lines(rep, "regression", "Regression of LTR_max on the runs that did not fail "
                                                    "(MAPE in per cent)", paper=False),
-              _failure_lines(rep), _boundary_lines(rep),
+              _failure_lines(rep), _boundary_lines(rep), _bin_lines(rep),
               _regression_lines(rep, "table3", "Layout of paper table 3: all runs, a predicted failure counts as "
                                                "LTR_max = 1", paper=True),
               _curvature_lines(rep), plan_level_lines(rep.get("plan_level", {})), _tail_lines(rep)]

@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["regression_metrics", "conformal_metrics", "classification_metrics", "verdict_metrics", "PAPER_TABLE3"]
+__all__ = ["regression_metrics", "conformal_metrics", "coverage_by_bin", "classification_metrics", "verdict_metrics",
+           "PAPER_TABLE3", "COVERAGE_EDGES"]
+
+#: bins of the estimate f in which the coverage is reported (issue 21: >= 98 % in every bin from 0.7 up)
+COVERAGE_EDGES: tuple[float, ...] = (0.7, 0.8, 0.85, 0.9)
 
 # paper table 3 (MAPE converted to per cent)
 PAPER_TABLE3 = {
@@ -94,3 +98,25 @@ def verdict_metrics(truly_unsafe, called_safe) -> dict[str, float]:
     return {"agreement": 1.0 - (fs + fu) / n if n else float("nan"), "false_safe_rate": fs / n if n else float("nan"),
             "false_unsafe_rate": fu / n if n else float("nan"), "false_safe": fs, "false_unsafe": fu, "n": n,
             "n_unsafe": int(u.sum())}
+
+
+def coverage_by_bin(y_true, f, offset, edges=COVERAGE_EDGES) -> list[dict]:
+    """Coverage of the bound f + offset per bin of the estimate f (the bins of ``edges``).
+
+    Returns
+    -------
+    list of dict
+        One per bin, lowest first: ``lo``, ``hi`` (``None`` for an open end), ``n`` and
+        ``coverage`` (NaN for an empty bin).
+    """
+    y = np.asarray(y_true, dtype=np.float64).ravel()
+    f = np.asarray(f, dtype=np.float64).ravel()
+    u = f + np.broadcast_to(np.asarray(offset, dtype=np.float64), f.shape)
+    b = np.searchsorted(np.asarray(edges, dtype=np.float64), f, side="right")
+    ends = [None, *edges, None]
+    out = []
+    for i in range(len(edges) + 1):
+        m = b == i
+        out.append({"lo": ends[i], "hi": ends[i + 1], "n": int(m.sum()),
+                    "coverage": float(np.mean(y[m] <= u[m])) if m.any() else float("nan")})
+    return out

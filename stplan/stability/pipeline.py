@@ -33,14 +33,14 @@ import pandas as pd
 
 from stplan.errors import InputError
 from stplan.stability.artefact import SurrogateModel, current_model_hash
-from stplan.stability.conformal import conformal_quantile, failure_threshold
+from stplan.stability.conformal import binned_quantiles, conformal_quantile, failure_threshold
 from stplan.stability.features import FEATURE_UNITS, FEATURES
-from stplan.stability.metrics import (classification_metrics, conformal_metrics, regression_metrics,
-                                      verdict_metrics)
+from stplan.stability.metrics import (COVERAGE_EDGES, classification_metrics, conformal_metrics, coverage_by_bin,
+                                      regression_metrics, verdict_metrics)
 from stplan.stability.config import ModelConfig
 from stplan.stability.train import TrainConfig, make_splits, train_model
 
-__all__ = ["TARGET", "POOL_DESIGNS", "CURVATURE_BUCKETS", "pool_frame", "design_frame", "calibration_rows", "features_of",
+__all__ = ["TARGET", "POOL_DESIGNS", "CURVATURE_BUCKETS", "pool_frame", "design_frame", "calibration_rows", "calibration_meta", "features_of",
            "failure_of", "train_surrogate", "score_model", "curvature_masks", "design_ranges"]
 
 TARGET = "ltr_max"
@@ -97,22 +97,42 @@ def calibration_rows(df: pd.DataFrame, splits: dict[str, np.ndarray]) -> tuple[p
     return pool_frame(df).iloc[splits["calib"]].reset_index(drop=True), "calib split of the training pool"
 
 
-def calibrate(model: SurrogateModel, cal: pd.DataFrame) -> None:
-    """Set the model's conformal offset q (rows that did not fail) and failure threshold t (rows that failed)."""
+def calibrate(model: SurrogateModel, cal: pd.DataFrame, edges=()) -> dict:
+    """Set the model's conformal offsets (rows that did not fail) and failure threshold t (rows that failed).
+
+    The marginal offset q and, with ``edges`` (e.g. :data:`~stplan.stability.conformal.DEFAULT_EDGES`;
+    default none), the Mondrian offsets per bin of the estimate f
+    (:func:`~stplan.stability.conformal.binned_quantiles`). Returns the bins' table (``{}``
+    without edges or rows) for the model's metadata.
+    """
     f, p = model.outputs(features_of(cal))
     fail = failure_of(cal)
     y = cal[TARGET].to_numpy(float)
     model.q = conformal_quantile(y[~fail], f[~fail], model.alpha) if (~fail).any() else float("inf")
     model.failure_threshold = failure_threshold(p[fail], model.alpha_failure) if fail.any() else 0.5
+    model.q_edges, model.q_bins, bins = (), (), {}
+    if len(edges) and (~fail).any():
+        bins = binned_quantiles(y[~fail], f[~fail], edges, model.alpha)
+        model.q_edges, model.q_bins = tuple(bins["edges"]), tuple(bins["q"])
+    return bins
+
+
+def _worst_bin(bins: list[dict], from_f: float = 0.7) -> float | None:
+    """The lowest coverage over the bins of the estimate from ``from_f`` up that hold rows (None: none do)."""
+    cov = [b["coverage"] for b in bins if b["lo"] is not None and b["lo"] >= from_f and b["n"]]
+    return min(cov) if cov else None
 
 
 def _blocks(model, y: np.ndarray, fail: np.ndarray, unsafe: np.ndarray, f: np.ndarray, p: np.ndarray) -> dict:
     """The score blocks of one set of rows from the model's outputs (f, p) there."""
+    bins = coverage_by_bin(y[~fail], f[~fail], model.offset(f[~fail]), COVERAGE_EDGES)
     return {
         "regression": regression_metrics(y[~fail], f[~fail]),
         "table3": regression_metrics(y, model.combined(f, p)),
         "failure": classification_metrics(fail, p, model.failure_threshold),
-        "conformal": conformal_metrics(y[~fail], f[~fail] + model.q, model.threshold),
+        "conformal": {**conformal_metrics(y[~fail], f[~fail] + model.offset(f[~fail]), model.threshold),
+                      "worst_bin_coverage": _worst_bin(bins)},
+        "coverage_by_bin": bins,
         "boundary": verdict_metrics(unsafe, model.safe(f, p)),
     }
 
@@ -155,13 +175,13 @@ def score_model(model: SurrogateModel, df: pd.DataFrame, splits: dict[str, np.nd
     for name in ("heldout", "verdict"):
         sets[name] = design_frame(df, name)
     return {"sets": {name: _set_scores(model, d) for name, d in sets.items() if len(d)},
-            "q": model.q, "alpha": model.alpha, "failure_threshold": model.failure_threshold,
-            "alpha_failure": model.alpha_failure, "threshold": model.threshold}
+            "q": model.q, "q_edges": list(model.q_edges), "q_bins": list(model.q_bins), "alpha": model.alpha,
+            "failure_threshold": model.failure_threshold, "alpha_failure": model.alpha_failure, "threshold": model.threshold}
 
 
 def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_config: ModelConfig = ModelConfig(),
                     config: TrainConfig = TrainConfig(), alpha: float = 0.01, threshold: float = 0.9,
-                    progress: bool = True, alpha_failure: float = 0.005) -> SurrogateModel:
+                    progress: bool = True, alpha_failure: float = 0.005, bins: tuple[float, ...] = ()) -> SurrogateModel:
     """Train, calibrate and score a surrogate on a dataset table.
 
     Parameters
@@ -180,6 +200,9 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
         tqdm progress on stderr.
     alpha_failure : float
         Allowed share of failed runs called safe by the failure head (0.005 -> recall 99.5 %).
+    bins : tuple of float
+        Edges of the bins of the estimate f for Mondrian offsets (:func:`calibrate`); () = one
+        marginal offset (the default, docs/stability.md#coverage-by-predicted-ltr says why).
 
     Returns
     -------
@@ -204,18 +227,28 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
                            threshold=threshold, alpha_failure=alpha_failure, splits=splits, _net=res.net,
                            log_target=config.log_target)
     cal, cal_source = calibration_rows(df, splits)
-    calibrate(model, cal)
+    bins = calibrate(model, cal, bins)
     model.meta = _provenance(res, config, splits, dataset_meta)
     model.meta["onnx"] = {"opset": 17, "max_abs_diff_to_torch": _onnx_vs_torch(model, X[splits["test"]])}
     model.meta["metrics"] = score_model(model, df, splits)
-    n_fail = int(failure_of(cal).sum())
-    model.meta["conformal"] = {"q": model.q, "alpha": model.alpha, "n_calib": int(len(cal) - n_fail), "calibration": cal_source,
-                               "rows": "calibration rows that did not fail",
-                               "rank": "ceil((n+1)(1-alpha))-th smallest signed residual y - f"}
-    model.meta["failure"] = {"threshold": model.failure_threshold, "alpha": model.alpha_failure, "n_calib": n_fail,
-                             "rule": "unsafe when p >= threshold; threshold = the k-th smallest p of the failed "
-                                     "calibration rows, k = floor(alpha (n + 1))"}
+    model.meta.update(calibration_meta(model, cal, cal_source, bins))
     return model
+
+
+def calibration_meta(model: SurrogateModel, cal: pd.DataFrame, source: str, bins: dict) -> dict:
+    """The ``conformal`` and ``failure`` blocks of model.json after :func:`calibrate` on the rows ``cal``."""
+    n_fail = int(failure_of(cal).sum())
+    conformal = {"q": model.q, "alpha": model.alpha, "n_calib": int(len(cal) - n_fail), "calibration": source,
+                 "rows": "calibration rows that did not fail",
+                 "rank": "ceil((n+1)(1-alpha))-th smallest signed residual y - f"}
+    if bins:
+        conformal["bins"] = {**bins, "rule": "Mondrian: one offset per bin of the estimate f (edges[b-1] <= f < "
+                                             "edges[b]), from the bin's rows (and its neighbours' below while "
+                                             "fewer than min_rows), raised to the marginal q"}
+    failure = {"threshold": model.failure_threshold, "alpha": model.alpha_failure, "n_calib": n_fail,
+               "rule": "unsafe when p >= threshold; threshold = the k-th smallest p of the failed "
+                       "calibration rows, k = floor(alpha (n + 1))"}
+    return {"conformal": conformal, "failure": failure}
 
 
 def design_ranges(dataset_meta: dict, X_fit: np.ndarray) -> dict[str, tuple[float, float]]:

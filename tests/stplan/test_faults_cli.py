@@ -42,8 +42,8 @@ def _all_commands():
             yield name, cmd
 
 
-WRITERS = {"simulate", "batch", "case-studies", "demo", "stability dataset", "stability train", "stability evaluate",
-           "cluster build", "cluster show", "vehicle lane-change", "vehicle frf", "replay"}
+WRITERS = {"simulate", "batch", "case-studies", "demo", "stability dataset", "stability train", "stability calibrate",
+           "stability evaluate", "cluster build", "cluster show", "vehicle lane-change", "vehicle frf", "replay"}
 PROGRESS = {"simulate", "batch", "case-studies", "demo", "stability dataset", "stability train", "stability evaluate",
             "cluster build", "replay"}
 

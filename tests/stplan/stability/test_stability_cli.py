@@ -105,3 +105,71 @@ def test_corrupted_parquet_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error:") and "parquet" in err
 
+
+def test_calibrate_sets_mondrian_offsets_and_keeps_the_network(make_frame, small_dataset, tmp_path, capsys):
+    from stplan.stability.artefact import load_model
+    from stplan.stability.dataset import write_dataset
+
+    out = tmp_path / "m"
+    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
+    before = json.loads((out / "model.json").read_text())
+    extra = make_frame(n_grid=0, n_held=300, seed=11, n_calib=3000)
+    new, _ = write_dataset(extra, {"kind": "stplan-ltr-dataset", "roll_model_hash": "synthetic", "design": {"seed": 11}},
+                           tmp_path / "cal.parquet")
+    capsys.readouterr()
+    rc = main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "r"),
+               "--bins", "0.7,0.8,0.85,0.9"])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "recalibrated on" in cap.err and "per bin of f" in cap.err
+    doc = json.loads((tmp_path / "r" / "model.json").read_text())
+    bins = doc["conformal"]["bins"]
+    assert len(bins["q"]) == len(bins["edges"]) + 1 and all(q >= doc["conformal"]["q"] for q in bins["q"])
+    assert doc["onnx_sha256"] == before["onnx_sha256"]  # the same network
+    assert doc["recalibration"]["before"]["q"] == before["conformal"]["q"]
+    data = json.loads((tmp_path / "r" / "ltr_dataset.json").read_text())
+    left_out = data["offgrid_rows_left_out"]  # the synthetic draw reaches a little past the pool's ranges
+    assert 0 < left_out < 150 and f"{left_out} of the dataset's 3300 off-grid rows" in cap.err
+    assert 2850 < doc["conformal"]["n_calib"] + doc["failure"]["n_calib"] <= 3000
+    model = load_model(tmp_path / "r", check_hash=False)
+    assert model.q_bins == tuple(bins["q"])
+    # the pool is the training one (the splits still index it), the off-grid rows are the new ones
+    assert main(["stability", "evaluate", "--model", str(tmp_path / "r"), "--json", "--no-baselines",
+                 "--plan-conditions", "0"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["sets"]["test"]["regression"]["rmse"] == pytest.approx(before["metrics"]["sets"]["test"]["regression"]["rmse"])
+    assert 280 < rep["sets"]["heldout"]["boundary"]["n"] <= 300 and rep["q_bins"] == bins["q"]
+    assert len(rep["sets"]["heldout"]["coverage_by_bin"]) == len(bins["edges"]) + 1
+    assert "off-grid coverage, worst bin f >= 0.7" in rep["goals"]
+
+
+def test_calibrate_refuses_another_roll_model_and_no_calib_rows(make_frame, small_dataset, tmp_path, capsys):
+    from stplan.stability.dataset import write_dataset
+
+    out = tmp_path / "m"
+    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
+    other, _ = write_dataset(make_frame(n_grid=0, n_calib=300, seed=4), {"roll_model_hash": "another"}, tmp_path / "o")
+    no_cal, _ = write_dataset(make_frame(n_grid=0, n_calib=0, seed=4), {"roll_model_hash": "synthetic"}, tmp_path / "n")
+    for data, needle in ((other, "would mix two vehicles"), (no_cal, "no calibration rows")):
+        capsys.readouterr()
+        rc = main(["stability", "calibrate", "--model", str(out), "--data", str(data), "--out", str(tmp_path / "r")])
+        err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("warning:")]  # the synthetic hash
+        assert rc == 2 and len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
+        assert not (tmp_path / "r").exists()
+
+
+def test_calibrate_without_bins_keeps_one_offset_and_bad_bins_are_one_line(make_frame, small_dataset, tmp_path, capsys):
+    from stplan.stability.dataset import write_dataset
+
+    out = tmp_path / "m"
+    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
+    new, _ = write_dataset(make_frame(n_grid=0, n_held=100, seed=12, n_calib=1000), {"roll_model_hash": "synthetic"},
+                           tmp_path / "c")
+    assert main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "r")]) == 0
+    doc = json.loads((tmp_path / "r" / "model.json").read_text())
+    assert "bins" not in doc["conformal"] and doc["recalibration"]["command"] == "stplan stability calibrate"
+    capsys.readouterr()
+    rc = main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "b"),
+               "--bins", "0.9,0.8"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "increasing edges" in err and len(err.splitlines()) == 1 and not (tmp_path / "b").exists()
