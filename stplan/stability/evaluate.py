@@ -309,7 +309,9 @@ def _failure_lines(rep: dict) -> list[str]:
 
 
 def _boundary_lines(rep: dict) -> list[str]:
-    lines = [f"Boundary (safe iff p < t and f + q < {rep['threshold']}; q = {rep['q']:.4f} at alpha "
+    offset = (f"q(f) per bin of f from {rep['q_edges']}, at least q = {rep['q']:.4f}," if rep.get("q_bins") else
+              f"q = {rep['q']:.4f}")
+    lines = [f"Boundary (safe iff p < t and f + q < {rep['threshold']}; {offset} at alpha "
              f"{rep['alpha']:g}) against the physics verdict",
              f"{'model':<22}{'set':<10}{'n':>6}{'coverage':>10}{'agreement':>11}{'false-safe':>12}{'false-unsafe':>14}"]
     for name, set_name, scores in _set_rows(rep, ("test", "heldout", "verdict")):
