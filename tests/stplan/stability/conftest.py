@@ -87,3 +87,12 @@ def make_frame():
 @pytest.fixture(scope="session")
 def tiny_config():
     return TINY
+
+
+@pytest.fixture()
+def small_dataset(synth_df, tmp_path):
+    """The synthetic table as a dataset file (its roll-model hash "synthetic")."""
+    from stplan.stability.dataset import write_dataset
+
+    pq, _ = write_dataset(synth_df, {"kind": "stplan-ltr-dataset", "roll_model_hash": "synthetic"}, tmp_path / "d.parquet")
+    return pq

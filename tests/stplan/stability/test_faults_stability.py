@@ -117,3 +117,35 @@ def test_dataset_on_a_read_only_file_system_fails_before_simulating(one_error, r
 def test_shipped_model_passes_the_checks():
     m = load_model(check_hash=False)
     assert 0 <= m.q < 0.5 and m.threshold == 0.9  # the artefact every run uses by default
+
+
+def test_calibrate_refuses_another_roll_model_and_no_calib_rows(make_frame, small_dataset, tmp_path, capsys):
+    from stplan.stability.dataset import write_dataset
+
+    out = tmp_path / "m"
+    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
+    other, _ = write_dataset(make_frame(n_grid=0, n_calib=300, seed=4), {"roll_model_hash": "another"}, tmp_path / "o")
+    no_cal, _ = write_dataset(make_frame(n_grid=0, n_calib=0, seed=4), {"roll_model_hash": "synthetic"}, tmp_path / "n")
+    for data, needle in ((other, "would mix two vehicles"), (no_cal, "no calibration rows")):
+        capsys.readouterr()
+        rc = main(["stability", "calibrate", "--model", str(out), "--data", str(data), "--out", str(tmp_path / "r")])
+        err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("warning:")]  # the synthetic hash
+        assert rc == 2 and len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
+        assert not (tmp_path / "r").exists()
+
+
+def test_calibrate_without_bins_keeps_one_offset_and_bad_bins_are_one_line(make_frame, small_dataset, tmp_path, capsys):
+    from stplan.stability.dataset import write_dataset
+
+    out = tmp_path / "m"
+    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
+    new, _ = write_dataset(make_frame(n_grid=0, n_held=100, seed=12, n_calib=1000), {"roll_model_hash": "synthetic"},
+                           tmp_path / "c")
+    assert main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "r")]) == 0
+    doc = json.loads((tmp_path / "r" / "model.json").read_text())
+    assert "bins" not in doc["conformal"] and doc["recalibration"]["command"] == "stplan stability calibrate"
+    capsys.readouterr()
+    rc = main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "b"),
+               "--bins", "0.9,0.8"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "increasing edges" in err and len(err.splitlines()) == 1 and not (tmp_path / "b").exists()

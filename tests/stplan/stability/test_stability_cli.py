@@ -8,14 +8,6 @@ import pytest
 from stplan.cli import main
 
 
-@pytest.fixture()
-def small_dataset(synth_df, tmp_path):
-    from stplan.stability.dataset import write_dataset
-
-    pq, _ = write_dataset(synth_df, {"kind": "stplan-ltr-dataset", "roll_model_hash": "synthetic"}, tmp_path / "d.parquet")
-    return pq
-
-
 def test_train_then_evaluate_json(small_dataset, tmp_path, capsys):
     out = tmp_path / "m"
     rc = main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "2", "--no-progress"])
@@ -142,34 +134,3 @@ def test_calibrate_sets_mondrian_offsets_and_keeps_the_network(make_frame, small
     assert len(rep["sets"]["heldout"]["coverage_by_bin"]) == len(bins["edges"]) + 1
     assert "off-grid coverage, worst bin f >= 0.7" in rep["goals"]
 
-
-def test_calibrate_refuses_another_roll_model_and_no_calib_rows(make_frame, small_dataset, tmp_path, capsys):
-    from stplan.stability.dataset import write_dataset
-
-    out = tmp_path / "m"
-    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
-    other, _ = write_dataset(make_frame(n_grid=0, n_calib=300, seed=4), {"roll_model_hash": "another"}, tmp_path / "o")
-    no_cal, _ = write_dataset(make_frame(n_grid=0, n_calib=0, seed=4), {"roll_model_hash": "synthetic"}, tmp_path / "n")
-    for data, needle in ((other, "would mix two vehicles"), (no_cal, "no calibration rows")):
-        capsys.readouterr()
-        rc = main(["stability", "calibrate", "--model", str(out), "--data", str(data), "--out", str(tmp_path / "r")])
-        err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("warning:")]  # the synthetic hash
-        assert rc == 2 and len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
-        assert not (tmp_path / "r").exists()
-
-
-def test_calibrate_without_bins_keeps_one_offset_and_bad_bins_are_one_line(make_frame, small_dataset, tmp_path, capsys):
-    from stplan.stability.dataset import write_dataset
-
-    out = tmp_path / "m"
-    assert main(["stability", "train", "--data", str(small_dataset), "--out", str(out), "--epochs", "1", "--no-progress"]) == 0
-    new, _ = write_dataset(make_frame(n_grid=0, n_held=100, seed=12, n_calib=1000), {"roll_model_hash": "synthetic"},
-                           tmp_path / "c")
-    assert main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "r")]) == 0
-    doc = json.loads((tmp_path / "r" / "model.json").read_text())
-    assert "bins" not in doc["conformal"] and doc["recalibration"]["command"] == "stplan stability calibrate"
-    capsys.readouterr()
-    rc = main(["stability", "calibrate", "--model", str(out), "--data", str(new), "--out", str(tmp_path / "b"),
-               "--bins", "0.9,0.8"])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and "increasing edges" in err and len(err.splitlines()) == 1 and not (tmp_path / "b").exists()
