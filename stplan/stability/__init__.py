@@ -2,12 +2,15 @@
 
 Modules
 -------
-features    the five features and their min-max scaling (eq 18)
+features    the six features and their min-max scaling (eq 18)
 dataset     closed-loop LTR_max dataset from the embedded roll model (grid + off-grid set)
 model       the encoder-decoder Transformer regression (eq 19-24), torch.nn layers
 train       splits, the paper's schedule, early stopping
-conformal   split-conformal one-sided upper bound U = f + q
-metrics     MSE / RMSE / MAE / MAPE (eq 25-28), coverage, false-safe rate
+pipeline    dataset table -> trained, calibrated, scored model
+conformal   split-conformal one-sided upper bound U = f + q, and per bin of f (Mondrian)
+recalibrate new margins for a trained model from a larger calibration set
+plan_level  the plan-level evaluation: chosen plans driven in the roll model
+metrics     MSE / RMSE / MAE / MAPE (eq 25-28), coverage (overall and per bin of f), false-safe rate
 artefact    the pickle-free model directory (save / load, hash check)
 evaluate    table-3-style evaluation, baselines (gradient boosting, physics), figure 10
 boundary    SurrogateBoundary for the planner, load_surrogate()
