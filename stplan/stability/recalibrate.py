@@ -35,20 +35,23 @@ __all__ = ["OFFGRID_DESIGNS", "merge_offgrid", "recalibrate"]
 OFFGRID_DESIGNS = ("calib", "heldout", "verdict")
 
 
+def _short(h: str) -> str:
+    """A roll-model hash as the messages show it (its first 8 hex digits)."""
+    return h[:8] if len(h) > 16 else h
+
+
 def _check_compatible(model: SurrogateModel, pool_meta: dict, new: pd.DataFrame, new_meta: dict) -> None:
-    """An InputError unless ``new`` has calibration rows of the model's roll model, cluster and domain."""
+    """An InputError unless ``new`` has calibration rows of the model's roll model and path cluster."""
     if not len(design_frame(new, "calib")):
         raise InputError("the dataset has no calibration rows (design 'calib'): make one with "
                          "`stplan stability dataset --calib N`")
     recorded, made = model.roll_model_hash, new_meta.get("roll_model_hash")
     if recorded and made and recorded != made:
-        def short(h: str) -> str:
-            return h[:8] if len(h) > 16 else h
-
-        raise InputError(f"the dataset was made with roll model {short(made)}, the surrogate was trained on {short(recorded)}: "
-                         "recalibrating would mix two vehicles; make the dataset with the model's roll model")
+        raise InputError(f"the dataset was made with roll model {_short(made)}, the surrogate was trained on "
+                         f"{_short(recorded)}: recalibrating would mix two vehicles; make the dataset with the model's roll model")
     ratios_model, ratios_new = pool_meta.get("ratios"), new_meta.get("ratios")
-    if ratios_model is not None and ratios_new is not None and not np.allclose(ratios_model, ratios_new, rtol=1e-12):
+    if ratios_model is not None and ratios_new is not None and (
+            len(ratios_model) != len(ratios_new) or not np.allclose(ratios_model, ratios_new, rtol=1e-12)):
         raise InputError("the dataset's path cluster (weight ratios) differs from the one the surrogate was trained on")
 
 
