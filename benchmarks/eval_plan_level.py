@@ -19,6 +19,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pandas as pd
 
+from stplan.plancheck import check_stats
 from stplan.stability.plan_level import RADIUS_M, SEED, STRAIGHT_SHARE, plan_conditions, plan_level_lines, plan_rows, summarise_plans
 
 
@@ -46,8 +47,7 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=max(a.workers, 1)) as pool:
         done = list(pool.map(_chunk, [conds.iloc[p] for p in parts if p.size]))
     rows = pd.concat([d for d, _ in done], ignore_index=True)
-    check = {k: sum(c[k] for _, c in done) for k in ("checks", "rejected", "seconds")}
-    check["ms_per_check"] = 1e3 * check["seconds"] / check["checks"] if check["checks"] else float("nan")
+    check = check_stats(*(sum(c[k] for _, c in done) for k in ("checks", "rejected", "seconds")))
     rep = summarise_plans(rows, check, a.seed)
     print(f"conditions: {ranges or 'the default set'}, radius {a.radius_m[0]:g}-{a.radius_m[1]:g} m, "
           f"straight share {a.straight_share:g}", file=sys.stderr)

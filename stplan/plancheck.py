@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["CheckResult", "PlanCheck", "make_check"]
+__all__ = ["CheckResult", "PlanCheck", "make_check", "check_stats"]
 
 
 @dataclass(frozen=True)
@@ -99,8 +99,13 @@ class PlanCheck:
 
     def stats(self) -> dict:
         """Checks simulated, rejected, their wall time [s] and mean time per check [ms]."""
-        mean = 1e3 * self.seconds / self.calls if self.calls else math.nan
-        return {"checks": self.calls, "rejected": self.rejected, "seconds": self.seconds, "ms_per_check": mean}
+        return check_stats(self.calls, self.rejected, self.seconds)
+
+
+def check_stats(checks: int, rejected: int, seconds: float) -> dict:
+    """The stats of :meth:`PlanCheck.stats` from its counts (of one checker, or summed over several)."""
+    mean = 1e3 * seconds / checks if checks else math.nan
+    return {"checks": checks, "rejected": rejected, "seconds": seconds, "ms_per_check": mean}
 
 
 def make_check(check, boundary) -> PlanCheck | None:

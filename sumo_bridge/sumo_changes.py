@@ -155,10 +155,6 @@ class SumoChangeTracker:
             raise ValueError("origin and target must be two different lanes")
         self.lane = self.origin
 
-    @property
-    def direction(self) -> str:
-        return "left" if self.target > self.origin else "right"
-
     def _arrived(self, y: float) -> int | None:
         k = min(range(len(self.centres)), key=lambda i: abs(y - self.centres[i]))
         return k if abs(y - self.centres[k]) < self.tol else None
