@@ -116,11 +116,14 @@ def _check_line(result, checker) -> None:
     """What the plan-level check (stplan.plancheck) did: the chosen candidate driven in the roll model."""
     if checker is None:
         return
+    if result.checked_by is None:  # outside the surrogate's domain its physics fallback judged every candidate
+        click.echo(f"plan check: none needed (the {result.boundary} boundary judged every candidate)")
+        return
     st = checker.stats()
     rejected = [c for c in result.checks if not c.ok]
     txt = ", ".join(f"#{c.index} {c.status} LTR_max {c.ltr_max:.3f}" for c in rejected)
     chosen = next((c for c in result.checks if c.ok), None)
-    head = ("no candidate passed" if chosen is None else
+    head = ("no feasible candidate to check" if not result.checks else "no candidate passed" if chosen is None else
             f"#{chosen.index} driven in the roll model at the plan's conditions: LTR_max {chosen.ltr_max:.3f}, {chosen.status}")
     click.echo(f"plan check: {head}" + (f"; rejected there: {txt}" if txt else "") +
                f" ({st['checks']} checks over the speed search, {1e3 * st['seconds']:.0f} ms)")

@@ -90,3 +90,13 @@ def test_the_shipped_surrogate_plan_is_checked_by_default(physics):
     mirrored = -plan.road_curvature  # the canonical (left-changing) frame of a right change
     ok, ltr = _physics_ok(planner, plan.chosen, (0.2, plan.speed, 40_000.0), physics, mirrored)
     assert ok and np.isclose(ltr, plan.checks[-1].ltr_max)
+
+
+def test_plan_command_says_no_check_was_needed_where_the_physics_fallback_judged(capsys):
+    from stplan.cli import main
+
+    # R 450 m lies outside the surrogate's curvature domain: its physics fallback judges every candidate
+    assert main(["plan", "--mu", "1.0", "--load", "0", "--speed", "110", "--curve-radius", "450"]) == 0
+    out = capsys.readouterr().out
+    assert "plan check: none needed (the physics boundary judged every candidate)" in out
+    assert "no candidate passed" not in out
