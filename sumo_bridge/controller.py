@@ -30,13 +30,13 @@ from typing import Any
 from stplan.errors import SimulationError
 from stplan.evasion import EvasionPaths
 from stplan.services import AbortPaths, PathSource, PlanService
-from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow
+from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow, brake_demand
 from stplan.traffic import step as policy_step
 from stplan.transitions import change_curvatures, change_stretch, replay_path
 
 from .control import EgoControl
 from .demand import truck_brake_capacity
-from .drive import ModelDrive
+from .drive import ModelDrive, sumo_braking
 from .insertion import road_position
 from .record import PlanStats, RunRecord
 from .setup import RunSetup
@@ -101,6 +101,7 @@ class PolicyTruck:
                                  max_decel=truck_brake_capacity(sc), evade=self._evade)
         self.pstate = PolicyState()
         self.t_done = math.nan  # SUMO time the last manoeuvre ended (its after_change_s runs from there)
+        self.sumo_braking = 0.0  # SUMO's braking of the truck in the last step [m/s^2]
 
     @property
     def path(self):
@@ -116,11 +117,12 @@ class PolicyTruck:
         """The policy's evasion service: roll-checked evasive paths from the truck's state into ``lane``.
 
         A copy of the roll model in the truck's state (set at rest where SUMO has the truck when
-        the model is not driving) drives each candidate with the brake demand ``decel`` held.
+        the model is not driving, its brakes applied at SUMO's braking of the step, as the truck's
+        own model will start) drives each candidate with the brake demand ``decel`` held.
         """
         twin = self.drive.truck.copy()
         if not self.drive.active:
-            self.drive.reset(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin)
+            self.drive.reset(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin, brake_decel=self.sumo_braking)
         return self.evasions(twin, float(self.setup.net.lane_centres_y[lane]), float(decel))
 
     def _curvature_ahead(self, now: TruckNow) -> tuple[float, ...]:
@@ -140,6 +142,7 @@ class PolicyTruck:
     def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
         """The policy's step and its action applied; (go on?, the policy's record of the step)."""
         now = self.drive.truck_now(obs)
+        self.sumo_braking = sumo_braking(obs)  # (what an evasion's twin starts with, :meth:`_evade`)
         kappa = (0.0,) if self.setup.frame.straight else self._curvature_ahead(now)
         res = policy_step(self.pstate, StepInput(t, obs, now, kappa), self.ctx)
         self.pstate = res.state
@@ -156,7 +159,7 @@ class PolicyTruck:
         ``brake`` (an in-lane brake is driven on a lane-keeping path); an unknown kind is an error.
         """
         if action.start is not None:
-            curvature = self.drive.begin(action.start, obs)
+            curvature = self.drive.begin(action.start, obs, braking=action.braking.decel > 0.0)
             if not math.isnan(curvature):
                 self.rec.path_world_curvature = curvature
         if action.longitudinal == "cruise":
@@ -176,7 +179,8 @@ class PolicyTruck:
     def _drive_model(self, action, obs, t: float) -> bool:
         """The roll model drives the truck for one step; its pose goes to SUMO."""
         dt = self.setup.sc.simulation.step_s
-        st = self.drive.advance(dt, action.speed, action.braking.decel, brake=action.longitudinal == "brake")
+        decel = brake_demand(action.braking.decel, self.ctx.capacity)  # at the capacity: full braking (ABS)
+        st = self.drive.advance(dt, action.speed, decel, brake=action.longitudinal == "brake")
         if st.status != "ok":
             # rollover / jackknife / loss of path: a result of the run, not a failure of it
             self.rec.event("vehicle_model_terminal", t + dt, status=st.status, x=st.x, y=st.y)

@@ -37,6 +37,16 @@ _ZERO_COLUMNS = ("steer", "steer_wheel_deg", "yaw_rate", "yaw_rate_trailer", "la
                  "cross_track")
 
 
+def sumo_braking(obs) -> float:
+    """The deceleration [m/s^2] SUMO was giving the truck in the last step (0 when it was not slowing).
+
+    The whole measured deceleration is taken as braking (rolling and air resistance give
+    about 0.1-0.2 m/s^2 of it at highway speed): a take-over errs towards brakes already applied.
+    """
+    a = obs.accel
+    return max(-a, 0.0) if math.isfinite(a) else 0.0
+
+
 def model_columns(st) -> dict[str, Any]:
     """The truck's row columns from a roll-model state (world positions; the road frame's are set apart)."""
     return dict(x=st.x, y=st.y, heading=st.heading, front_x=st.front_x, front_y=st.front_y, speed=st.speed, steer=st.steer,
@@ -125,12 +135,14 @@ class ModelDrive:
         return TruckNow(obs.x - self.setup.geom.front_to_rear_axle, obs.y, obs.x, obs.speed, settled=True)
 
     # ------------------------------------------------------------------ starting and driving
-    def reset(self, s_rear: float, d_rear: float, speed: float, model=None) -> None:
+    def reset(self, s_rear: float, d_rear: float, speed: float, model=None, brake_decel: float = 0.0) -> None:
         """Start the model (``model``: a copy of it) at rest at the rear axle's (station, offset):
-        straight running on the straight road, steady cornering on the lane's curvature on a curve."""
+        straight running on the straight road, steady cornering on the lane's curvature on a curve.
+        ``brake_decel`` [m/s^2]: the braking SUMO was giving the truck; the model's brakes start
+        applied at it (a take-over while braking does not pay the air-brake lag again)."""
         truck = self.truck if model is None else model
         if self.road is None:
-            truck.reset(s_rear, d_rear, 0.0, speed)
+            truck.reset(s_rear, d_rear, 0.0, speed, brake_decel=brake_decel)
             return
         # steady cornering heads the tractor a little into the curve: place the rear axle so that the
         # model's front bumper is where SUMO's is (two corrections: < 1 mm), or SUMO would be commanded a
@@ -139,17 +151,23 @@ class ModelDrive:
         s_front = s_rear + self.setup.geom.front_to_rear_axle
         for _ in range(3):
             x, y, heading = frame.to_world(s_rear, d_rear)
-            st = truck.reset(x, y, heading, speed, curvature=self.lane_curvature(s_rear, d_rear))
+            st = truck.reset(x, y, heading, speed, curvature=self.lane_curvature(s_rear, d_rear), brake_decel=brake_decel)
             s_rear += s_front - self.front_road(st)[0]
 
-    def begin(self, man, obs) -> float:
+    def begin(self, man, obs, braking: bool = False) -> float:
         """Hand a new manoeuvre path to the model (started at rest if it was not running).
+
+        ``braking``: the manoeuvre starts under a brake demand (an evasion): a model that was not
+        running starts with its brakes applied at SUMO's braking. A lane change at the planned
+        speed starts with them released (SUMO's braking in the step of the start, e.g. of the
+        insertion, is not the policy's).
 
         Returns the mean |curvature| of a lane change's world curve on a curved road (road and
         manoeuvre together, docs/road.md), NaN otherwise.
         """
         if not self.active:
-            self.reset(obs.x - self.setup.geom.front_to_rear_axle, obs.y, max(man.speed, 1.0))
+            self.reset(obs.x - self.setup.geom.front_to_rear_axle, obs.y, max(man.speed, 1.0),
+                       brake_decel=sumo_braking(obs) if braking else 0.0)
         curvature = math.nan
         self.truck.set_path(with_straight_tail(man.path), road=self.road)  # road: stations and offsets
         if self.road is not None and man.kind == "lane_change":
@@ -169,7 +187,7 @@ class ModelDrive:
         from stplan.path import ReferencePath
 
         s_rear = obs.x - self.setup.geom.front_to_rear_axle
-        self.reset(s_rear, obs.y, max(obs.speed, 1.0))
+        self.reset(s_rear, obs.y, max(obs.speed, 1.0), brake_decel=sumo_braking(obs))
         x = s_rear + np.linspace(*LANE_PATH_M)
         zero = np.zeros_like(x)
         lane = ReferencePath.from_function(x, np.full_like(x, obs.y), zero, zero, name="lane")

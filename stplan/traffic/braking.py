@@ -26,7 +26,7 @@ from .config import PolicyConfig
 from .observation import Neighbour
 from .prediction import time_to_collision, travel
 
-__all__ = ["leader_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance"]
+__all__ = ["FULL_BRAKE_DEMAND", "brake_demand", "leader_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance"]
 
 _D_MAX = 30.0  # upper end of the search for the needed deceleration [m/s^2]; beyond: inf
 _BISECT = 14  # bisection steps (resolution < 2e-3 m/s^2: finer than any threshold or command needs)
@@ -268,6 +268,22 @@ def stopping_distance(v: float, d: float, cfg: PolicyConfig) -> float:
     """Distance [m] the truck at ``v`` needs to stop braking at ``d`` after the lag, from rest of the brakes."""
     ramp = d / (2.0 * cfg.brake_jerk) if cfg.brake_jerk > 0.0 else 0.0
     return v * (cfg.brake_lag_s + ramp) + (v * v / (2.0 * d) if d > 0.0 else math.inf)
+
+
+# the brake demand of full braking [m/s^2]: the roll model's largest (stplan.vehicle.simulate.TruckModel.advance);
+# its ABS turns it into what the tyres give, the capacity
+FULL_BRAKE_DEMAND = 15.0
+
+
+def brake_demand(cmd: float, capacity: float) -> float:
+    """The brake demand [m/s^2] that gives the policy's command ``cmd``: full braking at the capacity.
+
+    The capacity (:func:`stplan.vehicle.braking.max_decel`) is what full braking with ABS
+    achieves; a demand of exactly the capacity achieves less (2.92 of 3.01 m/s^2 at mu 0.35,
+    40 t: the axles reach their friction one after another). So a command at the capacity asks
+    for full braking; below it the demand is the command.
+    """
+    return FULL_BRAKE_DEMAND if cmd >= capacity * (1.0 - 1e-9) else cmd
 
 
 def smooth_decel(target: float, prev: float, dt: float, cfg: PolicyConfig, cap: float) -> float:

@@ -377,7 +377,9 @@ def _before_change(state: PolicyState, inp: StepInput, ctx: PolicyContext) -> St
             if reason is not None and reason not in state.postponed:
                 state = _with(state, postponed=state.postponed + (reason,))
             if (reason is not None and not reason.startswith("target lane") and _is_slow(lead, ctx)
-                    and not math.isfinite(state.change_speed)):
+                    and (not math.isfinite(state.change_speed) or 0.0 < v <= state.change_speed + _MATCHED_MPS)):
+                # (first, or again once down at the change speed and still no start: the leader braked on
+                # and stopped nearer than it was predicted; a lower speed, or none and an evasion)
                 state = _slow_for_change(state, inp, ctx, lead, events)
     # path: the truck holds its speed while a change is wanted (_approach_action); paper: it
     # holds its speed down to the paper's own safety distance (eq 6), as the paper's
@@ -446,10 +448,15 @@ def _slow_for_change(state: PolicyState, inp: StepInput, ctx: PolicyContext, lea
     The speeds below the truck's are tried every 2 m/s down to ``min_plan_speed``: braking at
     the service deceleration (after the lag and the jerk-limited rise) down to ``v_k`` closes the
     gap by ``v (lag + service / (2 jerk)) + (v^2 - v_k^2) / (2 service)`` less the obstacle's
-    travel; the first ``v_k`` whose plan (``ctx.plan(v_k, road_curvature)``) has a path that clears the obstacle
+    travel (at its speed); the first ``v_k`` whose plan (``ctx.plan(v_k, road_curvature)``) has a path that clears the obstacle
     from that gap is kept, and the truck brakes down to it (:func:`_guard`). The start itself is
     checked again at every step at the truck's actual speed, with its gap; the truck does not
-    wait for the gap a path needs at its original speed.
+    wait for the gap a path needs at its original speed. Down at ``v_k`` with no start yet (the
+    obstacle braked on and stopped nearer than predicted), the search runs again from there: a
+    lower speed, or none (0) and the guard's evasion. (Predicting the obstacle's braking here
+    instead gave 0 at once behind a leader braking at 3.4 m/s^2 on a wet arc, took away the
+    service braking down to ``v_k``, and left the truck braking at the need alone: it hit the
+    leader at 0.7 m/s.)
     """
     cfg, g, v = ctx.cfg, ctx.geom, inp.truck.speed
     svc = min(cfg.service_decel, ctx.capacity)  # (a road that gives less: its capacity)

@@ -857,7 +857,8 @@ class TruckModel:
         self._path = (0.0, 1.0, np.zeros(2), np.zeros(2), 2)
         self.reset(0.0, 0.0, 0.0, 20.0)
 
-    def reset(self, x: float, y: float, heading: float, speed: float, curvature: float = 0.0) -> TruckState:
+    def reset(self, x: float, y: float, heading: float, speed: float, curvature: float = 0.0,
+              brake_decel: float = 0.0) -> TruckState:
         """Settle the vehicle at rear-axle centre (x, y) [m], ``heading`` [rad], ``speed`` [m/s].
 
         ``curvature`` [1/m]: 0 settles it in straight running along ``heading`` (the tractor
@@ -867,9 +868,15 @@ class TruckModel:
         :func:`stplan.vehicle.dynamics.steady_cornering` off it, as :attr:`TruckState.heading`
         then reports). Until a path is set the driver holds the line through the reset pose:
         that straight line, or that circle.
+
+        ``brake_decel`` [m/s^2] (>= 0): the brakes are already applied at this deceleration (a
+        take-over from a simulator that was braking): the brake level starts there instead of at
+        rest, so that the air-brake lag is not paid a second time (docs/roll_model.md#inputs-a-target-speed-or-a-brake-demand).
         """
         if not speed > 0.5:
             raise InputError(f"TruckModel needs a forward speed > 0.5 m/s, got {speed}")
+        if not (math.isfinite(brake_decel) and brake_decel >= 0.0):
+            raise InputError(f"TruckModel.reset: brake_decel must be finite and >= 0, got {brake_decel}")
         kappa = float(curvature)
         _check_curvature(np.array([kappa]))
         if abs(kappa) < STRAIGHT_CURVATURE:
@@ -889,6 +896,7 @@ class TruckModel:
             road = _arc_road(kappa, -100.0, min(2 * math.pi / abs(kappa), 5_000.0), (float(x), float(y)), float(heading))
         self._y = y0
         self._y[K.S_U] = float(speed)
+        self._y[K.S_BRK] = min(float(brake_decel) / float(self._ps[K.P_AFULL]), 1.0)
         self._u = float(speed)
         self._drv[K.D_LMODE] = 0.0
         self._drv[K.D_BCMD] = 0.0

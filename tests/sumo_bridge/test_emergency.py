@@ -131,6 +131,27 @@ def test_sumo_driven_truck_brakes_beyond_service_up_to_its_capacity(tmp_path, pl
 
 @pytest.mark.sumo
 @pytest.mark.timeout(300)
+def test_a_take_over_from_sumos_braking_keeps_the_brakes_applied_and_stops_behind_the_leader(tmp_path):
+    """A leader brakes to a stop on a wet road (capacity = service braking) with the other lane blocked:
+    SUMO brakes the truck first, then the policy takes the brakes in the roll model. The model starts
+    with its brakes applied at SUMO's braking (they started at rest, the 0.4 s lag was paid again
+    and the truck hit the car at 7 km/h), full braking gives the capacity, and the truck stops
+    behind the car at about the standstill gap."""
+    out = tmp_path / "boxed"
+    s = run_scenario(load_scenario(EMERGENCY / "leader_brakes_wet_boxed.toml", {"simulation.duration_s": 14.0}), out)
+    assert s["simulation"] == "ran" and s["collisions"] == 0 and s["outcome"] == "no_change", s.get("error")
+    ts = pd.read_parquet(out / "timeseries.parquet")
+    decel = -ts["speed"].diff() / ts["time"].diff()
+    own = ts["braking"].fillna(0.0) > 0.0
+    starts = ts.index[own & ~own.shift(1, fill_value=False)]
+    assert len(starts) >= 1  # the policy took the brakes
+    for i in starts:  # no dip in the braking at a take-over: the model goes on decelerating as SUMO did
+        assert decel[i - 1] > 2.0 and decel[i + 1] >= 0.9 * decel[i - 1], (ts.loc[i, "time"], decel[i - 1:i + 2].tolist())
+    assert s["min_gap_m"] > 1.5 and s["max_decel_mps2"] <= s["brake_capacity_mps2"] * 1.02
+
+
+@pytest.mark.sumo
+@pytest.mark.timeout(300)
 def test_background_traffic_the_truck_cannot_stop_behind_is_cleared(tmp_path):
     """Dense 30 km/h background trucks: the truck is inserted only where it can stop at service braking."""
     out = tmp_path / "q"

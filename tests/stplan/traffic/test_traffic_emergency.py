@@ -19,6 +19,7 @@ from stplan.path import bspline_path
 from stplan.traffic import (CHANGING, DONE, EVADING, NONE, AbortResult, AccelTrend, LaneGeometry, Neighbour, Observation, PathOption,
                             PlanResult, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow, needed_decel,
                             smooth_decel, step)
+from stplan.traffic.braking import FULL_BRAKE_DEMAND, brake_demand
 
 V = 100 / 3.6
 G = 9.81
@@ -447,3 +448,10 @@ def test_needed_decel_compared_with_gives_the_side_of_each_threshold(gap, v, v_l
     rough = needed_decel(v, lead, CFG, compared_with=thresholds)
     assert [rough > x for x in thresholds] == [need > x for x in thresholds]
     assert [rough >= x for x in thresholds] == [need >= x for x in thresholds]
+
+
+def test_a_command_at_the_capacity_asks_for_full_braking():
+    """The capacity is what full braking with ABS gives; a demand of exactly it gives less."""
+    cap = 3.006
+    assert brake_demand(cap, cap) == FULL_BRAKE_DEMAND
+    assert brake_demand(2.5, cap) == 2.5 and brake_demand(0.0, cap) == 0.0

@@ -196,3 +196,49 @@ def test_a_braked_lane_change_mirrors_exactly():
     assert np.array_equal(a[:, even], b[:, even], equal_nan=True)
     assert np.array_equal(a[:, odd], -b[:, odd], equal_nan=True)
     assert np.nanmax(a[:, K.S_BRK]) > 0.5 and np.nanmax(np.abs(a[:, K.S_GAM])) > 0.01
+
+
+def test_a_take_over_while_braking_starts_with_the_brakes_applied():
+    """A model started with ``brake_decel`` (SUMO was braking the truck at 3 m/s^2) decelerates at
+    once; one started at rest of the brakes pays the air-brake lag first and stops about v * lag
+    later. Physical expectation: the first-order lag (BRAKE_LAG_S) is paid once, not twice."""
+    v0, d = 20.0, 3.0
+
+    def stop(brake_decel):
+        m = TruckModel(payload_kg=40_000.0, mu=0.9)
+        m.reset(0.0, 0.0, 0.0, v0, brake_decel=brake_decel)
+        first = m.advance(0.05, decel=d)
+        s = first
+        while s.speed > 0.1:
+            s = m.advance(0.05, decel=d)
+        return first, s
+
+    applied, stop_applied = stop(d)
+    rest, stop_rest = stop(0.0)
+    assert applied.accel == pytest.approx(-d, abs=0.35)  # the brakes act at once
+    assert -rest.accel < 0.5 * d  # from rest of the brakes: still building up
+    ideal = v0 ** 2 / (2 * d)
+    assert stop_applied.x == pytest.approx(ideal, abs=2.0)
+    assert stop_rest.x - stop_applied.x == pytest.approx(v0 * BRAKE_LAG_S, rel=0.35)
+    with pytest.raises(InputError, match="brake_decel"):
+        TruckModel(payload_kg=0.0, mu=0.9).reset(0.0, 0.0, 0.0, v0, brake_decel=-1.0)
+
+
+def test_full_braking_gives_the_capacity_and_a_demand_of_the_capacity_gives_less():
+    """Why the policy asks for full braking at the capacity (stplan.traffic.brake_demand): the
+    capacity is the ABS stop's; a demand equal to it leaves axles short of their friction."""
+    cap = max_decel(0.35, 40_000.0)
+
+    def mean_decel(demand):
+        m = TruckModel(payload_kg=40_000.0, mu=0.35)
+        m.reset(0.0, 0.0, 0.0, 20.0, brake_decel=min(demand, cap))
+        acc = []
+        s = m.advance(0.05, decel=demand)
+        while s.speed > 3.0:
+            s = m.advance(0.05, decel=demand)
+            acc.append(-s.accel)
+        return float(np.mean(acc))
+
+    full = mean_decel(15.0)
+    assert full == pytest.approx(cap, rel=0.02)
+    assert mean_decel(cap) < full
