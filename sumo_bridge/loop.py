@@ -37,6 +37,7 @@ from stplan.services import PathSource
 
 from .controller import PolicyTruck, SumoTruck, make_truck
 from .demand import EGO_ID
+from .detectors import write_traffic
 from .insertion import ScriptQueue, insert_vehicles, road_position
 from .observe import Observer
 from .outputs import write_sumo_outputs
@@ -209,6 +210,7 @@ def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
             _drive(api, setup, rec, observer, truck, collisions)
         rec.wall["loop_s"] = _time.perf_counter() - t2
     write_sumo_outputs(sc, setup.run_dir)
+    write_traffic(sc, setup.net, setup.run_dir)
     if truck is not None:
         truck.finish()
 

@@ -148,6 +148,7 @@ class Network:
     centrelines: tuple[RoadReference, ...] = ()  # each lane's centre line read back from the net, lane 0 first
     lane_shapes: tuple[tuple[tuple[float, float], ...], ...] = ()  # each lane's polyline as netconvert wrote it [m]
     alignment: Alignment | None = None  # the alignment the net was built from and checked against (build / place)
+    lane_lengths: tuple[float, ...] = ()  # SUMO's length of each lane, lane 0 first [m] (): every lane is ``length``
 
     @property
     def lanes(self) -> int:
@@ -295,6 +296,7 @@ def read_network(net_file: Path) -> Network:
         reference=reference,
         centrelines=tuple(_line_from_shape(lane.getShape(), lane.getID()) for lane in lanes),
         lane_shapes=tuple(tuple((float(x), float(y)) for x, y in lane.getShape()) for lane in lanes),
+        lane_lengths=tuple(float(lane.getLength()) for lane in lanes),
     )
 
 

@@ -312,3 +312,8 @@ class OutputConfig:
     fcd_period_s: float = _f(0.0, 0.0, 60.0, doc="period of the floating-car data [s]; 0 = every step")
     ssm: bool = _f(True, doc="equip the truck with SUMO's SSM device (TTC, DRAC, PET) and keep its conflicts as ssm.parquet")
     tripinfo: bool = _f(True, doc="write SUMO's tripinfo of every vehicle as tripinfo.parquet")
+    traffic: bool = _f(True, doc="write traffic.parquet: flow, mean speed and density per interval, road segment and lane, "
+                                 "from SUMO lane-area detectors (E2) loaded by the run (docs/fleet.md#road-level-traffic)")
+    traffic_period_s: float = _f(60.0, 1.0, 3600.0, doc="interval of traffic.parquet [s]")
+    segment_m: float = _f(500.0, 50.0, 50000.0, doc="length of a road segment of traffic.parquet [m]; the last one takes "
+                                                    "the rest of the road")

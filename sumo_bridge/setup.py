@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .demand import write_routes
+from .detectors import detector_args
 from .network import Network, place_network
 from .outputs import sumo_output_args
 from .record import RunRecord
@@ -64,7 +65,7 @@ def sumo_args(sc: Scenario, net: Network, routes: Path, state: TrafficState | No
     (the SSM device on the controlled truck ``truck_id``)."""
     start = ["--load-state", str(state.file)] if state is not None else ["--begin", "0"]
     args = ["-n", str(net.net_file), "-r", str(routes), *traffic_args(sc), *start]
-    return args + sumo_output_args(sc, run_dir, truck_id)
+    return args + sumo_output_args(sc, run_dir, truck_id) + detector_args(sc, net, run_dir)
 
 
 def prepare_run(sc: Scenario, run_dir: Path, rec: RunRecord, inputs: RunInputs | None = None) -> RunSetup:

@@ -33,6 +33,7 @@ import numpy as np
 
 from stplan.units import G, mps_to_kmh
 
+from .detectors import traffic_figures
 from .record import RunRecord
 from .runfolder import SIMULATION_STATES, simulation_of, simulation_ran
 from .safety import (HARD_BRAKE_MPS2, articulation_figures, brake_onsets, braking_figures, evasion_figures, min_of,
@@ -145,6 +146,14 @@ SUMMARY_FIELDS: dict[str, str] = {
     "ssm_min_ttc_s": "SUMO SSM device: smallest TTC [s] (judged by the lane of the truck's front-bumper centre)",
     "ssm_max_drac_mps2": "SUMO SSM device: largest DRAC [m/s^2]", "ssm_min_pet_s": "SUMO SSM device: smallest PET [s]",
     "ssm_conflicts": "SUMO SSM device: encounters logged [count]",
+    "trips": "vehicles (the truck left out) that entered after the truck's insertion and left the road before the end "
+             "(SUMO tripinfo) [count]",
+    "travel_time_mean_s": "mean travel time of those trips [s] (NaN: none)",
+    "delay_mean_s": "mean delay of those trips (SUMO timeLoss: the time lost against driving at the desired speed) [s]",
+    "throughput_veh_h": "mean all-lane flow of the road's last segment over the full intervals of traffic.parquet [veh/h]",
+    "capacity_veh_h": "highest all-lane flow of any segment averaged over 5 consecutive full intervals of traffic.parquet "
+                      "(the highest 5-minute flow at the default 60 s) [veh/h]; NaN: the run has fewer intervals",
+    "capacity_segment": "the segment of capacity_veh_h (-1: none)",
     "max_decel_mps2": "largest deceleration of the truck after its departure [m/s^2]",
     "mean_decel_mps2": "mean deceleration of the truck over the time it braked (deceleration > 0.5 m/s^2) [m/s^2]",
     "braking_time_s": "time the truck braked (deceleration > 0.5 m/s^2) [s]",
@@ -503,6 +512,7 @@ def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
         "min_gap_m": min_of(df["min_gap"]) if len(df) else math.nan,
         **_ttc(rec, df, win), **ssm_figures(setup.run_dir), **braking_figures(setup, rec, df),
         **articulation_figures(sc, df), **evasion_figures(rec, df),
+        **traffic_figures(setup.run_dir, rec.t_depart, rec.truck_id),
         "time_loss_s": travel - dist / sc.ego.speed_mps if math.isfinite(dist) else math.nan,
         "simulated_s": travel, "steps": len(df), "end_reason": rec.end_reason, "t_depart_s": rec.t_depart,
         **(_plan(rec, start) if sc.planner.name != "sumo" else {}),
