@@ -214,6 +214,9 @@ def traffic_figures(run_dir: Path, t_depart: float, truck_id: str) -> dict[str, 
     trip = Path(run_dir) / "tripinfo.parquet"
     if trip.is_file() and trip.stat().st_size > 0:
         t = pd.read_parquet(trip)
+        if not {"tripinfo_id", "tripinfo_depart", "tripinfo_arrival"} <= set(t.columns):  # no vehicle at all (SUMO
+            t = pd.DataFrame(columns=["tripinfo_id", "tripinfo_depart", "tripinfo_arrival", "tripinfo_duration",
+                                      "tripinfo_timeLoss"])  # writes no columns then: a run ended at insertion)
         done = t[(t["tripinfo_id"] != truck_id) & (t["tripinfo_depart"] >= t_depart - 1e-9) & t["tripinfo_arrival"].notna()]
         out.update(trips=int(len(done)),
                    travel_time_mean_s=float(done["tripinfo_duration"].mean()) if len(done) else math.nan,

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from sumo_bridge import load_scenario, run_scenario
-from sumo_bridge.detectors import TRAFFIC_COLUMNS, capacity, detector_xml, read_e2, segments
+from sumo_bridge.detectors import TRAFFIC_COLUMNS, capacity, detector_xml, read_e2, segments, traffic_figures
 
 
 def test_segments_cover_the_road_and_a_short_rest_joins_the_last_segment():
@@ -137,3 +137,11 @@ def test_a_run_writes_traffic_parquet_and_the_detectors_change_no_vehicles_motio
     assert s["capacity_segment"] in range(4) and s["capacity_veh_h"] >= entry * 0.5
     fields = json.loads((tmp_path / "on" / "summary_fields.json").read_text())
     assert {"trips", "travel_time_mean_s", "delay_mean_s", "throughput_veh_h", "capacity_veh_h"} <= set(fields)
+
+
+def test_traffic_figures_of_a_run_with_no_vehicle_are_zero_trips_not_an_error(tmp_path):
+    """SUMO writes a tripinfo without columns when no vehicle ran (a run that ended at the truck's
+    insertion, an invalid scenario): no trips, no travel time, no traffic table."""
+    pd.DataFrame().to_parquet(tmp_path / "tripinfo.parquet")
+    out = traffic_figures(tmp_path, 0.0, "ego")
+    assert out["trips"] == 0 and math.isnan(out["travel_time_mean_s"]) and "capacity_veh_h" not in out
