@@ -402,23 +402,36 @@ class BatchResult:
         })
 
 
+def _cg_per_run(payload_cg_m, n: int) -> list[float | None]:
+    """The payload CG of each run [m]: one value (None: the default rule) or one per run (NaN: the default rule)."""
+    if payload_cg_m is None:
+        return [None] * n
+    arr = np.asarray(payload_cg_m, dtype=float)
+    if arr.ndim == 0:
+        return [float(arr)] * n
+    if arr.shape != (n,):
+        raise InputError(f"payload_cg_m must be one value or one per run ({n}), got shape {arr.shape}")
+    return [None if math.isnan(c) else float(c) for c in arr]
+
+
 def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfig, closed_loop: bool = True,
-                   payload_cg_m: float | None = None, brakes: BrakeConfig = DEFAULT_BRAKES):
+                   payload_cg_m=None, brakes: BrakeConfig = DEFAULT_BRAKES):
     ps = np.empty((payloads.size, K.NP))
     pa = np.empty((payloads.size, K.NAX, K.NA))
     gt = None
     cache = {}
     gcache = {}
+    cgs = _cg_per_run(payload_cg_m, payloads.size)
     for i, (m, u) in enumerate(zip(payloads, speeds)):
-        key = float(m)
+        key = (float(m), cgs[i])
         if key not in cache:
-            p = make_params(key, payload_cg_m=payload_cg_m)
+            p = make_params(key[0], payload_cg_m=cgs[i])
             cache[key] = (p, *pack(p, brakes))
         p, a, b = cache[key]
-        gkey = (key, float(u))
+        gkey = (*key, float(u))
         if gkey not in gcache:
             if closed_loop:
-                gcache[gkey] = driver_vector(key, float(u), driver, payload_cg_m=payload_cg_m)
+                gcache[gkey] = driver_vector(key[0], float(u), driver, payload_cg_m=cgs[i])
             else:  # open loop: no driver gains needed
                 gcache[gkey] = np.zeros(int(pack_driver(driver)[K.D_NG]) + K.NKX + driver.n_preview + K.NFF)
         g = gcache[gkey]
@@ -426,7 +439,7 @@ def _params_arrays(payloads: np.ndarray, speeds: np.ndarray, driver: DriverConfi
         if gt is None:
             gt = np.empty((payloads.size, g.size))
         gt[i] = g
-    return ps, pa, gt, cache[float(payloads[0])][0]
+    return ps, pa, gt, cache[(float(payloads[0]), cgs[0])][0]
 
 
 def _road_bank(roads: list[_Road], ridx: np.ndarray, hints: np.ndarray, drv: np.ndarray) -> np.ndarray:
@@ -567,17 +580,18 @@ def _starts(paths_start, roads, ridx, payload, speed, mu, driver, payload_cg_m):
     s_start, d_start, h0 = paths_start
     n = s_start.size
     y0, c2, ok = np.empty((n, K.NS)), np.zeros(n), np.ones(n, dtype=bool)
+    cgs = _cg_per_run(payload_cg_m, n)
     for i in range(n):
-        p = make_params(float(payload[i]), payload_cg_m=payload_cg_m)
+        p = make_params(float(payload[i]), payload_cg_m=cgs[i])
         road = roads[ridx[i]]
-        y = _start_on_road(p, road, s_start[i], d_start[i], h0[i], speed[i], mu[i], payload_cg_m)
+        y = _start_on_road(p, road, s_start[i], d_start[i], h0[i], speed[i], mu[i], cgs[i])
         if y is None:  # no steady turn on this curve at this speed: the run fails (simulated from a placeholder)
             ok[i] = False
             x, yy, theta, _ = road.pose(s_start[i], d_start[i])
             y = _initial_state(p, x, yy, theta + h0[i])
         y0[i] = y
         if ok[i] and not road.flat:
-            c2[i] = _feedforward_c2(float(payload[i]), payload_cg_m, float(speed[i]), float(mu[i]),
+            c2[i] = _feedforward_c2(float(payload[i]), cgs[i], float(speed[i]), float(mu[i]),
                                     _reference_curvature(road, s_start[i], d_start[i]), driver)
     return y0, c2, ok
 
@@ -623,9 +637,10 @@ def simulate_lane_changes(
         Record every n-th step (2 -> 10 ms samples).
     keep_series : bool
         False keeps only per-run summaries (no memory for long batches).
-    payload_cg_m : float, optional
-        Payload CG height above the ground [m] for every run (see
-        :func:`stplan.vehicle.params.make_params`); None: the default payload rule.
+    payload_cg_m : float or array_like, optional
+        Payload CG height above the ground [m] for every run, or one per run (NaN: the default
+        rule for that run; see :func:`stplan.vehicle.params.make_params`); None: the default
+        payload rule.
     road : RoadReference or sequence of RoadReference, optional
         The road the paths are laid along (one, or one per run). It must cover the run-in
         and the path; beyond its end it continues straight along its last tangent.

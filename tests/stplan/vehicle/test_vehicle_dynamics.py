@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from stplan.errors import InputError
 from stplan.path import bspline_path
 from stplan.units import G
 from stplan.vehicle import _kernels as K
@@ -231,3 +232,18 @@ def test_losing_the_path_on_a_slippery_road_is_reported():
     assert res.status[0] == "diverged" and "off the path" in res.reason[0]
     assert res.saturated[0] and res.ltr_max[0] == 1.0
     assert res.ltr_trailer_max[0] < 0.6  # it slid, it did not roll
+
+
+def test_a_payload_cg_per_run_gives_each_run_what_its_own_batch_gives():
+    """One batch with a CG per run (NaN: the default rule) is the batches of each CG alone: a higher
+    payload raises the LTR (the roll moment arm), and the default rule is the rule's value."""
+    path = bspline_path(10.0, 30.0, 3.75)
+    cgs = [1.4, 2.5, float("nan")]
+    both = simulate_lane_changes([path] * 3, 25.0, 0.9, 30_000.0, keep_series=False, payload_cg_m=cgs)
+    for i, cg in enumerate(cgs):
+        one = simulate_lane_changes([path], 25.0, 0.9, 30_000.0, keep_series=False,
+                                    payload_cg_m=None if np.isnan(cg) else cg)
+        assert both.ltr_total_max[i] == one.ltr_total_max[0] and both.status[i] == one.status[0]
+    assert both.ltr_total_max[0] < both.ltr_total_max[1]
+    with pytest.raises(InputError, match="one per run"):
+        simulate_lane_changes([path] * 3, 25.0, 0.9, 30_000.0, keep_series=False, payload_cg_m=[1.5, 2.0])
