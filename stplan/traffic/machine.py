@@ -59,7 +59,7 @@ from stplan.decision import DecisionConfig
 from .config import PolicyConfig
 from .observation import Neighbour, Observation
 from .prediction import PathProfile, time_to_collision
-from .braking import needed_decel, smooth_decel
+from .braking import leader_braking, needed_decel, smooth_decel
 from .rules import Braking, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance, manoeuvre_braking
 
 __all__ = ["CRUISE", "APPROACH", "FOLLOW", "CHANGING", "ABORTING", "DONE", "EVADING", "MODES", "LaneGeometry", "PathOption",
@@ -406,14 +406,19 @@ def _approach_action(state: PolicyState, inp: StepInput, lead: Neighbour, ctx: P
     the service deceleration, so its Krauss safe gap behind a 70 km/h leader makes it brake
     from about 108 m at 100 km/h, where the braking point is about 60 m (measured,
     docs/traffic_policy.md#start-where-to-change). SUMO drives when no change is wanted, while
-    the truck is no faster than the leader, when the roll boundary caps the speed, and when
-    more than service braking would be needed (then :func:`_guard` brakes the truck itself).
+    the truck is no faster than the leader, while the leader brakes harder than ``plan_decel``
+    (it may be braking to a stop), when the roll boundary caps the speed, and when more than
+    service braking would be needed (then :func:`_guard` brakes the truck itself).
     """
     cfg, v = ctx.cfg, inp.truck.speed
     sumo = Action("cruise", min(ctx.v_set, state.speed_cap))
     if cfg.start != "path" or not state.decided or state.leader != lead.id or v > state.speed_cap:
         return sumo
-    if v <= lead.speed + _MATCHED_MPS:
+    if v <= lead.speed + _MATCHED_MPS or leader_braking(lead) > cfg.plan_decel:
+        # (a leader braking harder than the braking point assumes may be braking to a stop, which the
+        # short-horizon predictions of the hold and of the guard's need do not see: SUMO's car following
+        # brakes for it. A hold at 25 m/s behind a leader braking at 2.5 m/s^2 to a stop on mu 0.3 began
+        # braking 3 s late, at the capacity, and hit it at 23 km/h)
         return sumo
     d = approach_decel(v, lead, cfg)
     if d < cfg.plan_decel:

@@ -115,6 +115,23 @@ def test_a_wanted_change_holds_the_speed_to_the_braking_point_then_brakes_to_the
     assert inside.action.longitudinal == "cruise"
 
 
+def test_no_hold_on_a_leader_braking_harder_than_the_braking_point_assumes():
+    """A leader braking at 2.5 m/s^2 may be braking to a stop: SUMO's car following brakes for it (a
+    hold at the truck's speed, whose prediction and the guard's look 1-2 s ahead, began braking 3 s
+    late on mu 0.3 and the truck hit the leader); a leader easing off at 1 m/s^2 is still held on to
+    the braking point."""
+    ctx = context()
+    blocker = Neighbour("blk", -5.0, V, 0.0, 2.55, 16.5)
+    res = run(PolicyState(), obs(lead=lead_truck(150.0), tf=blocker), ctx)
+    assert res.state.decided and res.action.longitudinal == "hold"
+    hard = replace(lead_truck(140.0), accel=-2.5, accel_now=-2.5)
+    braking = run(res.state, obs(t=0.05, lead=hard, tf=blocker), ctx)
+    assert braking.action.longitudinal == "cruise" and braking.action.braking.decel == 0.0
+    gentle = replace(lead_truck(140.0), accel=-1.0, accel_now=-1.0)
+    easing = run(res.state, obs(t=0.05, lead=gentle, tf=blocker), ctx)
+    assert easing.action.longitudinal == "hold"
+
+
 def test_without_a_wanted_change_sumo_drives_the_approach():
     ctx = context()
     # 95 km/h ahead: the fuzzy decision does not ask for a change, SUMO's car following drives
