@@ -98,8 +98,9 @@ class PathSource:
             if boundary == "auto":
                 # the surrogate learnt LTR_max per weight ratio of the shipped cluster: it is only
                 # valid for that cluster (or for a surrogate the scenario names explicitly)
-                # (and it knows only the default payload CG)
-                usable = (cfg.surrogate or not cfg.cluster) and self.payload_cg_m is None
+                # (a payload CG other than the default rule's needs a surrogate with the CG input: checked
+                # once the model is loaded, _make_boundary)
+                usable = cfg.surrogate or not cfg.cluster
                 boundary = "surrogate" if usable and surrogate_available(cfg.surrogate) else "physics"
         self.planner = Planner(cluster=cluster, boundary=self._make_boundary(boundary, auto=cfg.boundary == "auto"))
         base = float(cluster.lateral_offset)
@@ -122,10 +123,8 @@ class PathSource:
             if boundary != "surrogate":
                 self.boundary_name = boundary
                 return make_boundary(boundary, **({"payload_cg_m": cg} if boundary == "physics" else {}))
-            if cg is not None:
-                raise InputError("ego.payload_cg_m: the surrogate boundary knows only the default payload CG; "
-                                 "use planner.boundary = \"physics\" (or \"auto\")")
-            kwargs = {"fallback": make_boundary("physics")}
+            kwargs = {"fallback": make_boundary("physics", **({"payload_cg_m": cg} if cg is not None else {})),
+                      **({"payload_cg_m": cg} if cg is not None else {})}
             if self.cfg.surrogate:
                 kwargs["model"] = self.cfg.surrogate
             with warnings.catch_warnings(record=True) as caught:
@@ -139,6 +138,13 @@ class PathSource:
                 self.notes.append(f"surrogate not used: {' '.join(str(stale[0].message).split())}")
                 self.boundary_name = "physics"
                 return make_boundary("physics")
+            if cg is not None and not made.takes_cg:
+                if not auto:
+                    raise InputError("ego.payload_cg_m: this surrogate knows only the default payload CG (it has no "
+                                     "CG input); use planner.boundary = \"physics\" (or \"auto\")")
+                self.notes.append("surrogate not used: it has no payload-CG input and ego.payload_cg_m is set")
+                self.boundary_name = "physics"
+                return make_boundary("physics", payload_cg_m=cg)
             if auto and self.curved and "kappa_rel" not in tuple(made.model.meta.get("features", ())):
                 # a surrogate without the road curvature among its inputs cannot judge a change on a curve
                 self.notes.append("surrogate not used: it has no road-curvature input and the road curves")

@@ -24,14 +24,20 @@ def _weight(ctx, param, value):
 
 def _boundary(name: str | None, payload_cg_m: float | None):
     """The boundary to plan with, as in a simulation: the surrogate hands conditions outside its training
-    ranges to the physics boundary; a payload CG other than the default rule is the physics boundary's."""
+    ranges to the physics boundary; a payload CG other than the default rule is the surrogate's when it
+    has the CG among its inputs (artefact format 4), else the physics boundary's."""
     from stplan.boundaries import default_boundary_name, make_boundary
     from stplan.errors import InputError
 
     if payload_cg_m is not None:
-        if name == "surrogate":
-            raise InputError("--payload-cg: the surrogate boundary knows only the default payload CG; "
-                             "use --boundary physics (the default with --payload-cg)")
+        if name == "surrogate" or (name is None and default_boundary_name() == "surrogate"):
+            made = make_boundary("surrogate", fallback=make_boundary("physics", payload_cg_m=payload_cg_m),
+                                 payload_cg_m=payload_cg_m)
+            if made.takes_cg:
+                return made
+            if name == "surrogate":
+                raise InputError("--payload-cg: this surrogate knows only the default payload CG (it has no CG input); "
+                                 "use --boundary physics (the default with --payload-cg)")
         if name in (None, "physics"):
             return make_boundary("physics", payload_cg_m=payload_cg_m)
         return make_boundary(name)
@@ -45,8 +51,9 @@ def _boundary(name: str | None, payload_cg_m: float | None):
 @click.option("--speed", "speed_kmh", type=float, required=True, callback=in_limit(TRUCK_SPEED), help=f"Truck speed, in {TRUCK_SPEED.text()}.")
 @click.option("--payload-cg", "payload_cg_m", type=float, default=None, callback=in_limit(PAYLOAD_CG),
               help=f"Height of the payload's CG above the ground [m], in {PAYLOAD_CG.text()} (default: the payload rule of "
-                   "docs/roll_model.md). The surrogate knows the default rule only: another CG is planned on the physics boundary.")
-@click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="Roll-stability boundary (default: surrogate when a trained surrogate is available, else unconstrained; physics with --payload-cg).")
+                   "docs/roll_model.md). A surrogate with the CG input (format 4) plans it; one without (the shipped "
+                   "format 3) knows the default rule only, and another CG is planned on the physics boundary.")
+@click.option("--boundary", type=click.Choice(["surrogate", "physics", "unconstrained"]), default=None, help="Roll-stability boundary (default: surrogate when a trained surrogate is available, else unconstrained; with --payload-cg, physics unless the surrogate has the CG input).")
 @click.option("--direction", type=click.Choice(["left", "right"]), default="left", show_default=True, help="Target lane side.")
 @click.option("--cluster", "cluster_path", type=click.Path(exists=True, file_okay=False), default=None, help="Path-cluster folder (default: the shipped one).")
 @click.option("--w-comfort", type=float, default=1.0, show_default=True, callback=_weight, help="Weight of the normalised comfort (jerk) term.")

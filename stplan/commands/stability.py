@@ -71,6 +71,19 @@ def _parse_bins(text: str) -> tuple[float, ...]:
     return edges
 
 
+def _parse_pair(text: str, option: str) -> tuple[float, ...]:
+    """``none`` or ``LO,HI`` (two increasing numbers) of a range option."""
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        pair = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        pair = ()
+    if len(pair) != 2 or not pair[0] <= pair[1]:
+        raise click.BadParameter(f"expected LO,HI with LO <= HI (or none), got {text!r}", param_hint=option)
+    return pair
+
+
 @click.group("stability")
 def cli():
     """LTR dataset, Transformer surrogate training and evaluation (paper section 4)."""
@@ -84,14 +97,23 @@ def cli():
 @click.option("--train", "n_train", default=DEFAULT_DESIGN.n_train, show_default=True, type=click.IntRange(0, 100_000), help="Off-grid Latin-hypercube runs added to the training pool.")
 @click.option("--verdict", "n_verdict", default=DEFAULT_DESIGN.n_verdict, show_default=True, type=click.IntRange(0, 10_000), help="Off-grid conditions run with every cluster ratio (verdict agreement).")
 @click.option("--straight-share", default=DEFAULT_DESIGN.straight_share, show_default=True, type=click.FloatRange(0, 1),
-              help="Share of the off-grid runs on the straight road; the rest draw the road curvature in +-1/500 1/m.")
+              help="Share of the off-grid runs on the straight road; the rest draw the road curvature in +-1/R (--min-radius).")
+@click.option("--payload-cg", "payload_cg", default="none", show_default=True, callback=lambda c, p, v: _parse_pair(v, "--payload-cg"),
+              help="LO,HI: the off-grid runs draw the payload's CG height in [LO, HI] m (within (1.25, 2.6]) and the "
+                   "dataset gets the payload_cg_m input (a seven-feature surrogate); none: the default rule.")
+@click.option("--speed-kmh", "speed_kmh", default="50,110", show_default=True, callback=lambda c, p, v: _parse_pair(v, "--speed-kmh"),
+              help="LO,HI: the speed range of every run [km/h].")
+@click.option("--min-radius", "min_radius", default=500.0, show_default=True, type=click.FloatRange(150.0, 1e6),
+              help="Smallest road radius of the off-grid runs [m] (their curvature spans +-1/R).")
+@click.option("--lateral-accel-max", "lat_max", default=0.0, show_default=True, type=click.FloatRange(0.0, 10.0),
+              help="Largest v^2/R of an off-grid run [m/s^2]: tight curves are sampled at the speeds they can be driven at; 0: no cap.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the Latin hypercubes.")
 @click.option("--cluster", "cluster_dir", default=None, type=click.Path(exists=True), help="Path-cluster folder (default: shipped).")
 @click.option("--chunk", default=256, show_default=True, type=click.IntRange(1, 100_000), help="Runs per batched simulation call.")
 @overwrite_option
 @no_progress_option
-def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, straight_share, seed, cluster_dir, chunk, overwrite,
-                no_progress):
+def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, straight_share, payload_cg, speed_kmh, min_radius, lat_max,
+                seed, cluster_dir, chunk, overwrite, no_progress):
     """Simulate the LTR_max dataset with the embedded roll model, on straight and curved roads.
 
     The grid is run on the straight road and on curves of 1/800 and 1/600 1/m both ways; the
@@ -102,7 +124,9 @@ def dataset_cmd(out, size, n_heldout, n_calib, n_train, n_verdict, straight_shar
     from stplan.stability.dataset import DatasetDesign, dataset_paths, generate_dataset, write_dataset
 
     design = DatasetDesign(grid=_parse_grid(size), n_heldout=n_heldout, n_calib=n_calib, n_train=n_train, n_verdict=n_verdict,
-                           straight_share=straight_share, seed=seed)
+                           straight_share=straight_share, seed=seed, payload_cg_range_m=payload_cg,
+                           speed_range_kmh=speed_kmh or DEFAULT_DESIGN.speed_range_kmh,
+                           kappa_range=(-1.0 / min_radius, 1.0 / min_radius), lateral_accel_max=lat_max)
     pq, js = dataset_paths(out)
     for path in (pq, js):  # before 30 s of simulation, not after
         check_out_file(path, overwrite=overwrite, inputs=[cluster_dir], option="--out", is_own=_is_dataset_file)

@@ -55,7 +55,11 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "SurrogateModel", "save_model", "load_mod
            "default_model_dir", "shipped_model_available", "current_model_hash"]
 
 FORMAT = "stplan-ltr-surrogate"
-FORMAT_VERSION = 3  # 2: two outputs (LTR_max, failure logit), ONNX inference; 3: six features (road curvature kappa_rel)
+# 2: two outputs (LTR_max, failure logit), ONNX inference; 3: six features (road curvature kappa_rel);
+# 4: seven, the payload's CG height among them (stplan.stability.features.FEATURES_CG). This stplan reads 3 and 4
+# and writes the one its features need.
+FORMAT_VERSION = 4
+READS = (3, 4)
 #: what each older format lacks, for the one-line error that asks for a retrain
 _OLDER = {1: "one output, TorchScript inference", 2: "five features, no road-curvature input"}
 
@@ -246,7 +250,7 @@ def save_model(model: SurrogateModel, out_dir, extra_files: dict[str, Path] | No
         doc = dict(model.meta)
         doc.update({
             "format": FORMAT,
-            "format_version": FORMAT_VERSION,
+            "format_version": format_of(model.scaling.names),
             "architecture": model.config.to_json(),
             "scaling": model.scaling.to_json(),
             "target_scaling": {"mean": model.y_mean, "std": model.y_std, "log": model.log_target},
@@ -299,24 +303,29 @@ def check_values(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling, y
 
 def _check_scaling(meta_path: Path, config: ModelConfig, scaling: MinMaxScaling) -> None:
     """The feature names in order and finite, ordered, physical scaling ranges."""
-    from stplan.limits import MU, PAYLOAD, TRUCK_SPEED
+    from stplan.limits import MU, PAYLOAD, PAYLOAD_CG, TRUCK_SPEED
 
-    from stplan.stability.features import FEATURES, KAPPA_REL_MAX
+    from stplan.stability.features import FEATURE_SETS, KAPPA_REL_MAX_ANY
 
-    if config.n_features != len(FEATURES) or tuple(scaling.names) != FEATURES:
-        raise _bad(meta_path, f"features {tuple(scaling.names)} ({config.n_features} inputs) differ from {FEATURES}")
+    names = tuple(scaling.names)
+    if names not in FEATURE_SETS or config.n_features != len(names):
+        raise _bad(meta_path, f"features {names} ({config.n_features} inputs) are none of "
+                              f"{' / '.join(map(str, FEATURE_SETS))}")
     lo, hi = np.asarray(scaling.lo, dtype=float), np.asarray(scaling.hi, dtype=float)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
         raise _bad(meta_path, f"scaling ranges lo {list(lo)} / hi {list(hi)} are not finite with lo <= hi")
     physical = {"mu": (0.0, MU.hi), "speed": (0.0, TRUCK_SPEED.si()[1]), "payload_kg": PAYLOAD.si(),
-                "kappa_rel": (-KAPPA_REL_MAX, KAPPA_REL_MAX), "w1": (0.0, math.inf)}
+                "payload_cg_m": (PAYLOAD_CG.lo, PAYLOAD_CG.hi), "kappa_rel": (-KAPPA_REL_MAX_ANY, KAPPA_REL_MAX_ANY),
+                "w1": (0.0, math.inf)}
     for name, (p_lo, p_hi) in physical.items():
-        i = FEATURES.index(name)
+        if name not in names:
+            continue
+        i = names.index(name)
         tol = 1e-9 * max(1.0, abs(p_hi) if math.isfinite(p_hi) else 1.0)
         if lo[i] < p_lo - tol or hi[i] > p_hi + tol or (name == "w1" and lo[i] <= 0):
-            raise _bad(meta_path, f"scaling range of {FEATURES[i]} [{lo[i]:g}, {hi[i]:g}] lies outside the physical "
-                                  f"range [{p_lo:g}, {p_hi:g}] {FEATURE_UNITS[FEATURES[i]]}")
-    w2 = FEATURES.index("w2")
+            raise _bad(meta_path, f"scaling range of {name} [{lo[i]:g}, {hi[i]:g}] lies outside the physical "
+                                  f"range [{p_lo:g}, {p_hi:g}] {FEATURE_UNITS[name]}")
+    w2 = names.index("w2")
     if not scaling.log_w2 and lo[w2] <= 0:
         raise _bad(meta_path, f"scaling range of w2 starts at {lo[w2]:g}: the weight ratio is positive")
 
@@ -376,11 +385,19 @@ def _read_meta(meta_path: Path) -> dict:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ArtefactError(f"{meta_path} is not an stplan surrogate model (format tag {FORMAT!r} missing)")
     version = meta.get("format_version")
-    if version != FORMAT_VERSION:
+    if version not in READS:
         what = f" ({_OLDER[version]})" if version in _OLDER else ""
-        raise ArtefactError(f"{meta_path} has format version {version}{what}, this stplan reads {FORMAT_VERSION}: "
-                            "make a new dataset and retrain it with `stplan stability dataset` and `stplan stability train`")
+        raise ArtefactError(f"{meta_path} has format version {version}{what}, this stplan reads "
+                            f"{' and '.join(map(str, READS))}: make a new dataset and retrain it with "
+                            "`stplan stability dataset` and `stplan stability train`")
     return meta
+
+
+def format_of(names: tuple[str, ...]) -> int:
+    """The artefact format of a model with these features: 3 for the six, 4 with the payload CG."""
+    from stplan.stability.features import FEATURES_CG
+
+    return 4 if tuple(names) == FEATURES_CG else 3
 
 
 def _numbers(meta_path: Path, meta: dict) -> dict:
@@ -404,6 +421,9 @@ def _numbers(meta_path: Path, meta: dict) -> dict:
         raise ArtefactError(f"{meta_path} is incomplete or malformed ({type(exc).__name__}: {exc})") from None
     check_values(meta_path, config, scaling, y_mean, y_std, q, alpha, threshold, meta.get("conformal", {}).get("n_calib"),
                  failure_threshold)
+    if meta.get("format_version") != format_of(scaling.names):
+        raise _bad(meta_path, f"format version {meta.get('format_version')} with the features {tuple(scaling.names)}: "
+                              f"those are format {format_of(scaling.names)}'s")
     _check_bins(meta_path, q, q_edges, q_bins)
     return {"config": config, "scaling": scaling, "y_mean": y_mean, "y_std": y_std, "q": q, "alpha": alpha,
             "threshold": threshold, "failure_threshold": failure_threshold, "alpha_failure": alpha_failure,

@@ -40,7 +40,7 @@ import numpy as np
 
 from stplan.boundary import LTR_THRESHOLD, BoundaryVerdict
 from stplan.errors import InputError
-from stplan.stability.features import N_CONDITIONS, check_road_curvature, relative_curvature
+from stplan.stability.features import check_road_curvature, relative_curvature
 
 __all__ = ["SurrogateBoundary", "load_surrogate", "OutOfDomainWarning"]
 
@@ -80,7 +80,8 @@ class SurrogateBoundary:
 
     name = "surrogate"
 
-    def __init__(self, model=None, threshold: float = LTR_THRESHOLD, fallback=None, threads: int | None = 1):
+    def __init__(self, model=None, threshold: float = LTR_THRESHOLD, fallback=None, threads: int | None = 1,
+                 payload_cg_m: float | None = None):
         from stplan.stability.artefact import SurrogateModel
 
         if not isinstance(model, SurrogateModel):
@@ -88,8 +89,17 @@ class SurrogateBoundary:
         self.model = model
         self._packed: tuple | None = None  # (ratios, scaled feature template, ratios in domain)
         lo, hi = model.scaling.bounds()
-        # the conditions' training ranges (mu, speed, payload, kappa_rel)
-        self._lo, self._hi = lo[:N_CONDITIONS], hi[:N_CONDITIONS]
+        # the conditions' training ranges (mu, speed, payload[, payload CG], kappa_rel)
+        self._nc = model.scaling.n_conditions
+        self._lo, self._hi = lo[:self._nc], hi[:self._nc]
+        #: the payload's CG height [m] (None: the default rule); a model without the CG input answers only
+        #: for the default rule, so another CG sends every candidate to the fallback
+        self.payload_cg_m = payload_cg_m
+        self.takes_cg = "payload_cg_m" in model.scaling.names
+        self._cg_cache: dict[float, float] = {}
+        # the design's cap on v^2 |kappa_rel| [m/s^2] (0: none): the corner of the box past it was never sampled
+        design = (model.meta.get("dataset") or {}).get("design") or {}
+        self.lateral_accel_max = float(design.get("lateral_accel_max") or 0.0)
         self._signs: tuple | None = None  # (the candidate paths, sign of each one's lateral offset, all one sign)
         self.threshold = float(threshold)
         self.fallback = fallback
@@ -105,11 +115,24 @@ class SurrogateBoundary:
         self._trained_ratios = None if trained is None else np.asarray(trained, dtype=float)
 
     def features(self, ratios: np.ndarray, mu: float, speed: float, payload_kg: float, kappa_rel=0.0) -> np.ndarray:
-        """The ``(n, 6)`` feature matrix of the candidates (SI units; ``kappa_rel`` one value or one per candidate)."""
+        """The feature matrix of the candidates (SI units; ``kappa_rel`` one value or one per candidate):
+        ``(n, 6)``, or ``(n, 7)`` with the payload CG for a model that takes it."""
         from stplan.stability.features import feature_matrix
 
         r = np.asarray(ratios, dtype=float)
-        return feature_matrix(np.full(r.shape, mu), speed, payload_kg, kappa_rel, 1.0, r)
+        cg = self.cg_of(payload_kg) if self.takes_cg else None
+        return feature_matrix(np.full(r.shape, mu), speed, payload_kg, kappa_rel, 1.0, r, payload_cg_m=cg)
+
+    def cg_of(self, payload_kg: float) -> float:
+        """The CG feature of a payload [m]: the boundary's CG, else the default rule's for that payload."""
+        if self.payload_cg_m is not None:
+            return float(self.payload_cg_m)
+        key = round(float(payload_kg), 1)
+        if key not in self._cg_cache:
+            from stplan.vehicle import make_params
+
+            self._cg_cache[key] = float(make_params(key).payload_cg_m)
+        return self._cg_cache[key]
 
     def pack(self, ratios: np.ndarray) -> tuple:
         """``(ratios, template, ratio_ok)`` of a candidate set, cached per set: the scaled ``(n, 6)``
@@ -118,7 +141,9 @@ class SurrogateBoundary:
         if self._packed is not None and self._packed[0].shape == ratios.shape and np.array_equal(self._packed[0], ratios):
             return self._packed
         lo = self.model.scaling.lo
-        X = self.features(ratios, lo[0], lo[1], lo[2], lo[3])
+        X = self.features(ratios, lo[0], lo[1], lo[2], lo[self._nc - 1])
+        if self.takes_cg:
+            X[:, 3] = lo[3]  # (the template's conditions are filled per call; only the ratios' domain is read here)
         ratio_ok = self.model.scaling.in_domain(X)
         if self._trained_ratios is not None:
             known = np.isclose(ratios[:, None], self._trained_ratios[None, :], rtol=1e-6).any(axis=1)
@@ -167,7 +192,7 @@ class SurrogateBoundary:
         ltr, upper, p = np.full(n, np.nan), np.full(n, np.inf), np.full(n, np.nan)
         if inside.any():
             Xn = template.copy()
-            Xn[:, :N_CONDITIONS] = self.model.scaling.transform_leading(cond)
+            Xn[:, :self._nc] = self.model.scaling.transform_leading(cond)
             f, p_all = self.model.raw(Xn, batch=n)
             fail = p_all >= self.model.failure_threshold
             ltr[inside] = np.where(fail, 1.0, f)[inside]
@@ -193,13 +218,17 @@ class SurrogateBoundary:
         if kappa != 0.0:
             signs = self.change_signs(paths)
             k_rel = kappa * signs[0] if self._signs[2] else kappa * signs
+        lead = (mu, speed, payload_kg, self.cg_of(payload_kg)) if self.takes_cg else (mu, speed, payload_kg)
+        # a model without the CG input knows only the default rule's CG: another is outside its domain
+        cg_ok = self.takes_cg or self.payload_cg_m is None
+        driven = self.lateral_accel_max <= 0.0 or speed * speed * abs(kappa) <= self.lateral_accel_max * (1.0 + 1e-6)
         if np.ndim(k_rel) == 0:
-            cond = np.array([mu, speed, payload_kg, k_rel])
-            return cond, bool(np.all((cond >= self._lo) & (cond <= self._hi)))
-        cond = np.empty((len(paths), N_CONDITIONS))
-        cond[:, :3] = (mu, speed, payload_kg)
-        cond[:, 3] = k_rel
-        return cond, np.all((cond >= self._lo) & (cond <= self._hi), axis=1)
+            cond = np.array([*lead, k_rel])
+            return cond, cg_ok and driven and bool(np.all((cond >= self._lo) & (cond <= self._hi)))
+        cond = np.empty((len(paths), self._nc))
+        cond[:, :-1] = lead
+        cond[:, -1] = k_rel
+        return cond, (cg_ok and driven) & np.all((cond >= self._lo) & (cond <= self._hi), axis=1)
 
     def _judge_outside(self, idx, paths, ratios, conditions, ltr, upper, feasible) -> None:
         """Candidates outside the training ranges: the fallback's verdict, or infeasible (arrays filled in place)."""
@@ -226,8 +255,10 @@ class SurrogateBoundary:
         from stplan.units import kg_to_t, mps_to_kmh
 
         lo, hi = self.model.scaling.lo, self.model.scaling.hi
+        k = self._nc - 1
+        cg = (f", payload CG {lo[3]:.3g}-{hi[3]:.3g} m" if self.takes_cg else ", the default payload CG")
         return (f"mu {lo[0]:.3g}-{hi[0]:.3g}, {mps_to_kmh(lo[1]):.0f}-{mps_to_kmh(hi[1]):.0f} km/h, "
-                f"{kg_to_t(lo[2]):.3g}-{kg_to_t(hi[2]):.3g} t, road curvature {lo[3]:.3g} to {hi[3]:.3g} 1/m")
+                f"{kg_to_t(lo[2]):.3g}-{kg_to_t(hi[2]):.3g} t{cg}, road curvature {lo[k]:.3g} to {hi[k]:.3g} 1/m")
 
     def _warn_domain(self, mu: float, speed: float, payload_kg: float, kappa: float = 0.0) -> None:
         if self._warned_domain:
@@ -235,7 +266,8 @@ class SurrogateBoundary:
         from stplan.units import kg_to_t, mps_to_kmh
 
         curve = f", road curvature {kappa:.3g} 1/m" if kappa else ""
-        where = (f"mu {mu:g}, {mps_to_kmh(speed):.3g} km/h, {kg_to_t(payload_kg):.3g} t{curve} lie outside the surrogate's "
+        cg = f", payload CG {self.payload_cg_m:.3g} m" if self.payload_cg_m is not None else ""
+        where = (f"mu {mu:g}, {mps_to_kmh(speed):.3g} km/h, {kg_to_t(payload_kg):.3g} t{cg}{curve} lie outside the surrogate's "
                  f"training ranges ({self.training_ranges()})")
         if self.fallback is not None:
             what = f"those candidates are judged by the {getattr(self.fallback, 'name', 'fallback')} boundary instead"

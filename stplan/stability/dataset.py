@@ -61,6 +61,7 @@ regression target is ``ltr_max`` on the other rows.
 """
 from __future__ import annotations
 
+import math
 import platform
 import sys
 import time
@@ -72,7 +73,7 @@ import pandas as pd
 
 from stplan.errors import InputError
 from stplan.io import atomic_path, atomic_write_json
-from stplan.stability.features import KAPPA_REL_MAX, relative_curvature
+from stplan.stability.features import KAPPA_REL_MAX, KAPPA_REL_MAX_ANY, relative_curvature
 from stplan.units import kmh_to_mps, t_to_kg
 
 __all__ = ["DatasetDesign", "design_table", "generate_dataset", "write_dataset", "read_dataset", "dataset_paths", "DEFAULT_DESIGN",
@@ -91,6 +92,12 @@ class DatasetDesign:
     # kappa_rel levels the grid is repeated at [1/m]: straight, the shipped alignments' R = 800 and 600 m, both ways
     grid_kappa: tuple[float, ...] = (0.0, 1 / 800, -1 / 800, 1 / 600, -1 / 600)
     straight_share: float = 0.25  # share of the off-grid rows on the straight road (kappa_rel = 0) [-]
+    # the payload's CG height of the off-grid rows, drawn uniformly in this range [m] (the grid keeps the default
+    # rule's); () = the default rule everywhere and no payload_cg_m column (a six-feature dataset)
+    payload_cg_range_m: tuple[float, ...] = ()
+    # the largest steady lateral acceleration v^2 |kappa_rel| of an off-grid row [m/s^2]: on a tight curve the
+    # speed range ends where a truck can drive it (a ramp at R 150 m: 76 km/h at 3 m/s^2); 0 = the full box
+    lateral_accel_max: float = 0.0
     n_heldout: int = 2000  # off-grid Latin-hypercube runs for evaluation
     n_calib: int = 2000  # off-grid Latin-hypercube runs for the conformal quantile and the failure threshold
     n_train: int = 4416  # off-grid Latin-hypercube runs added to the training pool (three times the paper's grid)
@@ -118,12 +125,26 @@ def _check_design(design: DatasetDesign) -> tuple[np.ndarray, np.ndarray]:
     if np.any(hi < lo) or lo[0] <= 0 or lo[1] <= 0 or lo[2] < 0:
         raise InputError("design ranges must be increasing with mu > 0, speed > 0, payload >= 0")
     kappas = np.asarray(design.grid_kappa, dtype=float)
-    if max(abs(lo[3]), abs(hi[3])) > KAPPA_REL_MAX or kappas.size == 0 or np.any(np.abs(kappas) > KAPPA_REL_MAX):
-        raise InputError(f"design curvatures must lie within +-{KAPPA_REL_MAX:g} 1/m (the surrogate's domain), "
+    if max(abs(lo[3]), abs(hi[3])) > KAPPA_REL_MAX_ANY or kappas.size == 0 or np.any(np.abs(kappas) > KAPPA_REL_MAX_ANY):
+        raise InputError(f"design curvatures must lie within +-{KAPPA_REL_MAX_ANY:g} 1/m (radius 150 m), "
                          f"got range {design.kappa_range} and grid {design.grid_kappa}")
     if not 0.0 <= design.straight_share <= 1.0:
         raise InputError(f"straight_share must be in [0, 1], got {design.straight_share}")
+    _check_cg(design)
+    if not (math.isfinite(design.lateral_accel_max) and design.lateral_accel_max >= 0.0):
+        raise InputError(f"lateral_accel_max must be >= 0 m/s^2 (0: no cap), got {design.lateral_accel_max}")
     return lo, hi
+
+
+def _check_cg(design: DatasetDesign) -> None:
+    """The CG range: empty (the default rule), or (lo, hi) inside the roll model's (1.25, 2.6] m."""
+    from stplan.limits import PAYLOAD_CG
+
+    r = design.payload_cg_range_m
+    if r == ():
+        return
+    if len(r) != 2 or not (PAYLOAD_CG.lo < r[0] <= r[1] <= PAYLOAD_CG.hi):
+        raise InputError(f"payload_cg_range_m must be () or (lo, hi) within {PAYLOAD_CG.text()}, got {r}")
 
 
 def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> pd.DataFrame:
@@ -136,14 +157,16 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
                                      indexing="ij")
     grid = pd.DataFrame({"design": "grid", "ratio_index": r.ravel(), "mu": mu.ravel(), "speed": v.ravel(),
                          "payload_kg": p.ravel(), "kappa_rel": kappa.ravel()})
+    if design.payload_cg_range_m:
+        grid["payload_cg_m"] = default_cg(grid["payload_kg"].to_numpy())
     rows = [grid] if min(design.grid) > 0 else []  # grid (0, 0, 0): the off-grid designs only
     seeds = np.random.SeedSequence(design.seed).spawn(4)
     for name, count, ss in (("heldout", design.n_heldout, seeds[0]), ("calib", design.n_calib, seeds[1]),
                             ("train", design.n_train, seeds[2])):
         if count:
-            rows.append(_lhs_rows(name, count, ss, lo, hi, ratios.size, design.straight_share))
+            rows.append(_lhs_rows(name, count, ss, lo, hi, ratios.size, design))
     if design.n_verdict:
-        cond = _lhs_rows("verdict", design.n_verdict, seeds[3], lo, hi, ratios.size, design.straight_share)
+        cond = _lhs_rows("verdict", design.n_verdict, seeds[3], lo, hi, ratios.size, design)
         rows.append(cond.loc[cond.index.repeat(ratios.size)].assign(
             ratio_index=np.tile(np.arange(ratios.size), design.n_verdict), condition=np.repeat(np.arange(design.n_verdict), ratios.size)))
     df = pd.concat(rows, ignore_index=True)
@@ -156,18 +179,41 @@ def design_table(ratios: np.ndarray, design: DatasetDesign = DEFAULT_DESIGN) -> 
     return df
 
 
+def default_cg(payload_kg) -> np.ndarray:
+    """The default rule's payload CG height per payload [m] (:func:`stplan.vehicle.make_params`)."""
+    from stplan.vehicle import make_params
+
+    p = np.asarray(payload_kg, dtype=float)
+    cache = {v: float(make_params(v).payload_cg_m) for v in np.unique(p)}
+    return np.array([cache[v] for v in p])
+
+
 def _lhs_rows(name: str, count: int, seed, lo: np.ndarray, hi: np.ndarray, n_ratios: int,
-              straight_share: float) -> pd.DataFrame:
-    """``count`` scrambled Latin-hypercube rows over (mu, speed, payload, curvature stratum, ratio stratum)."""
+              design: DatasetDesign) -> pd.DataFrame:
+    """``count`` scrambled Latin-hypercube rows over (mu, speed, payload, curvature stratum, ratio stratum[, CG]).
+
+    With ``design.lateral_accel_max`` the speed coordinate spans, at each row's curvature, from the
+    lowest speed to the lower of the highest and sqrt(a_max / |kappa_rel|): a tight curve is sampled
+    at the speeds it can be driven at, still stratified in the coordinate.
+    """
     from scipy.stats import qmc
 
-    u = qmc.LatinHypercube(d=5, rng=np.random.default_rng(seed)).random(count)
+    cg = bool(design.payload_cg_range_m)
+    u = qmc.LatinHypercube(d=6 if cg else 5, rng=np.random.default_rng(seed)).random(count)
     x = lo[:3] + u[:, :3] * (hi[:3] - lo[:3])  # qmc.scale refuses a degenerate (fixed) range
     # the curvature coordinate: its lowest share is the straight road, the rest spans the range uniformly
-    curved = (u[:, 3] - straight_share) / max(1.0 - straight_share, 1e-12)
-    kappa = np.where(u[:, 3] < straight_share, 0.0, lo[3] + curved * (hi[3] - lo[3]))
-    return pd.DataFrame({"design": name, "ratio_index": np.minimum((u[:, 4] * n_ratios).astype(int), n_ratios - 1),
-                         "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2], "kappa_rel": kappa})
+    share = design.straight_share
+    curved = (u[:, 3] - share) / max(1.0 - share, 1e-12)
+    kappa = np.where(u[:, 3] < share, 0.0, lo[3] + curved * (hi[3] - lo[3]))
+    if design.lateral_accel_max > 0.0:
+        top = np.minimum(hi[1], np.sqrt(design.lateral_accel_max / np.maximum(np.abs(kappa), 1e-12)))
+        x[:, 1] = lo[1] + u[:, 1] * np.maximum(top - lo[1], 0.0)
+    df = pd.DataFrame({"design": name, "ratio_index": np.minimum((u[:, 4] * n_ratios).astype(int), n_ratios - 1),
+                       "mu": x[:, 0], "speed": x[:, 1], "payload_kg": x[:, 2], "kappa_rel": kappa})
+    if cg:
+        c_lo, c_hi = design.payload_cg_range_m
+        df["payload_cg_m"] = c_lo + u[:, 5] * (c_hi - c_lo)
+    return df
 
 
 def generate_dataset(cluster=None, design: DatasetDesign = DEFAULT_DESIGN, driver=None, chunk: int = 256,
@@ -241,9 +287,11 @@ def _simulate(df: pd.DataFrame, paths, driver, chunk: int, progress: bool) -> tu
             idx = order[s:s + chunk]
             sub = df.iloc[idx]
             ts = time.perf_counter()
+            cg = sub["payload_cg_m"].to_numpy() if "payload_cg_m" in sub.columns else None  # (None: the default rule)
             res = simulate_lane_changes([paths[i] for i in sub["ratio_index"]], sub["speed"].to_numpy(),
                                         sub["mu"].to_numpy(), sub["payload_kg"].to_numpy(), driver=driver,
-                                        keep_series=False, road_curvature=sub["road_curvature"].to_numpy())
+                                        keep_series=False, road_curvature=sub["road_curvature"].to_numpy(),
+                                        payload_cg_m=cg)
             sim_seconds += time.perf_counter() - ts
             for attr, col in _RESULT_COLUMNS.items():
                 cols[col][idx] = getattr(res, attr)

@@ -36,7 +36,7 @@ from stplan.stability.artefact import SurrogateModel
 from stplan.stability.metrics import PAPER_TABLE3
 from stplan.stability.plan_level import plan_level_lines
 from stplan.stability.pipeline import (TARGET, calibrate, calibration_rows, design_frame, failure_of, features_of,
-                                       pool_frame, score_model)
+                                       names_of, pool_frame, score_model)
 
 __all__ = ["evaluate_model", "gbm_baseline", "physics_baseline", "format_report", "plot_predictions",
            "GOALS", "GOAL_SCOPES", "check_goals"]
@@ -424,7 +424,7 @@ def plot_predictions(model: SurrogateModel, df: pd.DataFrame, out, threshold: fl
     thr = model.threshold if threshold is None else threshold
     fig, axes = plt.subplots(1, len(sets), figsize=(4.2 * len(sets), 4.2), sharex=True, sharey=True, constrained_layout=True)
     for ax, (name, d) in zip(np.atleast_1d(axes), sets):
-        f, p = model.outputs(features_of(d))
+        f, p = model.outputs(features_of(d, names_of(model)))
         y, fail = d[TARGET].to_numpy(float), failure_of(d)
         m = regression_metrics(y[~fail], f[~fail])
         curved = d["kappa_rel"].to_numpy(float) != 0.0

@@ -48,19 +48,43 @@ import numpy as np
 
 from stplan.errors import InputError
 
-__all__ = ["FEATURES", "FEATURE_UNITS", "KAPPA_REL_MAX", "N_CONDITIONS", "MinMaxScaling", "feature_matrix",
-           "relative_curvature", "check_road_curvature"]
+__all__ = ["FEATURES", "FEATURES_CG", "FEATURE_SETS", "FEATURE_UNITS", "KAPPA_REL_MAX", "KAPPA_REL_MAX_ANY", "N_CONDITIONS", "MinMaxScaling",
+           "feature_matrix", "feature_set", "n_conditions", "relative_curvature", "check_road_curvature"]
 
 FEATURES: tuple[str, ...] = ("mu", "speed", "payload_kg", "kappa_rel", "w1", "w2")
-FEATURE_UNITS: dict[str, str] = {"mu": "-", "speed": "m/s", "payload_kg": "kg", "kappa_rel": "1/m", "w1": "-", "w2": "-"}
-KAPPA_REL_MAX = 1.0 / 500.0  # largest |road curvature| the surrogate answers for [1/m] (radius 500 m)
-N_CONDITIONS = 4  # the leading columns a plan call fills: mu, speed, payload_kg, kappa_rel
-_W2 = FEATURES.index("w2")
+# the seven features of a surrogate that takes the payload's CG height (issue 21; artefact format 4):
+# the CG after the payload, among the conditions a plan call fills
+FEATURES_CG: tuple[str, ...] = ("mu", "speed", "payload_kg", "payload_cg_m", "kappa_rel", "w1", "w2")
+FEATURE_SETS: tuple[tuple[str, ...], ...] = (FEATURES, FEATURES_CG)
+FEATURE_UNITS: dict[str, str] = {"mu": "-", "speed": "m/s", "payload_kg": "kg", "payload_cg_m": "m", "kappa_rel": "1/m",
+                                 "w1": "-", "w2": "-"}
+KAPPA_REL_MAX = 1.0 / 500.0  # largest |road curvature| the shipped design covers [1/m] (radius 500 m)
+# largest |road curvature| an artefact may declare in its training range [1/m] (radius 150 m: the ramps of
+# issue 21; a model answers only inside its own recorded range)
+KAPPA_REL_MAX_ANY = 1.0 / 150.0
+N_CONDITIONS = 4  # the leading columns a plan call fills (six features): mu, speed, payload_kg, kappa_rel
 
 
-def feature_matrix(mu, speed, payload_kg, kappa_rel, w1, w2) -> np.ndarray:
-    """Stack the six features (SI units) into an ``(n, 6)`` float64 matrix; scalars broadcast."""
-    cols = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (mu, speed, payload_kg, kappa_rel, w1, w2)))
+def feature_set(n_columns: int) -> tuple[str, ...]:
+    """The feature names of a matrix with ``n_columns`` columns (6: :data:`FEATURES`, 7: :data:`FEATURES_CG`)."""
+    for names in FEATURE_SETS:
+        if len(names) == n_columns:
+            return names
+    raise InputError(f"feature matrix must have {' or '.join(str(len(f)) for f in FEATURE_SETS)} columns "
+                     f"({' / '.join(map(str, FEATURE_SETS))}), got {n_columns}")
+
+
+def n_conditions(names: tuple[str, ...]) -> int:
+    """The number of leading condition columns of a feature set (those before w1)."""
+    return names.index("w1")
+
+
+def feature_matrix(mu, speed, payload_kg, kappa_rel, w1, w2, payload_cg_m=None) -> np.ndarray:
+    """Stack the features (SI units) into an ``(n, 6)`` float64 matrix, or ``(n, 7)`` with ``payload_cg_m``
+    (:data:`FEATURES_CG` order); scalars broadcast."""
+    values = (mu, speed, payload_kg, kappa_rel, w1, w2) if payload_cg_m is None else (
+        mu, speed, payload_kg, payload_cg_m, kappa_rel, w1, w2)
+    cols = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in values))
     return np.stack([np.ravel(c) for c in cols], axis=1)
 
 
@@ -108,30 +132,42 @@ class MinMaxScaling:
     log_w2: bool = True
     names: tuple[str, ...] = field(default=FEATURES)
 
+    @property
+    def w2_index(self) -> int:
+        return self.names.index("w2")
+
+    @property
+    def n_conditions(self) -> int:
+        """The leading condition columns a plan call fills (mu, speed, payload [, CG], kappa_rel)."""
+        return n_conditions(self.names)
+
     @classmethod
     def fit(cls, X: np.ndarray, log_w2: bool = True, ranges: dict[str, tuple[float, float]] | None = None) -> "MinMaxScaling":
-        """Ranges from the rows of ``X`` (``(n, 6)``, SI units); ``ranges`` gives some features' ranges instead.
+        """Ranges from the rows of ``X`` (``(n, 6)`` or ``(n, 7)``, SI units: :func:`feature_set`); ``ranges``
+        gives some features' ranges instead.
 
         A given range must contain every row's value of that feature (it replaces the data's
         extremes by the design's, it does not clip). Not for w2 (its axis may be logarithmic).
         """
-        Z = _pre(np.asarray(X, dtype=np.float64), log_w2)
-        if Z.ndim != 2 or Z.shape[1] != len(FEATURES) or Z.shape[0] == 0:
-            raise InputError(f"feature matrix must be (n > 0, {len(FEATURES)}), got {Z.shape}")
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[0] == 0:
+            raise InputError(f"feature matrix must be (n > 0, {len(FEATURES)} or {len(FEATURES_CG)}), got {X.shape}")
+        names = feature_set(X.shape[1])
+        Z = _pre(X, log_w2, names)
         if not np.all(np.isfinite(Z)):
             raise InputError("feature matrix contains non-finite values")
         lo, hi = Z.min(axis=0), Z.max(axis=0)
         for name, (r_lo, r_hi) in (ranges or {}).items():
-            j = FEATURES.index(name)
-            if j == _W2 or not (r_lo <= lo[j] and hi[j] <= r_hi):
+            j = names.index(name)
+            if name == "w2" or not (r_lo <= lo[j] and hi[j] <= r_hi):
                 raise InputError(f"the given range [{r_lo:g}, {r_hi:g}] of {name} does not contain its data "
                                  f"[{lo[j]:g}, {hi[j]:g}] (and w2 takes none)")
             lo[j], hi[j] = r_lo, r_hi
-        return cls(tuple(map(float, lo)), tuple(map(float, hi)), log_w2)
+        return cls(tuple(map(float, lo)), tuple(map(float, hi)), log_w2, names)
 
     def transform(self, X: np.ndarray) -> np.ndarray:
         """Map features to [0, 1] inside the training ranges (outside them: beyond [0, 1])."""
-        Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2)
+        Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2, self.names)
         lo, span = np.asarray(self.lo), np.asarray(self.hi) - np.asarray(self.lo)
         safe = np.where(span > 0, span, 1.0)
         return np.where(span > 0, (Z - lo) / safe, 0.0)
@@ -143,7 +179,7 @@ class MinMaxScaling:
         Z = lo + Xn * span
         if self.log_w2:
             Z = Z.copy()
-            Z[:, _W2] = 10.0 ** Z[:, _W2]
+            Z[:, self.w2_index] = 10.0 ** Z[:, self.w2_index]
         return Z
 
     def bounds(self, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +190,7 @@ class MinMaxScaling:
 
     def in_domain(self, X: np.ndarray, rtol: float = 1e-6) -> np.ndarray:
         """Boolean per row: every feature inside the training range (a small tolerance)."""
-        Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2)
+        Z = _pre(np.asarray(X, dtype=np.float64), self.log_w2, self.names)
         lo, hi = self.bounds(rtol)
         return np.all((Z >= lo) & (Z <= hi), axis=1)
 
@@ -167,8 +203,8 @@ class MinMaxScaling:
         """
         values = np.asarray(values, dtype=np.float64)
         k = values.shape[-1]
-        if k > _W2:
-            raise ValueError(f"transform_leading covers the first {_W2} features at most (w2 is on a log axis)")
+        if k > self.w2_index:
+            raise ValueError(f"transform_leading covers the first {self.w2_index} features at most (w2 is on a log axis)")
         lo, span = np.asarray(self.lo[:k]), np.asarray(self.hi[:k]) - np.asarray(self.lo[:k])
         return np.where(span > 0, (values - lo) / np.where(span > 0, span, 1.0), 0.0)
 
@@ -179,23 +215,24 @@ class MinMaxScaling:
     @classmethod
     def from_json(cls, d: dict) -> "MinMaxScaling":
         names = tuple(d["names"])
-        if names != FEATURES:
-            raise ValueError(f"feature names {names} differ from {FEATURES}")
+        if names not in FEATURE_SETS:
+            raise ValueError(f"feature names {names} are none of {' / '.join(map(str, FEATURE_SETS))}")
         lo, hi = tuple(map(float, d["lo"])), tuple(map(float, d["hi"]))
-        if len(lo) != len(FEATURES) or len(hi) != len(FEATURES):
+        if len(lo) != len(names) or len(hi) != len(names):
             raise ValueError("scaling ranges must have one entry per feature")
         return cls(lo, hi, bool(d["log_w2"]), names)
 
 
-def _pre(X: np.ndarray, log_w2: bool) -> np.ndarray:
+def _pre(X: np.ndarray, log_w2: bool, names: tuple[str, ...] = FEATURES) -> np.ndarray:
     if X.ndim == 1:
         X = X[None, :]
-    if X.ndim != 2 or X.shape[1] != len(FEATURES):
-        raise InputError(f"feature matrix must have {len(FEATURES)} columns {FEATURES}, got shape {X.shape}")
+    if X.ndim != 2 or X.shape[1] != len(names):
+        raise InputError(f"feature matrix must have {len(names)} columns {names}, got shape {X.shape}")
     if not log_w2:
         return X
-    if np.any(X[:, _W2] <= 0):
+    w2 = names.index("w2")
+    if np.any(X[:, w2] <= 0):
         raise InputError("w2 must be positive (it is scaled on a log axis)")
     Z = X.copy()
-    Z[:, _W2] = np.log10(Z[:, _W2])
+    Z[:, w2] = np.log10(Z[:, w2])
     return Z

@@ -24,6 +24,7 @@ poor on curves, or in the other direction, shows it.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
 import time
@@ -34,14 +35,14 @@ import pandas as pd
 from stplan.errors import InputError
 from stplan.stability.artefact import SurrogateModel, current_model_hash
 from stplan.stability.conformal import binned_quantiles, conformal_quantile, failure_threshold
-from stplan.stability.features import FEATURE_UNITS, FEATURES
+from stplan.stability.features import FEATURE_UNITS, FEATURES, FEATURES_CG, feature_set
 from stplan.stability.metrics import (COVERAGE_EDGES, classification_metrics, conformal_metrics, coverage_by_bin,
                                       regression_metrics, verdict_metrics)
 from stplan.stability.config import ModelConfig
 from stplan.stability.train import TrainConfig, make_splits, train_model
 
 __all__ = ["TARGET", "POOL_DESIGNS", "CURVATURE_BUCKETS", "pool_frame", "design_frame", "calibration_rows", "calibration_meta", "features_of",
-           "failure_of", "train_surrogate", "score_model", "curvature_masks", "design_ranges"]
+           "failure_of", "names_of", "train_surrogate", "score_model", "curvature_masks", "design_ranges"]
 
 TARGET = "ltr_max"
 POOL_DESIGNS = ("grid", "train")  # the designs the 7:3 train / test split cuts
@@ -50,14 +51,27 @@ POOL_DESIGNS = ("grid", "train")  # the designs the 7:3 train / test split cuts
 CURVATURE_BUCKETS = ("straight", "inside", "outside", "curved")
 
 
-def features_of(df: pd.DataFrame) -> np.ndarray:
-    """The ``(n, 6)`` feature matrix (SI units) of a dataset table."""
-    missing = [c for c in (*FEATURES, TARGET) if c not in df.columns]
+def features_of(df: pd.DataFrame, names: tuple[str, ...] | None = None) -> np.ndarray:
+    """The feature matrix (SI units) of a dataset table in the order of ``names`` (a model's
+    ``scaling.names``); None: the dataset's own, seven with a ``payload_cg_m`` column
+    (:data:`~stplan.stability.features.FEATURES_CG`), else six."""
+    if names is None:
+        names = FEATURES_CG if "payload_cg_m" in df.columns else FEATURES
+    missing = [c for c in (*names, TARGET) if c not in df.columns]
     if missing:
         hint = (" (a dataset made before the road-curvature input: make a new one with `stplan stability dataset`)"
-                if missing == ["kappa_rel"] else "")
+                if missing == ["kappa_rel"] else
+                " (a dataset made before the payload-CG input: make a new one with `stplan stability dataset`)"
+                if missing == ["payload_cg_m"] else "")
         raise InputError(f"dataset lacks the columns {missing}{hint}")
-    return df.loc[:, list(FEATURES)].to_numpy(dtype=np.float64)
+    return df.loc[:, list(names)].to_numpy(dtype=np.float64)
+
+
+def names_of(model) -> tuple[str, ...] | None:
+    """A model's feature names (its scaling's); None for a model without a scaling (the GBM baseline
+    of the evaluation, fitted on the dataset's own features)."""
+    scaling = getattr(model, "scaling", None)
+    return None if scaling is None else tuple(scaling.names)
 
 
 def failure_of(df: pd.DataFrame) -> np.ndarray:
@@ -105,7 +119,7 @@ def calibrate(model: SurrogateModel, cal: pd.DataFrame, edges=()) -> dict:
     (:func:`~stplan.stability.conformal.binned_quantiles`). Returns the bins' table (``{}``
     without edges or rows) for the model's metadata.
     """
-    f, p = model.outputs(features_of(cal))
+    f, p = model.outputs(features_of(cal, names_of(model)))
     fail = failure_of(cal)
     y = cal[TARGET].to_numpy(float)
     model.q = conformal_quantile(y[~fail], f[~fail], model.alpha) if (~fail).any() else float("inf")
@@ -149,7 +163,7 @@ def curvature_masks(d: pd.DataFrame) -> dict[str, np.ndarray]:
 
 def _set_scores(model: SurrogateModel, d: pd.DataFrame) -> dict:
     """Every score of ``model`` on the rows ``d``, and again per curvature bucket (``by_curvature``)."""
-    f, p = model.outputs(features_of(d))
+    f, p = model.outputs(features_of(d, names_of(model)))
     y, fail, unsafe = d[TARGET].to_numpy(float), failure_of(d), unsafe_of(d)
     out = _blocks(model, y, fail, unsafe, f, p)
     out["by_curvature"] = {k: _blocks(model, y[m], fail[m], unsafe[m], f[m], p[m]) for k, m in curvature_masks(d).items()}
@@ -217,6 +231,8 @@ def train_surrogate(df: pd.DataFrame, dataset_meta: dict | None = None, model_co
     if len(pool) < 50:
         raise InputError(f"dataset has {len(pool)} training rows (grid and train designs); at least 50 are needed")
     X, y, fail = features_of(pool), pool[TARGET].to_numpy(float), failure_of(pool)
+    if model_config.n_features != X.shape[1]:  # the dataset's features decide the tokens (six, or seven with the CG)
+        model_config = dataclasses.replace(model_config, n_features=int(X.shape[1]))
     if not np.all(np.isfinite(y)):
         raise InputError("dataset target ltr_max contains non-finite values")
     splits = make_splits(len(pool), config, external_calib=bool(len(design_frame(df, "calib"))))
@@ -260,7 +276,7 @@ def design_ranges(dataset_meta: dict, X_fit: np.ndarray) -> dict[str, tuple[floa
     or whose fit rows do not curve both ways, is scaled by its data.
     """
     rng = (dataset_meta.get("design") or {}).get("kappa_range")
-    k = X_fit[:, FEATURES.index("kappa_rel")]
+    k = X_fit[:, feature_set(X_fit.shape[1]).index("kappa_rel")]
     if rng is None or not (k.min() < 0.0 < k.max()):
         return {}
     lo, hi = float(rng[0]), float(rng[1])
@@ -286,10 +302,10 @@ def _provenance(res, config: TrainConfig, splits: dict, dataset_meta: dict) -> d
     return {
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "roll_model_hash": dataset_meta.get("roll_model_hash") or current_model_hash(),
-        "features": list(FEATURES),
+        "features": list(res.scaling.names),
         # the training ranges per feature in SI units (w2 not on its log axis): the surrogate's domain
         "feature_ranges": {name: {"lo": float(lo), "hi": float(hi), "unit": FEATURE_UNITS[name]}
-                           for name, lo, hi in zip(FEATURES, *_si_ranges(res.scaling))},
+                           for name, lo, hi in zip(res.scaling.names, *_si_ranges(res.scaling))},
         "road_curvature": "kappa_rel = road curvature (+ = the road turns left) x sign(lateral offset of the candidate) "
                           "(+ = the change goes to the inside of the curve) [1/m]; |road curvature| <= 1/500 1/m",
         "target": TARGET,
@@ -321,7 +337,7 @@ def _si_ranges(scaling) -> tuple[list[float], list[float]]:
     """The scaling's per-feature (lo, hi) in SI units (w2 back from its log axis)."""
     lo, hi = list(scaling.lo), list(scaling.hi)
     if scaling.log_w2:
-        j = FEATURES.index("w2")
+        j = scaling.w2_index
         lo[j], hi[j] = 10.0 ** lo[j], 10.0 ** hi[j]
     return lo, hi
 

@@ -62,7 +62,7 @@ def _inside(model: SurrogateModel, new: pd.DataFrame) -> pd.DataFrame:
     would calibrate a bound that is never used; a dataset with none inside is refused.
     """
     off = new[new["design"].isin(OFFGRID_DESIGNS)]
-    inside = model.scaling.in_domain(features_of(off))
+    inside = model.scaling.in_domain(features_of(off, model.scaling.names))
     if not inside[off["design"].to_numpy() == "calib"].any():
         raise InputError("none of the dataset's calibration rows lies inside the surrogate's training ranges "
                          "(model.json feature_ranges): make the dataset with the ranges the model was trained on")

@@ -56,9 +56,10 @@ def test_design_has_paper_size_and_off_grid_sets():
     assert (df.w1 == 1).all() and df.sample_id.is_unique
 
 
-@pytest.mark.parametrize("change", [{"kappa_range": (-0.01, 0.01)}, {"grid_kappa": (1 / 300,)}, {"grid_kappa": ()},
+@pytest.mark.parametrize("change", [{"kappa_range": (-0.01, 0.01)}, {"grid_kappa": (1 / 100,)}, {"grid_kappa": ()},
                                     {"straight_share": 1.5}])
 def test_design_curvatures_outside_the_domain_are_refused(change):
+    """Beyond radius 150 m (the ramp domain), no curvature at all, or a share outside [0, 1]."""
     from dataclasses import replace
 
     from stplan.errors import InputError
