@@ -2,7 +2,7 @@
 
 Modules
 -------
-features    the six features and their min-max scaling (eq 18)
+features    the six features (seven with the payload CG) and their min-max scaling (eq 18)
 dataset     closed-loop LTR_max dataset from the embedded roll model (grid + off-grid set)
 model       the encoder-decoder Transformer regression (eq 19-24), torch.nn layers
 train       splits, the paper's schedule, early stopping

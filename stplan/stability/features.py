@@ -1,6 +1,11 @@
-"""The surrogate's six input features and their min-max scaling (paper eq 18).
+"""The surrogate's input features and their min-max scaling (paper eq 18).
 
-Features, in this order (the order is also the token position of the positional
+Two feature sets: :data:`FEATURES`, the six below (artefact format 3, the shipped model), and
+:data:`FEATURES_CG`, the same with the payload's CG height ``payload_cg_m`` [m] after the payload
+(format 4, issue 21): a dataset with a ``payload_cg_m`` column trains the seven. A scaling
+carries its set's names, and every index (w2, the condition columns) is read from them.
+
+Features of the six, in this order (the order is also the token position of the positional
 encoding, eq 19):
 
 ====  ==========  ======  =================================================
