@@ -28,11 +28,12 @@ from .network import EDGE_ID, Network
 from .scenario import Scenario
 from .scenario_tables import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, SCRIPTED_TRUCK_MAX_KMH, EgoGeometry
 
-__all__ = ["ROUTE_ID", "EGO_ID", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id", "truck_brake_capacity",
+__all__ = ["ROUTE_ID", "EGO_ID", "BG_TRUCK_TYPE", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id", "truck_brake_capacity",
            "BRAKE_CAP_MPS2"]
 
 ROUTE_ID = "r_hw"
 EGO_ID = "ego"
+BG_TRUCK_TYPE = "bg_truck"  # the background flow's truck type (sumo_bridge.fleet draws the automated ones among them)
 EGO_TYPE = "ego_semi"
 
 
@@ -149,11 +150,11 @@ def _background_lines(sc: Scenario, net: Network) -> list[str]:
         f'probability="{1.0 - t.truck_share:.6f}"{overtake}{sub}/>\n'
     )
     lines.append(
-        f'    <vType id="bg_truck" vClass="trailer" length="16.5" width="2.55" maxSpeed="{truck_vmax:.4f}" '
+        f'    <vType id="{BG_TRUCK_TYPE}" vClass="trailer" length="16.5" width="2.55" maxSpeed="{truck_vmax:.4f}" '
         f'accel="1.0" decel="4.0" tau="1.2" speedDev="0.05" sigma="{t.sigma}" guiShape="truck/semitrailer" '
         f'probability="{t.truck_share:.6f}"{sub}/>\n'
     )
-    lines.append('    <vTypeDistribution id="bg_mix" vTypes="bg_car bg_truck"/>\n')
+    lines.append(f'    <vTypeDistribution id="bg_mix" vTypes="bg_car {BG_TRUCK_TYPE}"/>\n')
     # scripted vehicles: no driver noise, exact speed, their own lane (lane changes are
     # switched off by the loop once they are on the road)
     car, truck = (f'length="{SCRIPTED_LENGTH_M[k]:g}" decel="{SCRIPTED_DECEL_MPS2[k]:g}"' for k in ("car", "truck"))
