@@ -226,6 +226,43 @@ def keep_to_the_requested_side(api, setup: RunSetup, vid: str) -> tuple[int, ...
     return lanes
 
 
+#: SUMO braking beyond which the replay asks the roll model's brakes directly (the speed controller asks
+#: at most the service deceleration, stplan.vehicle.params.BrakeConfig.service_decel) [m/s^2]
+REPLAY_BRAKE_MPS2 = 3.0
+REPLAY_SPEED_GAIN = 2.0  # brake demand per m/s the model runs faster than SUMO's truck while braking [1/s]
+
+
+def replay_longitudinal(st, v, i: int, dt: float) -> dict:
+    """The roll model's longitudinal input for step ``i`` of a replay of SUMO's speeds ``v``.
+
+    SUMO's own lane change drives a kinematic truck that brakes up to the capacity at once; the
+    speed controller the replay drives with asks the brakes for at most service braking, so
+    behind an obstacle the replayed truck ran faster than SUMO's, along SUMO's path, and the
+    roll model rolled it over where SUMO's truck was crawling. Where SUMO brakes harder than
+    :data:`REPLAY_BRAKE_MPS2` (now or one brake lag ahead), or the model has fallen more than
+    0.5 m/s behind in braking, the brakes are asked for SUMO's deceleration one brake lag ahead
+    plus a correction of the speed difference; elsewhere the model tracks SUMO's speed.
+    """
+    from stplan.vehicle.braking import BRAKE_LAG_S
+
+    target = max(float(v[i]), 1.0)
+    n = len(v)
+
+    def sumo_decel(k: int) -> float:
+        k = min(max(k, 1), n - 1)
+        return (float(v[k - 1]) - float(v[k])) / dt
+
+    # the replay knows SUMO's whole trajectory: the brakes are asked for SUMO's deceleration one
+    # air-brake lag ahead, so that the model's lagged brakes act when SUMO's truck brakes
+    lead = int(round(BRAKE_LAG_S / dt))
+    decel = max(sumo_decel(i), sumo_decel(i + lead)) if i > 0 else 0.0
+    # the model's speed against SUMO's at the same instant (the start of the step)
+    ahead = (st.speed - float(v[i - 1])) if st is not None and i > 0 else 0.0
+    if decel > REPLAY_BRAKE_MPS2 or ahead > 0.5:
+        return {"decel": min(max(sumo_decel(i + lead) + REPLAY_SPEED_GAIN * ahead, 0.0), 15.0)}
+    return {"speed": target}
+
+
 class SumoTruck:
     """A truck driven by SUMO's own lane-change model (the ``sumo`` planner; see the module docstring)."""
 
@@ -307,8 +344,9 @@ class SumoTruck:
         drive.truck.set_path(path, road=drive.road)
         rec.replay_path = path
         drive.active = True
+        dt = sc.simulation.step_s
         for i, row in enumerate(rec.rows[:len(t)]):
-            drive.st = st = drive.truck.advance(sc.simulation.step_s, max(float(v[i]), 1.0))
+            drive.st = st = drive.truck.advance(dt, **replay_longitudinal(drive.st, v, i, dt))
             if st.status != "ok":
                 rec.vehicle_status = st.status
                 break

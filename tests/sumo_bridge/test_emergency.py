@@ -152,6 +152,22 @@ def test_a_take_over_from_sumos_braking_keeps_the_brakes_applied_and_stops_behin
 
 @pytest.mark.sumo
 @pytest.mark.timeout(300)
+def test_the_replay_of_sumos_emergency_lane_change_brakes_as_sumos_truck_did(tmp_path):
+    """SUMO's own lane change past a stopped car brakes its kinematic truck at up to 5.6 m/s^2; the roll
+    model that replays it after the run asks its brakes for that (one brake lag ahead) instead of
+    tracking the speed with at most service braking, which left it 8.4 m/s faster than SUMO's truck
+    along SUMO's path (and rolled it over on placements of our own)."""
+    out = tmp_path / "near"
+    s = run_scenario(load_scenario(EMERGENCY / "stopped_car_near.toml", {"planner.name": "sumo"}), out)
+    assert s["simulation"] == "ran" and s["vehicle_status"] == "ok" and s["collisions"] == 0
+    ts = pd.read_parquet(out / "timeseries.parquet").dropna(subset=["speed", "obs_speed"])
+    braking = ts[ts["obs_accel"] < -0.5]
+    assert len(braking) > 40 and -braking["obs_accel"].min() > 4.0  # SUMO braked well beyond service braking
+    assert (braking["speed"] - braking["obs_speed"]).abs().max() < 2.5
+
+
+@pytest.mark.sumo
+@pytest.mark.timeout(300)
 def test_background_traffic_the_truck_cannot_stop_behind_is_cleared(tmp_path):
     """Dense 30 km/h background trucks: the truck is inserted only where it can stop at service braking."""
     out = tmp_path / "q"
