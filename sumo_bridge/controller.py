@@ -30,13 +30,14 @@ from typing import Any
 from stplan.errors import SimulationError
 from stplan.evasion import EvasionPaths
 from stplan.services import AbortPaths, PathSource, PlanService
-from stplan.traffic import LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow, brake_demand
+from stplan.traffic import (FULL_BRAKE_DEMAND, LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow,
+                            brake_demand)
 from stplan.traffic import step as policy_step
 from stplan.transitions import change_curvatures, change_stretch, replay_path
 
 from .control import EgoControl
 from .demand import truck_brake_capacity
-from .drive import ModelDrive, sumo_braking
+from .drive import ModelDrive
 from .insertion import road_position
 from .record import PlanStats, RunRecord
 from .setup import RunSetup
@@ -101,7 +102,6 @@ class PolicyTruck:
                                  max_decel=truck_brake_capacity(sc), evade=self._evade)
         self.pstate = PolicyState()
         self.t_done = math.nan  # SUMO time the last manoeuvre ended (its after_change_s runs from there)
-        self.sumo_braking = 0.0  # SUMO's braking of the truck in the last step [m/s^2]
 
     @property
     def path(self):
@@ -117,12 +117,12 @@ class PolicyTruck:
         """The policy's evasion service: roll-checked evasive paths from the truck's state into ``lane``.
 
         A copy of the roll model in the truck's state (set at rest where SUMO has the truck when
-        the model is not driving, its brakes applied at SUMO's braking of the step, as the truck's
-        own model will start) drives each candidate with the brake demand ``decel`` held.
+        the model is not driving, its brakes applied at SUMO's braking of the step, ``now.braking``,
+        as the truck's own model will start) drives each candidate with the brake demand ``decel`` held.
         """
         twin = self.drive.truck.copy()
         if not self.drive.active:
-            self.drive.reset(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin, brake_decel=self.sumo_braking)
+            self.drive.reset(now.x_rear, now.y_rear, max(now.speed, 1.0), model=twin, brake_decel=now.braking)
         return self.evasions(twin, float(self.setup.net.lane_centres_y[lane]), float(decel))
 
     def _curvature_ahead(self, now: TruckNow) -> tuple[float, ...]:
@@ -142,7 +142,6 @@ class PolicyTruck:
     def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
         """The policy's step and its action applied; (go on?, the policy's record of the step)."""
         now = self.drive.truck_now(obs)
-        self.sumo_braking = sumo_braking(obs)  # (what an evasion's twin starts with, :meth:`_evade`)
         kappa = (0.0,) if self.setup.frame.straight else self._curvature_ahead(now)
         res = policy_step(self.pstate, StepInput(t, obs, now, kappa), self.ctx)
         self.pstate = res.state
@@ -259,7 +258,7 @@ def replay_longitudinal(st, v, i: int, dt: float) -> dict:
     # the model's speed against SUMO's at the same instant (the start of the step)
     ahead = (st.speed - float(v[i - 1])) if st is not None and i > 0 else 0.0
     if decel > REPLAY_BRAKE_MPS2 or ahead > 0.5:
-        return {"decel": min(max(sumo_decel(i + lead) + REPLAY_SPEED_GAIN * ahead, 0.0), 15.0)}
+        return {"decel": min(max(sumo_decel(i + lead) + REPLAY_SPEED_GAIN * ahead, 0.0), FULL_BRAKE_DEMAND)}
     return {"speed": target}
 
 

@@ -77,6 +77,12 @@ def _detector_id(seg: int, lane: int) -> str:
     return f"e2_s{seg}_l{lane}"
 
 
+def _area(seg: Segment, lane_length_m: float, road_length_m: float) -> tuple[float, float]:
+    """(pos, endPos) [m] of a segment's area on a lane: the segment's share of the lane, short of its end."""
+    scale = float(lane_length_m) / float(road_length_m)
+    return seg.station_from_m * scale, min(seg.station_to_m * scale, float(lane_length_m) - _END_CLEARANCE_M)
+
+
 def detector_xml(edge_id: str, lane_lengths_m, road_length_m: float, segs: tuple[Segment, ...], period_s: float) -> str:
     """The additional file: one ``laneAreaDetector`` per segment and lane, writing :data:`E2_FILE`.
 
@@ -85,10 +91,8 @@ def detector_xml(edge_id: str, lane_lengths_m, road_length_m: float, segs: tuple
     """
     lines = ["<additional>"]
     for lane, length in enumerate(lane_lengths_m):
-        scale = float(length) / float(road_length_m)
         for seg in segs:
-            a = seg.station_from_m * scale
-            b = min(seg.station_to_m * scale, float(length) - _END_CLEARANCE_M)
+            a, b = _area(seg, length, road_length_m)
             lines.append(f'    <laneAreaDetector id={quoteattr(_detector_id(seg.index, lane))} '
                          f'lane={quoteattr(f"{edge_id}_{lane}")} pos="{a:.3f}" endPos="{b:.3f}" '
                          f'period="{period_s:g}" file="{E2_FILE}"/>')
@@ -116,9 +120,8 @@ def read_e2(path: Path, lane_lengths_m, road_length_m: float, segs: tuple[Segmen
                 continue
             seg, lane = hit
             begin, end = _num(iv.get("begin")), _num(iv.get("end"))
-            scale = float(lane_lengths_m[lane]) / float(road_length_m)
-            area = (min(seg.station_to_m * scale, float(lane_lengths_m[lane]) - _END_CLEARANCE_M)
-                    - seg.station_from_m * scale)
+            a, b = _area(seg, lane_lengths_m[lane], road_length_m)
+            area = b - a
             sampled, mean_speed = _num(iv.get("sampledSeconds")), _num(iv.get("meanSpeed"))
             rows.append({"begin_s": begin, "end_s": end, "segment": seg.index, "station_from_m": seg.station_from_m,
                          "station_to_m": seg.station_to_m, "lane": lane, **_edie(sampled, mean_speed, area, end - begin),
@@ -155,9 +158,7 @@ def capacity(traffic, window: int = CAPACITY_WINDOW) -> dict[str, float]:
     none = {"capacity_veh_h": math.nan, "capacity_segment": -1}
     if traffic is None or len(traffic) == 0:
         return none
-    t = traffic.assign(length=traffic["end_s"] - traffic["begin_s"])
-    full = t[np.isclose(t["length"], t["length"].max())]
-    per = full.groupby(["segment", "begin_s"], sort=True)["flow_veh_h"].sum()
+    per = _full_intervals(traffic).groupby(["segment", "begin_s"], sort=True)["flow_veh_h"].sum()
     best, seg = -math.inf, -1
     for s, series in per.groupby(level=0):
         if len(series) >= window:
@@ -229,11 +230,16 @@ def traffic_figures(run_dir: Path, t_depart: float, truck_id: str) -> dict[str, 
     return out
 
 
+def _full_intervals(traffic):
+    """The rows of the full detector intervals (a partial last one, where the run ended inside it, left out)."""
+    length = traffic["end_s"] - traffic["begin_s"]
+    return traffic[np.isclose(length, length.max())]
+
+
 def _throughput(traffic) -> float:
     """Mean all-lane flow [veh/h] of the last segment over the full intervals (NaN: none)."""
     if len(traffic) == 0:
         return math.nan
-    t = traffic[traffic["segment"] == traffic["segment"].max()]
-    length = t["end_s"] - t["begin_s"]
-    full = t[np.isclose(length, (traffic["end_s"] - traffic["begin_s"]).max())]
+    full = _full_intervals(traffic)
+    full = full[full["segment"] == traffic["segment"].max()]
     return float(full.groupby("begin_s")["flow_veh_h"].sum().mean()) if len(full) else math.nan

@@ -14,7 +14,7 @@ import math
 from typing import Any
 
 from stplan.road import lane_curvature
-from stplan.traffic import TruckNow
+from stplan.traffic import TruckNow, measured_braking
 from stplan.transitions import with_straight_tail
 from stplan.units import rad_to_deg
 
@@ -38,13 +38,8 @@ _ZERO_COLUMNS = ("steer", "steer_wheel_deg", "yaw_rate", "yaw_rate_trailer", "la
 
 
 def sumo_braking(obs) -> float:
-    """The deceleration [m/s^2] SUMO was giving the truck in the last step (0 when it was not slowing).
-
-    The whole measured deceleration is taken as braking (rolling and air resistance give
-    about 0.1-0.2 m/s^2 of it at highway speed): a take-over errs towards brakes already applied.
-    """
-    a = obs.accel
-    return max(-a, 0.0) if math.isfinite(a) else 0.0
+    """The deceleration [m/s^2] SUMO was giving the truck in the last step (0 when it was not slowing)."""
+    return measured_braking(obs.accel)
 
 
 def model_columns(st) -> dict[str, Any]:
@@ -132,7 +127,8 @@ class ModelDrive:
             if self.road is None:
                 return TruckNow(st.x, st.y, st.front_x, st.speed, settled=self.settled)
             return TruckNow(st.station, st.offset, self.front_road(st)[0], st.speed, settled=self.settled)
-        return TruckNow(obs.x - self.setup.geom.front_to_rear_axle, obs.y, obs.x, obs.speed, settled=True)
+        return TruckNow(obs.x - self.setup.geom.front_to_rear_axle, obs.y, obs.x, obs.speed, settled=True,
+                        braking=sumo_braking(obs))
 
     # ------------------------------------------------------------------ starting and driving
     def reset(self, s_rear: float, d_rear: float, speed: float, model=None, brake_decel: float = 0.0) -> None:

@@ -57,14 +57,21 @@ def _parse_grid(text: str) -> tuple[int, int, int]:
     return parts  # type: ignore[return-value]
 
 
-def _parse_bins(text: str) -> tuple[float, ...]:
-    """``none`` or increasing comma-separated bin edges of the estimate f in (0, 1)."""
+def _floats(text: str) -> tuple[float, ...] | None:
+    """``none`` -> (); comma-separated numbers -> their tuple; anything else -> None."""
     if text.strip().lower() == "none":
         return ()
     try:
-        edges = tuple(float(x) for x in text.split(","))
+        return tuple(float(x) for x in text.split(","))
     except ValueError:
-        edges = ()
+        return None
+
+
+def _parse_bins(text: str) -> tuple[float, ...]:
+    """``none`` or increasing comma-separated bin edges of the estimate f in (0, 1)."""
+    edges = _floats(text)
+    if edges == ():
+        return ()
     if not edges or any(not 0.0 < e < 1.0 for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
         raise click.BadParameter(f"expected increasing edges in (0, 1) such as 0.7,0.8,0.85,0.9 (or none), got {text!r}",
                                  param_hint="--bins")
@@ -73,13 +80,10 @@ def _parse_bins(text: str) -> tuple[float, ...]:
 
 def _parse_pair(text: str, option: str) -> tuple[float, ...]:
     """``none`` or ``LO,HI`` (two increasing numbers) of a range option."""
-    if text.strip().lower() == "none":
+    pair = _floats(text)
+    if pair == ():
         return ()
-    try:
-        pair = tuple(float(x) for x in text.split(","))
-    except ValueError:
-        pair = ()
-    if len(pair) != 2 or not pair[0] <= pair[1]:
+    if pair is None or len(pair) != 2 or not pair[0] <= pair[1]:
         raise click.BadParameter(f"expected LO,HI with LO <= HI (or none), got {text!r}", param_hint=option)
     return pair
 

@@ -96,7 +96,6 @@ class SurrogateBoundary:
         #: for the default rule, so another CG sends every candidate to the fallback
         self.payload_cg_m = payload_cg_m
         self.takes_cg = "payload_cg_m" in model.scaling.names
-        self._cg_cache: dict[float, float] = {}
         # the design's cap on v^2 |kappa_rel| [m/s^2] (0: none): the corner of the box past it was never sampled
         design = (model.meta.get("dataset") or {}).get("design") or {}
         self.lateral_accel_max = float(design.get("lateral_accel_max") or 0.0)
@@ -114,25 +113,25 @@ class SurrogateBoundary:
         trained = model.meta.get("dataset", {}).get("ratios")
         self._trained_ratios = None if trained is None else np.asarray(trained, dtype=float)
 
-    def features(self, ratios: np.ndarray, mu: float, speed: float, payload_kg: float, kappa_rel=0.0) -> np.ndarray:
+    def features(self, ratios: np.ndarray, mu: float, speed: float, payload_kg: float, kappa_rel=0.0,
+                 payload_cg_m: float | None = None) -> np.ndarray:
         """The feature matrix of the candidates (SI units; ``kappa_rel`` one value or one per candidate):
-        ``(n, 6)``, or ``(n, 7)`` with the payload CG for a model that takes it."""
+        ``(n, 6)``, or ``(n, 7)`` with the payload CG for a model that takes it (``payload_cg_m``, else
+        :meth:`cg_of` the payload)."""
         from stplan.stability.features import feature_matrix
 
         r = np.asarray(ratios, dtype=float)
-        cg = self.cg_of(payload_kg) if self.takes_cg else None
+        cg = (self.cg_of(payload_kg) if payload_cg_m is None else payload_cg_m) if self.takes_cg else None
         return feature_matrix(np.full(r.shape, mu), speed, payload_kg, kappa_rel, 1.0, r, payload_cg_m=cg)
 
     def cg_of(self, payload_kg: float) -> float:
-        """The CG feature of a payload [m]: the boundary's CG, else the default rule's for that payload."""
+        """The CG feature of a payload [m]: the boundary's CG, else the default rule's for that payload
+        (``make_params`` keeps its own cache)."""
         if self.payload_cg_m is not None:
             return float(self.payload_cg_m)
-        key = round(float(payload_kg), 1)
-        if key not in self._cg_cache:
-            from stplan.vehicle import make_params
+        from stplan.vehicle import make_params
 
-            self._cg_cache[key] = float(make_params(key).payload_cg_m)
-        return self._cg_cache[key]
+        return float(make_params(float(payload_kg)).payload_cg_m)
 
     def pack(self, ratios: np.ndarray) -> tuple:
         """``(ratios, template, ratio_ok)`` of a candidate set, cached per set: the scaled ``(n, 6)``
@@ -141,9 +140,9 @@ class SurrogateBoundary:
         if self._packed is not None and self._packed[0].shape == ratios.shape and np.array_equal(self._packed[0], ratios):
             return self._packed
         lo = self.model.scaling.lo
-        X = self.features(ratios, lo[0], lo[1], lo[2], lo[self._nc - 1])
-        if self.takes_cg:
-            X[:, 3] = lo[3]  # (the template's conditions are filled per call; only the ratios' domain is read here)
+        # (the template's conditions are filled per call: here they sit at the training minimum, so that only
+        # the ratios' domain is read)
+        X = self.features(ratios, lo[0], lo[1], lo[2], lo[self._nc - 1], payload_cg_m=lo[3] if self.takes_cg else None)
         ratio_ok = self.model.scaling.in_domain(X)
         if self._trained_ratios is not None:
             known = np.isclose(ratios[:, None], self._trained_ratios[None, :], rtol=1e-6).any(axis=1)

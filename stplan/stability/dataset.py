@@ -183,9 +183,7 @@ def default_cg(payload_kg) -> np.ndarray:
     """The default rule's payload CG height per payload [m] (:func:`stplan.vehicle.make_params`)."""
     from stplan.vehicle import make_params
 
-    p = np.asarray(payload_kg, dtype=float)
-    cache = {v: float(make_params(v).payload_cg_m) for v in np.unique(p)}
-    return np.array([cache[v] for v in p])
+    return np.array([make_params(float(v)).payload_cg_m for v in np.asarray(payload_kg, dtype=float)])
 
 
 def _lhs_rows(name: str, count: int, seed, lo: np.ndarray, hi: np.ndarray, n_ratios: int,

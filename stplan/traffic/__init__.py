@@ -10,7 +10,7 @@
 The SUMO bridge (``sumo_bridge.loop``, one ``sumo_bridge.controller`` per truck) observes, calls :func:`~stplan.traffic.machine.step`
 and applies the action; ``docs/traffic_policy.md`` explains the rules and their readings.
 """
-from .braking import FULL_BRAKE_DEMAND, brake_demand, leader_braking, min_gap, needed_decel, smooth_decel, stopping_distance
+from .braking import FULL_BRAKE_DEMAND, brake_demand, leader_braking, measured_braking, min_gap, needed_decel, smooth_decel, stopping_distance
 from .config import EMERGENCY, ENTER, KEEP, START_MODES, GapThresholds, PolicyConfig
 from .machine import (ABORTING, APPROACH, CHANGING, CRUISE, DONE, EVADING, FOLLOW, MODES, AbortResult, Action, LaneGeometry,
                       Manoeuvre, PathOption, PlanResult, PolicyContext, PolicyState, StepInput, StepResult, TruckNow, step)
@@ -20,7 +20,7 @@ from .rules import (Braking, LaneVerdict, approach_decel, assess_lane, braking_p
                     manoeuvre_braking)
 
 __all__ = [
-    "FULL_BRAKE_DEMAND", "brake_demand", "leader_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance",
+    "FULL_BRAKE_DEMAND", "brake_demand", "leader_braking", "measured_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance",
     "EMERGENCY", "ENTER", "KEEP", "START_MODES", "GapThresholds", "PolicyConfig",
     "ABORTING", "APPROACH", "CHANGING", "CRUISE", "DONE", "EVADING", "FOLLOW", "MODES", "AbortResult", "Action", "LaneGeometry",
     "Manoeuvre",

@@ -26,7 +26,7 @@ from .config import PolicyConfig
 from .observation import Neighbour
 from .prediction import time_to_collision, travel
 
-__all__ = ["FULL_BRAKE_DEMAND", "brake_demand", "leader_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance"]
+__all__ = ["FULL_BRAKE_DEMAND", "brake_demand", "measured_braking", "leader_braking", "min_gap", "needed_decel", "smooth_decel", "stopping_distance"]
 
 _D_MAX = 30.0  # upper end of the search for the needed deceleration [m/s^2]; beyond: inf
 _BISECT = 14  # bisection steps (resolution < 2e-3 m/s^2: finer than any threshold or command needs)
@@ -273,6 +273,15 @@ def stopping_distance(v: float, d: float, cfg: PolicyConfig) -> float:
 # the brake demand of full braking [m/s^2]: the roll model's largest (stplan.vehicle.simulate.TruckModel.advance);
 # its ABS turns it into what the tyres give, the capacity
 FULL_BRAKE_DEMAND = 15.0
+
+
+def measured_braking(accel: float) -> float:
+    """The deceleration [m/s^2] >= 0 of a measured acceleration (0 when it is not slowing or unknown).
+
+    The whole measured deceleration counts as braking (rolling and air resistance give about
+    0.1-0.2 m/s^2 of it at highway speed): a take-over errs towards brakes already applied.
+    """
+    return max(-accel, 0.0) if math.isfinite(accel) else 0.0
 
 
 def brake_demand(cmd: float, capacity: float) -> float:

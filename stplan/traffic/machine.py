@@ -59,7 +59,7 @@ from stplan.decision import DecisionConfig
 from .config import PolicyConfig
 from .observation import Neighbour, Observation
 from .prediction import PathProfile, time_to_collision
-from .braking import leader_braking, needed_decel, smooth_decel
+from .braking import leader_braking, measured_braking, needed_decel, smooth_decel
 from .rules import Braking, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance, manoeuvre_braking
 
 __all__ = ["CRUISE", "APPROACH", "FOLLOW", "CHANGING", "ABORTING", "DONE", "EVADING", "MODES", "LaneGeometry", "PathOption",
@@ -196,6 +196,9 @@ class TruckNow:
     x_front: float  # front-bumper x [m]
     speed: float  # [m/s]
     settled: bool = True  # the roll model is at rest on a straight line
+    # while the simulator drives: its deceleration of the last step [m/s^2] (a model started now, e.g. an
+    # evasion's roll-checked twin, starts with its brakes applied at it); 0 while the model drives
+    braking: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -285,7 +288,7 @@ def _remember_braking(res: StepResult, inp: StepInput, ctx: PolicyContext) -> St
     """
     a = res.action
     own = a.longitudinal in ("brake", "manoeuvre") or a.braking.decel > 0.0
-    d = a.braking.decel if own else max(-_finite(inp.obs.accel), 0.0)
+    d = a.braking.decel if own else measured_braking(inp.obs.accel)
     k = max(int(round(ctx.cfg.brake_lag_s / ctx.dt)), 1)
     hist = (res.state.brake_hist + (d,))[-k:]
     return _with(res, state=_with(res.state, brake_cmd=d, brake_hist=hist))
