@@ -36,12 +36,12 @@ from stplan.traffic import step as policy_step
 from stplan.transitions import change_curvatures, change_stretch, replay_path
 
 from .control import EgoControl
-from .demand import truck_brake_capacity
 from .drive import ModelDrive
 from .insertion import road_position
 from .record import PlanStats, RunRecord
 from .setup import RunSetup
 from .sumo_changes import EGO_LANE_CLASS, SumoChangeTracker, closed_lanes
+from .truckspec import TruckSpec
 
 __all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config", "keep_to_the_requested_side"]
 
@@ -59,49 +59,65 @@ def policy_config(sc) -> PolicyConfig:
         max_attempts=p.max_attempts, top_speed_margin=base.top_speed_margin if p.predict_top_speed else math.inf)
 
 
-def _truck_model(sc):
-    from stplan.vehicle import TruckModel
-
-    return TruckModel(payload_kg=sc.ego.payload_kg, mu=sc.ego.mu, payload_cg_m=sc.ego.payload_cg_m or None)
-
-
-def make_truck(api, setup: RunSetup, rec: RunRecord, paths: PathSource | None, vid: str) -> "PolicyTruck | SumoTruck":
-    """The controller of the truck with SUMO id ``vid`` (its planner's kind), with its SUMO control set up."""
+def make_truck(api, setup: RunSetup, rec: RunRecord, paths: PathSource | None, spec: TruckSpec) -> "PolicyTruck | SumoTruck":
+    """The controller of the truck ``spec`` (SUMO id ``spec.vid``; its planner's kind), with its SUMO control set up."""
     sc = setup.sc
-    control = EgoControl(api, vid, sc.simulation.lateral_mode, sc.simulation.step_s,
+    control = EgoControl(api, spec.vid, sc.simulation.lateral_mode, sc.simulation.step_s,
                          sumo_driven=paths is None, frame=setup.frame)
     control.setup()
-    control.cruise(sc.ego.speed_mps)
+    control.cruise(spec.speed_mps)
     if paths is None:
-        return SumoTruck(api, setup, rec, vid)
-    return PolicyTruck(setup, rec, paths, control)
+        return SumoTruck(api, setup, rec, spec)
+    return PolicyTruck(setup, rec, paths, control, spec)
 
 
 class PolicyTruck:
     """A truck driven by the stplan policy (see the module docstring); ``control`` commands the
     SUMO vehicle it drives (its ``ego``: the truck's SUMO id, :attr:`vid`)."""
 
-    def __init__(self, setup: RunSetup, rec: RunRecord, paths: PathSource, control: EgoControl):
+    def __init__(self, setup: RunSetup, rec: RunRecord, paths: PathSource, control: EgoControl, spec: TruckSpec):
         from stplan.boundary import LTR_THRESHOLD, TRACKING_LIMIT_M
         from stplan.decision import decide
 
         sc, net = setup.sc, setup.net
-        self.setup, self.rec, self.control = setup, rec, control
+        self.setup, self.rec, self.control, self.spec = setup, rec, control, spec
         self.vid = control.ego  # the SUMO id of the truck
         cfg = policy_config(sc)
-        self.drive = ModelDrive(setup, _truck_model(sc), self.vid)
+        self.drive = ModelDrive(setup, spec.truck_model(), spec)
         road = None if setup.frame.straight else net.reference
-        self.plans = PlanService(paths, sc.ego.mu, sc.ego.payload_kg, cfg.plan_speed_step, self.drive.truck.driver)
+        self.plans = PlanService(paths, spec.mu, spec.payload_kg, cfg.plan_speed_step, self.drive.truck.driver)
         self.aborts = AbortPaths(self.drive.truck, LTR_THRESHOLD, TRACKING_LIMIT_M, road=road)
         self.evasions = EvasionPaths(LTR_THRESHOLD, TRACKING_LIMIT_M, sc.simulation.step_s, road=road)
-        geom = LaneGeometry(net.lane_centres_y[sc.ego.lane], net.lane_centres_y[sc.target_lane],
-                            net.lane_widths[sc.ego.lane], setup.geom.width, setup.geom.length, setup.geom.front_to_rear_axle)
         rec.event("policy", rec.t_depart, **cfg.to_json())
-        self.ctx = PolicyContext(cfg, geom, sc.ego.mu, sc.ego.speed_mps, sc.simulation.step_s, decide, self.plans,
-                                 self.aborts, origin=sc.ego.lane, target=sc.target_lane,
-                                 max_decel=truck_brake_capacity(sc), evade=self._evade)
+        self.ctx = PolicyContext(cfg, self._lane_geometry(spec.lane, spec.target_lane), spec.mu, spec.speed_mps,
+                                 sc.simulation.step_s, decide, self.plans, self.aborts, origin=spec.lane,
+                                 target=spec.target_lane, max_decel=spec.brake_capacity, evade=self._evade)
         self.pstate = PolicyState()
         self.t_done = math.nan  # SUMO time the last manoeuvre ended (its after_change_s runs from there)
+        self._plan_totals = PlanStats()  # the planning of the requests before the current one (retarget)
+
+    def _lane_geometry(self, origin: int, target: int) -> LaneGeometry:
+        """The policy's lane geometry of a change from ``origin`` to ``target``."""
+        net, geom = self.setup.net, self.setup.geom
+        return LaneGeometry(net.lane_centres_y[origin], net.lane_centres_y[target], net.lane_widths[origin], geom.width,
+                            geom.length, geom.front_to_rear_axle)
+
+    def retarget(self, origin: int, target: int, paths: PathSource) -> None:
+        """A fleet truck's next request: a change from ``origin`` to ``target`` planned from ``paths``.
+
+        The policy starts afresh (a new :class:`~stplan.traffic.PolicyState`), with the
+        braking it remembers carried over; the planning counts of the earlier requests are kept.
+        """
+        import dataclasses
+
+        self._plan_totals = self._plan_stats()
+        self.plans = PlanService(paths, self.spec.mu, self.spec.payload_kg, self.ctx.cfg.plan_speed_step,
+                                 self.drive.truck.driver)
+        self.ctx = dataclasses.replace(self.ctx, geom=self._lane_geometry(origin, target), plan=self.plans,
+                                       origin=origin, target=target)
+        old = self.pstate
+        self.pstate = PolicyState(brake_cmd=old.brake_cmd, brake_hist=old.brake_hist)
+        self.t_done = math.nan
 
     @property
     def path(self):
@@ -137,7 +153,7 @@ class PolicyTruck:
         sc = self.setup.sc
         v = max(now.speed, 1.0)
         lo, hi = change_stretch(now.x_rear + lead_in(v, self.drive.truck.driver), v, sc.simulation.after_change_s)
-        return change_curvatures(self.setup.frame.curvature_range(lo, hi), self.setup.net.lane_centres_y[sc.ego.lane])
+        return change_curvatures(self.setup.frame.curvature_range(lo, hi), self.setup.net.lane_centres_y[self.ctx.origin])
 
     def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
         """The policy's step and its action applied; (go on?, the policy's record of the step)."""
@@ -199,12 +215,18 @@ class PolicyTruck:
     def after_step(self, t: float) -> None:
         """Nothing to follow after SUMO's step: the policy drove the truck."""
 
+    def _plan_stats(self) -> PlanStats:
+        """What the planning services did, with the earlier requests' (:meth:`retarget`)."""
+        before = self._plan_totals
+        check = self.plans.source.check_stats() or {}
+        return PlanStats(before.calls + self.plans.calls, before.compute_s + self.plans.compute_s, check or before.check)
+
     def finish(self) -> None:
         """What the planning services did, into the record."""
-        self.rec.planning = PlanStats(self.plans.calls, self.plans.compute_s, self.plans.source.check_stats() or {})
+        self.rec.planning = self._plan_stats()
 
 
-def keep_to_the_requested_side(api, setup: RunSetup, vid: str) -> tuple[int, ...]:
+def keep_to_the_requested_side(api, setup: RunSetup, spec: TruckSpec) -> tuple[int, ...]:
     """Close the lanes on the other side of the origin lane to the truck ``vid`` alone; the lanes closed.
 
     The truck's vehicle becomes :data:`~sumo_bridge.sumo_changes.EGO_LANE_CLASS` (``setVehicleClass``
@@ -214,8 +236,8 @@ def keep_to_the_requested_side(api, setup: RunSetup, vid: str) -> tuple[int, ...
     has it). SUMO's lane-change model then never takes the truck there, whatever its motive
     (:func:`~sumo_bridge.sumo_changes.closed_lanes`, docs/sumo_notes.md#the-sumo-planner).
     """
-    sc = setup.sc
-    lanes = closed_lanes(setup.net.lanes, sc.ego.lane, sc.target_lane)
+    vid = spec.vid
+    lanes = closed_lanes(setup.net.lanes, spec.lane, spec.target_lane)
     if not lanes:  # a left change from lane 0, a right one from the leftmost lane: nothing to close
         return lanes
     api.vehicle.setVehicleClass(vid, EGO_LANE_CLASS)
@@ -265,13 +287,13 @@ def replay_longitudinal(st, v, i: int, dt: float) -> dict:
 class SumoTruck:
     """A truck driven by SUMO's own lane-change model (the ``sumo`` planner; see the module docstring)."""
 
-    def __init__(self, api, setup: RunSetup, rec: RunRecord, vid: str):
-        sc = setup.sc
-        self.api, self.setup, self.rec, self.vid = api, setup, rec, vid  # vid: the SUMO id of the truck
-        self.closed = keep_to_the_requested_side(api, setup, vid)  # to the requested side only
+    def __init__(self, api, setup: RunSetup, rec: RunRecord, spec: TruckSpec):
+        vid = spec.vid
+        self.api, self.setup, self.rec, self.vid, self.spec = api, setup, rec, vid, spec  # vid: the SUMO id of the truck
+        self.closed = keep_to_the_requested_side(api, setup, spec)  # to the requested side only
         rec.event("sumo_lanes_closed", rec.t_depart, lanes=list(self.closed), vclass=api.vehicle.getVehicleClass(vid))
-        self.drive = ModelDrive(setup, None, vid)  # the roll model rests during the run and replays SUMO's path after it
-        self.changes = SumoChangeTracker(setup.net.lane_centres_y, sc.ego.lane, sc.target_lane)
+        self.drive = ModelDrive(setup, None, spec)  # the roll model rests during the run and replays SUMO's path after it
+        self.changes = SumoChangeTracker(setup.net.lane_centres_y, spec.lane, spec.target_lane)
         self.trajectory: list[tuple[float, float, float, float, float]] = []  # t, x, y, angle [deg], speed
         self.started = False
         self.t_done = math.nan
@@ -305,14 +327,14 @@ class SumoTruck:
     def _detect_change(self, t: float, x: float, y: float) -> None:
         """The ``sumo`` planner's lane changes from SUMO's lateral motion (sumo_bridge/sumo_changes.py)."""
         step = self.changes.update(t, x, y)
-        sc, rec, d_fr = self.setup.sc, self.rec, self.setup.geom.front_to_rear_axle
+        spec, rec, d_fr = self.spec, self.rec, self.setup.geom.front_to_rear_axle
         if step.lc_mode is not None:  # SUMO's own until the requested change is made, then none (only one)
             self.api.vehicle.setLaneChangeMode(self.vid, step.lc_mode)
         if step.start:
             self.started = True
             lead = rec.rows[-1].get("origin_leader_gap", math.nan) if rec.rows else math.nan
             rec.event("lane_change_start", t, x=x, rear_x=x - d_fr, y=y, by="sumo", speed=self.trajectory[-1][4],
-                      gap_leader=lead, lane=sc.ego.lane, target_lane=sc.target_lane)
+                      gap_leader=lead, lane=spec.lane, target_lane=spec.target_lane)
         if step.finished is not None:
             rec.event("sumo_lane_change", t, by="sumo", **step.finished.as_event())
         if step.abort:
@@ -338,7 +360,7 @@ class SumoTruck:
         # run-in: straight line before the first sample so the preview has something to see
         pre_x = np.linspace(xr[0] - 60.0, xr[0] - 0.5, 30)
         path = replay_path(np.concatenate([pre_x, xr]), np.concatenate([np.full(30, yr[0]), yr]))
-        drive.truck = _truck_model(sc)
+        drive.truck = self.spec.truck_model()
         drive.reset(float(xr[0]), float(yr[0]), max(float(v[0]), 1.0))
         drive.truck.set_path(path, road=drive.road)
         rec.replay_path = path

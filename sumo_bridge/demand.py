@@ -27,6 +27,7 @@ from stplan.units import kmh_to_mps
 from .network import EDGE_ID, Network
 from .scenario import Scenario
 from .scenario_tables import SCRIPTED_DECEL_MPS2, SCRIPTED_LENGTH_M, SCRIPTED_TRUCK_MAX_KMH, EgoGeometry
+from .truckspec import BRAKE_CAP_MPS2, brake_capacity
 
 __all__ = ["ROUTE_ID", "EGO_ID", "BG_TRUCK_TYPE", "EGO_TYPE", "EgoGeometry", "write_routes", "scripted_type_id", "truck_brake_capacity",
            "BRAKE_CAP_MPS2"]
@@ -37,22 +38,19 @@ BG_TRUCK_TYPE = "bg_truck"  # the background flow's truck type (sumo_bridge.flee
 EGO_TYPE = "ego_semi"
 
 
-BRAKE_CAP_MPS2 = 8.0  # the paper's eq 6 deceleration: no truck brakes harder, whatever the road [m/s^2]
-
-
 def truck_brake_capacity(sc: Scenario) -> float:
-    """The hardest the truck can brake on the scenario's road [m/s^2]: the vType's ``emergencyDecel``.
+    """The hardest the ego can brake on the scenario's road [m/s^2]: the vType's ``emergencyDecel``.
 
     What the roll model's brakes give there with ABS (``stplan.vehicle.braking.max_decel(mu,
     payload_kg, payload_cg_m)``, docs/roll_model.md#braking-figures), at most the paper's
     8 m/s^2 (eq 6; the policy's ``emergency_decel`` caps its commands at the same value). Every
-    user of the truck's braking capacity in the bridge (SUMO's car following of the truck,
-    the stopping-margin metric, the insertion check, the policy's capacity) asks this one function.
+    user of the ego's braking capacity in the bridge (SUMO's car following of the truck,
+    the stopping-margin metric, the insertion check, the policy's capacity) asks this one
+    function, and a fleet truck its :attr:`sumo_bridge.truckspec.TruckSpec.brake_capacity`: both
+    are :func:`sumo_bridge.truckspec.brake_capacity`.
     """
-    from stplan.vehicle.braking import max_decel
-
     e = sc.ego
-    return min(BRAKE_CAP_MPS2, float(max_decel(e.mu, e.payload_kg, e.payload_cg_m or None)))
+    return brake_capacity(e.mu, e.payload_kg, e.payload_cg_m or None)
 
 
 def scripted_type_id(kind: str) -> str:

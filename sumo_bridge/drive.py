@@ -72,8 +72,8 @@ class ModelDrive:
     setup : RunSetup
     truck : stplan.vehicle.TruckModel or None
         The truck's roll model (None: made later, the ``sumo`` planner's replay).
-    vid : str
-        SUMO id of the truck the model drives.
+    spec : sumo_bridge.truckspec.TruckSpec
+        The truck the model drives (its SUMO id, payload and road friction).
 
     Attributes
     ----------
@@ -88,14 +88,13 @@ class ModelDrive:
         The model's state after the last step while it is active.
     """
 
-    def __init__(self, setup: RunSetup, truck, vid: str):
-        sc = setup.sc
+    def __init__(self, setup: RunSetup, truck, spec):
         self.setup = setup
-        self.vid = vid
+        self.vid = spec.vid
         self.truck = truck
         self.road = None if setup.frame.straight else setup.net.reference
         # the roll model's state at rest while SUMO drives on a curve (steady cornering)
-        self.cornering = None if setup.frame.straight else Cornering(sc.ego.payload_kg, sc.ego.mu, sc.ego.payload_cg_m or None)
+        self.cornering = None if setup.frame.straight else Cornering(spec.payload_kg, spec.mu, spec.payload_cg_m)
         self.active = False
         self.settled = True
         self.st = None

@@ -17,11 +17,13 @@ Written by hand: a keyed uniform draw from a hash is a few lines of the standard
 from __future__ import annotations
 
 import hashlib
-from typing import Iterable
+import math
+from typing import Any, Iterable
 
 from .demand import BG_TRUCK_TYPE
 
-__all__ = ["unit_draw", "is_automated", "fleet_payload_t", "automated_trucks"]
+__all__ = ["unit_draw", "is_automated", "fleet_payload_t", "automated_trucks", "TRUCK_COLUMNS", "FLEET_FIELDS",
+           "fleet_figures"]
 
 _SCALE = float(2 ** 64)
 
@@ -49,3 +51,52 @@ def fleet_payload_t(vid: str, seed: int, low: float, high: float) -> float:
 def automated_trucks(vehicles: Iterable[tuple[str, str]], seed: int, share: float) -> list[str]:
     """The ids of the automated ones among ``(vehicle id, type id)`` pairs, in their order."""
     return [vid for vid, type_id in vehicles if is_automated(vid, type_id, seed, share)]
+
+
+#: the columns of ``trucks.parquet`` (one row per automated truck), with their units and meanings
+TRUCK_COLUMNS: dict[str, str] = {
+    "truck_id": "SUMO id [-]", "role": "ego or fleet [-]", "planner": "the scenario's planner [-]",
+    "payload_t": "payload [t]", "payload_cg_m": "payload CG height (default rule) [m]", "mu": "road friction [-]",
+    "set_speed_kmh": "set speed (SUMO's speed factor draw) [km/h]",
+    "t_enter_s": "SUMO time of adoption [s]", "x_enter_m": "station of the front bumper then [m]",
+    "t_leave_s": "SUMO time it was finished [s]", "x_leave_m": "station of the front bumper then [m]",
+    "leave_reason": "road_end, arrived, end (the run's end), collision, vehicle_<status> [-]",
+    "distance_km": "driven while controlled [km]", "travel_time_s": "time controlled [s]",
+    "time_loss_s": "travel time - distance / set speed [s]",
+    "outcome": "success (made a change), evaded, no_change, aborted, wheel_lift, rollover, off_path, collision [-]",
+    "changes_wanted": "decisions that asked for a change [-]", "changes_made": "completed lane changes [-]",
+    "changes_abandoned": "aborted lane changes [-]", "evasions": "evasive changes [-]",
+    "ltr_max": "largest |LTR| of tractor, trailer and whole vehicle, 1 after a rollover [-]",
+    "wheel_lift": "an axle lifted [bool]", "min_ttc_s": "smallest TTC with a laterally overlapping vehicle [s]",
+    "emergency_brakes": "emergency braking episodes [-]", "collisions": "contacts of the truck [-]",
+    "plan_calls": "plans asked for [-]",
+}
+
+#: the summary's figures of the automated trucks (sumo_bridge.summary)
+FLEET_FIELDS: dict[str, str] = {
+    "fleet_trucks": "automated trucks of the flow that were controlled (trucks.parquet) [count]",
+    "fleet_km": "distance they drove while controlled [km]",
+    "fleet_changes_wanted": "their decisions that asked for a change [count]",
+    "fleet_changes_made": "their completed lane changes [count]",
+    "fleet_changes_abandoned": "their aborted lane changes [count]",
+    "fleet_collisions": "their contacts [count]",
+    "fleet_wheel_lifts": "automated trucks that lifted a wheel or rolled over [count]",
+    "fleet_ltr_max": "largest ltr_max of any automated truck [-] (NaN: none)",
+    "fleet_ltr_over_0_9": "automated trucks with ltr_max >= 0.9 [count]",
+    "fleet_min_ttc_s": "smallest min_ttc_s of any automated truck [s] (NaN: none)",
+}
+
+
+def fleet_figures(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """The summary's :data:`FLEET_FIELDS` from the rows of ``trucks.parquet`` (zeros and NaN without any)."""
+    def total(key: str) -> float:
+        return float(sum(r[key] for r in rows if math.isfinite(r[key])))
+
+    ltr = [r["ltr_max"] for r in rows if math.isfinite(r["ltr_max"])]
+    ttc = [r["min_ttc_s"] for r in rows if math.isfinite(r["min_ttc_s"])]
+    return {"fleet_trucks": len(rows), "fleet_km": total("distance_km"),
+            "fleet_changes_wanted": int(total("changes_wanted")), "fleet_changes_made": int(total("changes_made")),
+            "fleet_changes_abandoned": int(total("changes_abandoned")), "fleet_collisions": int(total("collisions")),
+            "fleet_wheel_lifts": sum(bool(r["wheel_lift"]) or r["outcome"] == "rollover" for r in rows),
+            "fleet_ltr_max": max(ltr) if ltr else math.nan, "fleet_ltr_over_0_9": sum(v >= 0.9 for v in ltr),
+            "fleet_min_ttc_s": min(ttc) if ttc else math.nan}

@@ -38,6 +38,8 @@ from stplan.services import PathSource
 from .controller import PolicyTruck, SumoTruck, make_truck
 from .demand import EGO_ID
 from .detectors import write_traffic
+from .fleet import TRUCK_COLUMNS
+from .fleetrun import Fleet
 from .insertion import ScriptQueue, insert_vehicles, road_position
 from .observe import Observer
 from .outputs import write_sumo_outputs
@@ -47,6 +49,8 @@ from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import GUI_VIEW, GuiOptions, SumoSession, first_error_line
 from .setup import RunSetup, prepare_run
+from .truckparts import observer_of, path_source
+from .truckspec import TruckSpec
 from .summary import SUMMARY_FIELDS, TIMESERIES_COLUMNS, failed_summary, summarise, timeseries_frame, versions
 from .traffic_state import RunInputs, warmup_steps
 
@@ -96,8 +100,12 @@ def _watch_braking(setup: RunSetup, rec: RunRecord, t: float, obs, truck, watch:
 
 
 def _step(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck: PolicyTruck | SumoTruck,
-          collisions: CollisionWatch, watch: _Watch, t: float) -> bool:
-    """The SUMO step from time ``t`` of the co-simulation; False when the run ends."""
+          collisions: CollisionWatch, watch: _Watch, t: float, fleet: Fleet | None = None) -> bool:
+    """The SUMO step from time ``t`` of the co-simulation; False when the ego's run ends.
+
+    ``fleet``: the automated trucks of the flow act after the ego, before SUMO's step, and
+    count their collisions and tallies after it.
+    """
     dt = setup.sc.simulation.step_s
     try:
         obs = observer.observe()
@@ -110,8 +118,12 @@ def _step(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck: Polic
     go_on, record = truck.act(t, obs)
     hit = 0
     if go_on:
+        if fleet is not None:
+            fleet.before_step(t)
         api.simulationStep()
         hit = collisions.poll(api, rec)
+        if fleet is not None:
+            fleet.after_step(t + dt)
     drive = truck.drive
     sumo_now = None if drive.active and drive.st is not None else (observer.ego_now() or (obs.x, obs.y, obs.speed))
     rec.rows.append(step_row(t + dt, obs, record, drive.columns(truck.path, sumo_now), observer.measured_accel,
@@ -124,44 +136,50 @@ def _step(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck: Polic
     return not hit
 
 
-def _drive(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck, collisions: CollisionWatch) -> None:
-    """The loop: step until the run ends (see the module docstring), then its end time and place."""
+def _drive(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck, collisions: CollisionWatch,
+           fleet: Fleet | None = None) -> None:
+    """The loop: step until the run ends (see the module docstring), then its end time and place.
+
+    With a ``fleet`` the ego's end rules end only the ego's control (SUMO drives it on) and the
+    fleet's trucks go on to the scenario's duration, so that every share simulates the same time.
+    """
     sim = setup.sc.simulation
     n_steps = int(math.ceil(sim.duration_s / sim.step_s))
     n_max = n_steps + int(math.ceil(MAX_OVERRUN_S / sim.step_s))
     scripts = ScriptQueue.of(setup)
     watch = _Watch((("origin", setup.sc.ego.lane), ("target", setup.sc.target_lane)))
+    ego_on = True
     for i in range(n_max + 1):
-        if i >= n_steps and (i == n_max or not truck.under_way()):
-            rec.end_reason = "duration"
+        if i >= n_steps and (i == n_max or not ego_on or not truck.under_way()):
+            rec.end_reason = rec.end_reason if not ego_on else "duration"
             break
         t = api.simulation.getTime()
         scripts.apply(api, rec, t)
-        if not _step(api, setup, rec, observer, truck, collisions, watch, t):
-            break
+        if not ego_on:
+            fleet.alone_step(collisions, rec, t)
+        elif not _step(api, setup, rec, observer, truck, collisions, watch, t, fleet):
+            if fleet is None:
+                break
+            ego_on = False
+            _ego_end(api, setup, rec, truck, hand_back=True)
+    if ego_on:
+        _ego_end(api, setup, rec, truck)
+    if fleet is not None:
+        fleet.finish_all(api.simulation.getTime())
+
+
+def _ego_end(api, setup: RunSetup, rec: RunRecord, truck, hand_back: bool = False) -> None:
+    """The ego's end time and place; ``hand_back``: SUMO drives it on (a fleet run goes on)."""
     rec.t_end = api.simulation.getTime()
     try:
         rec.x_end = road_position(api, setup, truck.vid)[0]
     except Exception:  # noqa: BLE001 - the ego may have left the simulation
         rec.x_end = math.nan
     rec.event("end", rec.t_end, reason=rec.end_reason)
+    if hand_back and isinstance(truck, PolicyTruck) and math.isfinite(rec.x_end):
+        truck.drive.release()
+        truck.control.cruise(truck.spec.speed_mps)
 
-
-def _observer(api, setup: RunSetup, vid: str) -> Observer:
-    """The observer of the truck ``vid``: the manoeuvre's two lanes and those either side of the
-    truck's (an evasion may go to either), accelerations predicted with the policy's trend."""
-    from stplan.traffic import AccelTrend
-
-    from .controller import policy_config
-
-    sc = setup.sc
-    cfg = policy_config(sc)
-    lanes = tuple(sorted({sc.ego.lane, sc.target_lane, *(x for x in (sc.ego.lane - 1, sc.ego.lane + 1)
-                                                        if 0 <= x < setup.net.lanes)}))
-    observer = Observer(api, setup.net, vid, sc.simulation.sensing_range_m, lanes=lanes,
-                        trend=AccelTrend(sc.simulation.step_s, cfg.accel_trend_s, cfg.accel_hard_brake), frame=setup.frame)
-    observer.subscribe()
-    return observer
 
 
 def _show_in_gui(api, setup: RunSetup, gui: bool | GuiOptions, vid: str) -> None:
@@ -194,35 +212,28 @@ def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
     """
     sc = setup.sc
     vid = rec.truck_id
+    spec = TruckSpec.of_ego(sc, vid)
     collisions = CollisionWatch(vid)
-    truck = None
+    truck = fleet = None
     with SumoSession(list(setup.sumo_args), gui=gui, log=setup.log) as api:
         t1 = _time.perf_counter()
         warm_up(api, setup, rec, collisions)
         rec.wall["warmup_s"] += _time.perf_counter() - t1
         if insert_vehicles(api, setup, rec, collisions, vid):
-            observer = _observer(api, setup, vid)
-            truck = make_truck(api, setup, rec, rec.paths, vid)
+            observer = observer_of(api, setup, spec)
+            truck = make_truck(api, setup, rec, rec.paths, spec)
+            fleet = Fleet.of(api, setup, rec, observer)
             if gui:
                 _show_in_gui(api, setup, gui, vid)
         t2 = _time.perf_counter()
         if truck is not None:
-            _drive(api, setup, rec, observer, truck, collisions)
+            _drive(api, setup, rec, observer, truck, collisions, fleet)
         rec.wall["loop_s"] = _time.perf_counter() - t2
     write_sumo_outputs(sc, setup.run_dir)
     write_traffic(sc, setup.net, setup.run_dir)
     if truck is not None:
         truck.finish()
 
-
-def _path_source(setup: RunSetup) -> PathSource | None:
-    """The scenario planner's candidates (None: the ``sumo`` planner plans nothing)."""
-    sc, net = setup.sc, setup.net
-    if sc.planner.name == "sumo":
-        return None
-    offset = net.lane_centres_y[sc.target_lane] - net.lane_centres_y[sc.ego.lane]
-    return PathSource(sc.planner, offset, sc.ego.payload_cg_m or None, curved=not setup.frame.straight,
-                      origin_offset=net.lane_centres_y[sc.ego.lane])
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False, *, gui: bool | GuiOptions = False,
@@ -316,7 +327,7 @@ def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs)
             with RunProgress(rec, scenario, ROAD_END_MARGIN, enabled=progress):
                 setup = prepare_run(scenario, folder.dir, rec, inputs)
                 t_paths = _time.perf_counter()
-                rec.paths = _path_source(setup)
+                rec.paths = path_source(setup, scenario.ego.lane, scenario.target_lane, scenario.ego.payload_cg_m or None)
                 rec.wall["setup_s"] += _time.perf_counter() - t_paths
                 _simulate(setup, rec, gui)
                 frame = timeseries_frame(rec.rows)
@@ -335,7 +346,7 @@ def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs)
     summary["wall_time_s"] = _time.perf_counter() - t0
     summary["scenario"] = scenario.name
     _record_boundary(rec.paths, summary, caught)
-    error = _write_outputs(rec, folder, summary, frame) or error
+    error = _write_outputs(rec, folder, summary, frame, fleet=scenario.traffic.automated_truck_share > 0.0) or error
     return summary, error
 
 
@@ -355,8 +366,10 @@ def _record_boundary(paths: PathSource | None, summary: dict[str, Any], caught) 
     summary["warnings"] = list(dict.fromkeys(msgs))
 
 
-def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], frame) -> StplanError | None:
-    """Time series, column and summary-field descriptions, versions; a failure is put in the summary.
+def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], frame, fleet: bool = False
+                   ) -> StplanError | None:
+    """Time series, column and summary-field descriptions, versions, ``trucks.parquet`` of a ``fleet``
+    run; a failure is put in the summary.
 
     A full or read-only file system is not a failure of the run: it is raised (the caller
     discards the partial folder and reports the environment fault).
@@ -365,6 +378,10 @@ def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], f
         if rec.rows:
             folder.write_table("timeseries.parquet", frame if frame is not None else timeseries_frame(rec.rows))
         folder.write_json("columns.json", TIMESERIES_COLUMNS)
+        if fleet:
+            import pandas as pd
+
+            folder.write_table("trucks.parquet", pd.DataFrame(rec.fleet, columns=list(TRUCK_COLUMNS)))
         folder.write_json("summary_fields.json", SUMMARY_FIELDS)
         paths = rec.paths
         extra = {"artefacts": paths.artefacts, "boundary": paths.boundary_name, "notes": paths.notes} if paths else {}

@@ -200,6 +200,10 @@ class Observer:
         self.ego_length = float(v.getLength(self.ego_id))
         self.ego_width = float(v.getWidth(self.ego_id))
 
+    def forget(self, vid: str) -> None:
+        """Ask the vehicle ``vid``'s dimensions again (its footprint was changed: a fleet truck adopted)."""
+        self._dims.pop(vid, None)
+
     def _dim(self, vid: str) -> tuple[float, float, float]:
         """Length, width [m] and top speed [m/s] of a vehicle (its type's; asked once per vehicle)."""
         d = self._dims.get(vid)

@@ -65,6 +65,7 @@ class RunRecord:
     planning: PlanStats = field(default_factory=PlanStats)  # what the truck's planning services did
     path_world_curvature: float = math.nan  # mean |curvature| of the started change's world curve (curved road) [1/m]
     replay_path: Any = None  # the sumo planner: SUMO's rear-axle path the roll model replayed (a ReferencePath)
+    fleet: list[dict[str, Any]] = field(default_factory=list)  # the finished automated trucks' rows (trucks.parquet)
 
     def event(self, kind: str, time: float | None, **data: Any) -> None:
         """Record an event (and hand it to the sink at once)."""

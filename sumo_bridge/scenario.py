@@ -306,11 +306,13 @@ def _check_consistency(sc: Scenario) -> None:  # noqa: C901 - legacy, see tests/
         raise InputError("policy: the keep thresholds must not be stricter than the enter thresholds (hysteresis)")
     if sc.outputs.fcd_period_s and sc.outputs.fcd_period_s < sc.simulation.step_s:
         raise InputError("outputs.fcd_period_s must be 0 or at least simulation.step_s")
-    _check_fleet(sc.traffic)
+    _check_fleet(sc)
 
 
-def _check_fleet(t: TrafficConfig) -> None:
-    """Automated trucks come from the flow's trucks; a share above 0 is refused until they are built (issue 22)."""
+def _check_fleet(sc: Scenario) -> None:
+    """Automated trucks come from the flow's trucks (the road has the ego's two lanes at least); the
+    ``sumo`` planner's fleet (the comparison) is not built yet (issue 22, docs/fleet.md)."""
+    t = sc.traffic
     share = t.automated_truck_share
     if share <= 0.0:
         return
@@ -318,8 +320,9 @@ def _check_fleet(t: TrafficConfig) -> None:
         why = "traffic.flow_veh_h_lane = 0" if t.flow_veh_h_lane <= 0.0 else "traffic.truck_share = 0"
         raise InputError(f"traffic.automated_truck_share = {_num(share)} needs trucks in the flow, but there are none "
                          f"({why})")
-    raise InputError(f"traffic.automated_truck_share = {_num(share)}: automated trucks in the flow are not implemented "
-                     "yet (only the ego is controlled; docs/fleet.md); set it to 0")
+    if sc.planner.name == "sumo":
+        raise InputError(f"traffic.automated_truck_share = {_num(share)} with planner.name = \"sumo\": SUMO-driven "
+                         "automated trucks (the comparison) are not implemented yet (docs/fleet.md); use a policy planner")
 
 
 def scripted_max_kmh(typ: str, speed_limit_kmh: float) -> tuple[float, str]:

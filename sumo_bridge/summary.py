@@ -34,6 +34,7 @@ import numpy as np
 from stplan.units import G, mps_to_kmh
 
 from .detectors import traffic_figures
+from .fleet import FLEET_FIELDS, fleet_figures
 from .record import RunRecord
 from .runfolder import SIMULATION_STATES, simulation_of, simulation_ran
 from .safety import (HARD_BRAKE_MPS2, articulation_figures, brake_onsets, braking_figures, evasion_figures, min_of,
@@ -154,6 +155,7 @@ SUMMARY_FIELDS: dict[str, str] = {
     "capacity_veh_h": "highest all-lane flow of any segment averaged over 5 consecutive full intervals of traffic.parquet "
                       "(the highest 5-minute flow at the default 60 s) [veh/h]; NaN: the run has fewer intervals",
     "capacity_segment": "the segment of capacity_veh_h (-1: none)",
+    **FLEET_FIELDS,
     "max_decel_mps2": "largest deceleration of the truck after its departure [m/s^2]",
     "mean_decel_mps2": "mean deceleration of the truck over the time it braked (deceleration > 0.5 m/s^2) [m/s^2]",
     "braking_time_s": "time the truck braked (deceleration > 0.5 m/s^2) [s]",
@@ -513,6 +515,7 @@ def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
         **_ttc(rec, df, win), **ssm_figures(setup.run_dir), **braking_figures(setup, rec, df),
         **articulation_figures(sc, df), **evasion_figures(rec, df),
         **traffic_figures(setup.run_dir, rec.t_depart, rec.truck_id),
+        **fleet_figures(rec.fleet),
         "time_loss_s": travel - dist / sc.ego.speed_mps if math.isfinite(dist) else math.nan,
         "simulated_s": travel, "steps": len(df), "end_reason": rec.end_reason, "t_depart_s": rec.t_depart,
         **(_plan(rec, start) if sc.planner.name != "sumo" else {}),

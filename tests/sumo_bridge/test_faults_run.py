@@ -338,20 +338,22 @@ def test_an_automated_share_without_trucks_in_the_flow_is_refused_at_load(one_er
     assert not list(tmp_path.iterdir())
 
 
-def test_an_automated_share_is_refused_until_the_fleet_is_built(one_error, tmp_path):
-    """A share above 0 is never silently ignored: until the automated trucks exist (issue 22) it is refused,
-    by every command that loads the scenario, a batch before its first run included."""
-    expected = ("traffic.automated_truck_share = 0.1: automated trucks in the flow are not implemented yet "
-                "(only the ego is controlled; docs/fleet.md); set it to 0")
+def test_an_automated_share_with_the_sumo_planner_is_refused_until_its_fleet_is_built(one_error, tmp_path):
+    """A share above 0 is never silently ignored: SUMO-driven automated trucks (the comparison, issue 22) do not
+    exist yet, so the sumo planner with a share is refused by every command that loads the scenario, a batch
+    before its first run included."""
+    expected = ('traffic.automated_truck_share = 0.1 with planner.name = "sumo": SUMO-driven automated trucks '
+                "(the comparison) are not implemented yet (docs/fleet.md); use a policy planner")
+    share = ["--set", "traffic.automated_truck_share=0.1", "--set", "planner.name=sumo"]
     out = tmp_path / "run"
-    assert main(["simulate", str(CASE1), "--out", str(out), "--no-progress", "--set", "traffic.automated_truck_share=0.1"]) == 2
+    assert main(["simulate", str(CASE1), "--out", str(out), "--no-progress", *share]) == 2
     assert expected in one_error()
-    assert main(["scenario", str(CASE1), "--set", "traffic.automated_truck_share=0.1"]) == 2
+    assert main(["scenario", str(CASE1), *share]) == 2
     assert expected in one_error()
     shutil.copy(CASE1, tmp_path / "base.toml")
     sweep = tmp_path / "sweep.toml"
     sweep.write_text('name = "fleet"\nbase = "base.toml"\n[axes]\n"traffic.automated_truck_share" = [0.0, 0.1]\n'
-                     '[fixed]\n"simulation.duration_s" = 5\n')
+                     '[fixed]\n"simulation.duration_s" = 5\n"planner.name" = "sumo"\n')
     assert main(["batch", str(sweep), "--out", str(tmp_path / "batch"), "--workers", "1", "--no-progress"]) == 2
     assert expected in one_error()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["base.toml", "sweep.toml"]  # nothing ran, nothing written
@@ -592,6 +594,7 @@ def test_sumo_planner_lane_permissions_change_nothing_but_the_class(tmp_path):
     from sumo_bridge.runfolder import RunFolder
     from sumo_bridge.session import SumoSession
     from sumo_bridge.setup import prepare_run
+    from sumo_bridge.truckspec import TruckSpec
 
     getters = ("getMaxSpeed", "getSpeedFactor", "getSpeedDeviation", "getAccel", "getDecel", "getEmergencyDecel",
                "getApparentDecel", "getTau", "getImperfection", "getMinGap", "getLength", "getWidth", "getHeight",
@@ -613,7 +616,7 @@ def test_sumo_planner_lane_permissions_change_nothing_but_the_class(tmp_path):
                     {k: v.getParameter(EGO_ID, f"laneChangeModel.{k}") for k in lc})
 
         before, cls = params(), v.getVehicleClass(EGO_ID)
-        assert keep_to_the_requested_side(api, setup, EGO_ID) == (2,)  # a right change from the middle lane
+        assert keep_to_the_requested_side(api, setup, TruckSpec.of_ego(sc, EGO_ID)) == (2,)  # a right change from the middle lane
         assert cls == "trailer" and v.getVehicleClass(EGO_ID) == "custom1" and params() == before
         assert api.lane.getDisallowed("hw_2") == ("custom1",)
         assert api.lane.getDisallowed("hw_0") == api.lane.getDisallowed("hw_1") == ()
