@@ -93,6 +93,9 @@ LQ_PAYLOAD_STEP = 5_000.0  # payload grid of the LQ gains (bilinear interpolatio
 # (docs/roll_model.md#driver-on-curved-roads)
 FEEDFORWARD_LEAD_S = 0.5
 LQ_SPEED_STEP = 1.0  # speed grid of the LQ gains [m/s]
+#: payload-CG nodes of the LQ and feed-forward gains [m] (linear between them; tests/stplan/vehicle/test_driver.py
+#: bounds the interpolation error)
+LQ_CG_NODES = np.round(np.arange(1.3, 2.6 + 1e-9, 0.1), 6)
 
 
 @dataclass(frozen=True)
@@ -202,7 +205,7 @@ def linear_model(params, speed: float, steer_lag_s: float, mu: float = GAIN_MU) 
     return a, b
 
 
-@functools.lru_cache(maxsize=2048)
+@functools.lru_cache(maxsize=16384)
 def _lq_node(payload_kg: float, speed: float, steer_lag_s: float, window_s: float, step_s: float, weight: float,
              geometry: Geometry, payload_cg_m: float | None = None) -> np.ndarray:
     """LQ preview gains ``[Kx (NKX), Kw (n_preview)]`` at one (payload, speed) node."""
@@ -239,6 +242,27 @@ def _lq_node(payload_kg: float, speed: float, steer_lag_s: float, window_s: floa
 
 
 def _bilinear(node, payload_kg: float, speed: float, payload_cg_m: float | None):
+    """Interpolation of ``node(payload, speed, cg_key)``: bilinear in the (5 t x 1 m/s) grid, and with a
+    payload CG inside the CG grid (:data:`LQ_CG_NODES`) linear between its two nearest CG nodes too.
+
+    A CG outside the grid is a node of its own. Without the CG grid every payload CG of a batch
+    (a dataset draws one per run) was four Riccati solutions of its own, 0.1 s each, which took
+    15 times longer than the simulation.
+    """
+    if payload_cg_m is None or not LQ_CG_NODES[0] <= payload_cg_m <= LQ_CG_NODES[-1]:
+        return _bilinear_at(node, payload_kg, speed, payload_cg_m)
+    c = float(payload_cg_m)
+    k = min(int(np.searchsorted(LQ_CG_NODES, c, side="right")) - 1, LQ_CG_NODES.size - 2)
+    c0, c1 = float(LQ_CG_NODES[k]), float(LQ_CG_NODES[k + 1])
+    w = (c - c0) / (c1 - c0)
+    out = 0.0
+    for cc, wc in ((c0, 1.0 - w), (c1, w)):
+        if wc != 0.0:
+            out = out + wc * _bilinear_at(node, payload_kg, speed, cc)
+    return out
+
+
+def _bilinear_at(node, payload_kg: float, speed: float, payload_cg_m: float | None):
     """Bilinear interpolation of ``node(payload, speed, cg_key)`` in the (5 t x 1 m/s) grid."""
     mp = min(max(float(payload_kg), 0.0), 40_000.0)
     u = min(max(float(speed), GAIN_SPEEDS[0]), GAIN_SPEEDS[-1])
@@ -257,7 +281,7 @@ def _bilinear(node, payload_kg: float, speed: float, payload_cg_m: float | None)
     return out
 
 
-@functools.lru_cache(maxsize=2048)
+@functools.lru_cache(maxsize=16384)
 def _ff_node(payload_kg: float, speed: float, steer_lag_s: float, window_s: float, step_s: float, weight: float,
              geometry: Geometry, payload_cg_m: float | None = None) -> float:
     """Curvature feed-forward gain [rad per 1/m] at one (payload, speed) node (see :func:`curvature_feedforward`)."""

@@ -69,3 +69,22 @@ def test_single_point_law_is_available_and_tracks():
 def test_driver_config_rejects_bad_values(kwargs):
     with pytest.raises(InputError):
         DriverConfig(**kwargs)
+
+
+def test_the_gains_at_a_payload_cg_between_the_cg_nodes_are_those_of_that_cg():
+    """A dataset draws one CG per run: the gains come from the CG nodes (0.1 m apart), linear between them,
+    and differ from the gains solved at that very CG by far less than the driver's own tolerances (measured
+    6e-5 of the largest gain)."""
+    from stplan.vehicle import driver as drv
+
+    d = drv.DEFAULT_DRIVER
+    for payload, speed, cg in ((12_500.0, 11.3, 1.37), (31_000.0, 24.6, 2.18), (40_000.0, 29.0, 2.55)):
+        near = drv.lq_gains(payload, speed, payload_cg_m=cg)
+        exact = drv._bilinear_at(lambda p, u, c: drv._lq_node(p, u, d.steer_lag_s, d.preview_window_s, d.preview_step_s,
+                                                              d.steer_weight, drv.Geometry(), c), payload, speed, cg)
+        assert np.abs(near - exact).max() < 1e-3 * np.abs(exact).max()
+    # on a node it is that node's gains; outside the node range, the CG's own (solved at it)
+    for cg in (2.0, 1.27):
+        exact = drv._lq_node(20_000.0, 20.0, d.steer_lag_s, d.preview_window_s, d.preview_step_s, d.steer_weight,
+                             drv.Geometry(), cg)
+        assert np.allclose(drv.lq_gains(20_000.0, 20.0, payload_cg_m=cg), exact, rtol=1e-12, atol=1e-12)
