@@ -30,8 +30,8 @@ from typing import Any
 from stplan.errors import SimulationError
 from stplan.evasion import EvasionPaths
 from stplan.services import AbortPaths, PathSource, PlanService
-from stplan.traffic import (FULL_BRAKE_DEMAND, LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput, TruckNow,
-                            brake_demand)
+from stplan.traffic import (FULL_BRAKE_DEMAND, Claim, LaneGeometry, PolicyConfig, PolicyContext, PolicyState, StepInput,
+                            TruckNow, brake_demand, start_claim)
 from stplan.traffic import step as policy_step
 from stplan.transitions import change_curvatures, change_stretch, replay_path
 
@@ -44,6 +44,10 @@ from .sumo_changes import EGO_LANE_CLASS, SumoChangeTracker, closed_lanes
 from .truckspec import TruckSpec
 
 __all__ = ["PolicyTruck", "SumoTruck", "make_truck", "policy_config", "keep_to_the_requested_side"]
+
+#: events after which a truck's target-lane claim is released (its change ended, was cancelled or aborted)
+_RELEASES = ("lane_change_end", "lane_change_abort", "lane_change_cancelled", "abort_end")
+
 
 def policy_config(sc) -> PolicyConfig:
     """The :class:`stplan.traffic.PolicyConfig` of a scenario (its ``planner.start`` and ``[policy]``)."""
@@ -95,6 +99,7 @@ class PolicyTruck:
         self.pstate = PolicyState()
         self.t_done = math.nan  # SUMO time the last manoeuvre ended (its after_change_s runs from there)
         self._plan_totals = PlanStats()  # the planning of the requests before the current one (retarget)
+        self.claim: Claim | None = None  # its claim on the target lane of the change it started (reservation)
 
     def _lane_geometry(self, origin: int, target: int) -> LaneGeometry:
         """The policy's lane geometry of a change from ``origin`` to ``target``."""
@@ -155,17 +160,31 @@ class PolicyTruck:
         lo, hi = change_stretch(now.x_rear + lead_in(v, self.drive.truck.driver), v, sc.simulation.after_change_s)
         return change_curvatures(self.setup.frame.curvature_range(lo, hi), self.setup.net.lane_centres_y[self.ctx.origin])
 
-    def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
-        """The policy's step and its action applied; (go on?, the policy's record of the step)."""
+    def act(self, t: float, obs, claims: tuple[Claim, ...] = ()) -> tuple[bool, dict[str, Any]]:
+        """The policy's step and its action applied; (go on?, the policy's record of the step).
+
+        ``claims``: the target-lane claims other controlled trucks hold (stplan.traffic.reservation).
+        """
         now = self.drive.truck_now(obs)
         kappa = (0.0,) if self.setup.frame.straight else self._curvature_ahead(now)
-        res = policy_step(self.pstate, StepInput(t, obs, now, kappa), self.ctx)
+        res = policy_step(self.pstate, StepInput(t, obs, now, kappa, claims), self.ctx)
         self.pstate = res.state
         for kind, data in res.events:
             self.rec.event(kind, t, **data)
             if kind in ("lane_change_end", "evasion_end"):
                 self.t_done = t
+            if kind in _RELEASES:
+                self.claim = None
+        man = res.action.start
+        if man is not None and man.kind == "lane_change":
+            self.claim = start_claim(self.vid, self.ctx.target, t, now.x_rear, now.x_front, man.x_end, man.speed,
+                                     self.setup.geom.length, self.ctx.cfg.after_change_s)
         return self._apply(res.action, obs, t), res.record
+
+    def held_claim(self, t: float) -> Claim | None:
+        """Its claim on a target lane at time ``t`` (None: none, or it has run out)."""
+        c = self.claim
+        return c if c is not None and c.t1 >= t else None
 
     def _apply(self, action, obs, t: float) -> bool:
         """Apply the policy's action for the next step; False when the roll model ended the run.
@@ -303,8 +322,12 @@ class SumoTruck:
         """SUMO's lane change has started and its after_change_s has not run out."""
         return math.isfinite(self.t_done) or self.started
 
-    def act(self, t: float, obs) -> tuple[bool, dict[str, Any]]:
+    def act(self, t: float, obs, claims: tuple[Claim, ...] = ()) -> tuple[bool, dict[str, Any]]:
         return True, {"policy_mode": "sumo"}
+
+    def held_claim(self, t: float) -> None:
+        """SUMO's lane change claims nothing."""
+        return None
 
     def after_step(self, t: float) -> None:
         """Follow SUMO's lateral motion of the step that ended at ``t``: its lane changes."""

@@ -111,13 +111,16 @@ class Fleet:
         self._paths: dict[tuple[int, int], Any] = {}
         self.observers: list[Any] = []  # every observer of the run (a footprint change is told to each)
         self._pairs: set[tuple[str, str]] = set()  # the contacts of the last step
+        self.ego = None  # the ego's controller (its claims count for the fleet)
 
     @classmethod
-    def of(cls, api, setup: RunSetup, run: RunRecord, ego_observer) -> "Fleet | None":
-        """The automated trucks of the flow (None at ``traffic.automated_truck_share = 0``: the single-truck run)."""
+    def of(cls, api, setup: RunSetup, run: RunRecord, ego_observer, ego) -> "Fleet | None":
+        """The automated trucks of the flow (None at ``traffic.automated_truck_share = 0``: the single-truck run);
+        ``ego``: the ego's controller, whose target-lane claims the fleet respects (and it theirs)."""
         if setup.sc.traffic.automated_truck_share <= 0.0:
             return None
         fleet = cls(api, setup, run)
+        fleet.ego = ego
         fleet.observers.append(ego_observer)
         fleet.start(api.simulation.getTime())
         return fleet
@@ -224,7 +227,8 @@ class Fleet:
         if self.pending:
             self._adopt_pending(t)
         road_end = self.setup.road_end - ROAD_END_MARGIN
-        for vid, ft in list(self.trucks.items()):
+        # one after the other from the front of the road back: a claim made counts at once for those behind
+        for ft in sorted(self.trucks.values(), key=lambda f: -f.x_last):
             try:
                 obs = ft.observer.observe()
             except Exception:  # noqa: BLE001 - it left the simulation (arrived or teleported)
@@ -234,13 +238,20 @@ class Fleet:
             if obs.x > road_end and not ctrl.drive.active:
                 self._finish(ft, "road_end", t)
                 continue
-            go_on, _ = ctrl.act(t, obs)
+            go_on, _ = ctrl.act(t, obs, self.claims(t, ft.spec.vid))
             ft.obs = obs
             if not go_on:  # the roll model ended: rollover, jackknife, loss of path
                 self._finish(ft, f"vehicle_{ft.rec.vehicle_status}", t, remove=True)
                 continue
             if ctrl.pstate.mode == DONE and not ctrl.drive.active:
                 self._next_request(ft, obs.lane)
+
+    def claims(self, t: float, vid: str) -> tuple:
+        """The target-lane claims held at ``t`` by every controlled truck but ``vid`` (the ego's included)."""
+        ctrls = [ft.ctrl for ft in self.trucks.values()]
+        if self.ego is not None:
+            ctrls.append(self.ego)
+        return tuple(c for c in (x.held_claim(t) for x in ctrls if x.vid != vid) if c is not None)
 
     def _next_request(self, ft: FleetTruck, lane: int) -> None:
         target = fleet_target(lane, self.setup.net.lanes)

@@ -115,7 +115,7 @@ def _step(api, setup: RunSetup, rec: RunRecord, observer: Observer, truck: Polic
     if rec.end_reason:
         return False
     _watch_braking(setup, rec, t, obs, truck, watch)
-    go_on, record = truck.act(t, obs)
+    go_on, record = truck.act(t, obs, fleet.claims(t, truck.vid) if fleet is not None else ())
     hit = 0
     if go_on:
         if fleet is not None:
@@ -222,7 +222,7 @@ def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
         if insert_vehicles(api, setup, rec, collisions, vid):
             observer = observer_of(api, setup, spec)
             truck = make_truck(api, setup, rec, rec.paths, spec)
-            fleet = Fleet.of(api, setup, rec, observer)
+            fleet = Fleet.of(api, setup, rec, observer, truck)
             if gui:
                 _show_in_gui(api, setup, gui, vid)
         t2 = _time.perf_counter()

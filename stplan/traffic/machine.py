@@ -60,7 +60,9 @@ from .config import PolicyConfig
 from .observation import Neighbour, Observation
 from .prediction import PathProfile, time_to_collision
 from .braking import leader_braking, measured_braking, needed_decel, smooth_decel
-from .rules import Braking, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance, manoeuvre_braking
+from .reservation import Claim, first_conflict, start_claim
+from .rules import (Braking, LaneVerdict, approach_decel, assess_lane, braking_point_gap, clear_gap_needed, lateral_clearance,
+                    manoeuvre_braking)
 
 __all__ = ["CRUISE", "APPROACH", "FOLLOW", "CHANGING", "ABORTING", "DONE", "EVADING", "MODES", "LaneGeometry", "PathOption",
            "PlanResult", "AbortResult", "Manoeuvre", "PolicyState", "TruckNow", "StepInput", "Action", "PolicyContext", "StepResult",
@@ -210,6 +212,9 @@ class StepInput:
     # the change would cover, stplan.transitions.change_curvatures; both ends of a range that changes); the
     # policy hands them to every plan it asks for. (0.0,): the straight road
     road_curvature: tuple[float, ...] = (0.0,)
+    # the target-lane claims other controlled trucks hold (stplan.traffic.reservation): a start whose own claim
+    # conflicts with one of them finds its target lane reserved
+    claims: tuple[Claim, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -603,12 +608,21 @@ def _choose_path(plan: PlanResult, inp: StepInput, ctx: PolicyContext, lead: Nei
 
 
 def _target_lane(opt: PathOption, plan: PlanResult, inp: StepInput, ctx: PolicyContext, x_front: float):
-    """The target lane's verdict for a start on ``opt`` now (a gap another vehicle has announced is not free)."""
+    """The target lane's verdict for a start on ``opt`` now (a gap another vehicle has announced, or another
+    controlled truck has claimed, is not free)."""
     cfg, g, v = ctx.cfg, ctx.geom, inp.truck.speed
     tl, tf = inp.obs.leader(ctx.target, announced=True), inp.obs.follower(ctx.target, announced=True)
     t_in = opt.profile.time_to_offset(x_front, v, g.intrusion_offset)
     t_out = (plan.lead_in + opt.profile.x_end) / max(v, 1e-6) + cfg.after_change_s
-    return assess_lane(tl, tf, v, t_in, t_out, cfg.enter, cfg)
+    verdict = assess_lane(tl, tf, v, t_in, t_out, cfg.enter, cfg)
+    if verdict.ok and inp.claims:
+        tr = inp.truck
+        mine = start_claim("", ctx.target, inp.t, tr.x_rear, tr.x_front, tr.x_rear + plan.lead_in + opt.profile.x_end, v,
+                           g.ego_length, cfg.after_change_s)
+        held = first_conflict(mine, inp.claims)
+        if held is not None:
+            return LaneVerdict(False, f"reserved by {held.owner} (its change into lane {held.lane})", "reservation", held.owner)
+    return verdict
 
 
 # --------------------------------------------------------------------------- during the manoeuvre
