@@ -143,9 +143,11 @@ class TrafficConfig:
     flow_veh_h_lane: float = _f(0.0, 0.0, 2600.0, doc="background flow per lane, inserted at the road's entry with exponential headways [veh/h/lane]; 0 = no background traffic")
     truck_share: float = _f(0.15, 0.0, 1.0, doc="share of SUMO trucks (vClass trailer) in the flow [-]")
     automated_truck_share: float = _f(0.0, 0.0, 1.0, doc="share of the flow's trucks driven by the scenario's planner, each "
-                                      "with its own roll model (docs/fleet.md) [-]; 0 = only the ego is controlled. "
-                                      "Needs trucks in the flow (traffic.truck_share > 0); a share above 0 is refused "
-                                      "for now: automated trucks in the flow are not implemented yet")
+                                      "with its own roll model, policy, planning services and set speed (docs/fleet.md) "
+                                      "[-]; 0 = only the ego is controlled. Chosen per vehicle id and seed, nested "
+                                      "across shares; needs trucks in the flow (traffic.truck_share > 0); not yet with "
+                                      "the sumo planner. A run with a share goes on to simulation.duration_s after "
+                                      "the ego's end and writes trucks.parquet")
     automated_payload_t: tuple[float, ...] = _f((), PAYLOAD.lo, PAYLOAD.hi, unset=(),
                                                 doc="range [low, high] from which each automated truck's payload is "
                                                     "drawn, uniformly and per truck [t]; its CG by the default rule; "
