@@ -344,3 +344,24 @@ def truck_row(ft: FleetTruck, planner: str) -> dict[str, Any]:
         "emergency_brakes": n["emergency_braking"], "collisions": len(rec.collisions),
         "plan_calls": rec.planning.calls,
     }
+
+
+def ego_row(run: RunRecord, summary: dict[str, Any], sc) -> dict[str, Any]:
+    """The ego's row of ``trucks.parquet`` (``role = "ego"``), from its summary and record."""
+    def num(key: str) -> float:
+        v = summary.get(key)
+        return float(v) if isinstance(v, (int, float)) and v is not None else math.nan
+
+    dist = run.x_end - run.x_depart if math.isfinite(run.x_end) else math.nan
+    return {
+        "truck_id": run.truck_id, "role": "ego", "planner": sc.planner.name, "payload_t": float(sc.ego.payload_t),
+        "payload_cg_m": num("payload_cg_m"), "mu": float(sc.ego.mu), "set_speed_kmh": float(sc.ego.speed_kmh),
+        "t_enter_s": run.t_depart, "x_enter_m": run.x_depart, "t_leave_s": run.t_end, "x_leave_m": run.x_end,
+        "leave_reason": run.end_reason, "distance_km": dist / 1000.0, "travel_time_s": run.t_end - run.t_depart,
+        "time_loss_s": num("time_loss_s"), "outcome": str(summary.get("outcome", "")),
+        "changes_wanted": len(run.events_of("decision")), "changes_made": len(run.events_of("lane_change_end")),
+        "changes_abandoned": len(run.events_of("lane_change_abort")), "evasions": len(run.events_of("evasion_end")),
+        "ltr_max": num("ltr_max"), "wheel_lift": bool(summary.get("wheel_lift", False)), "min_ttc_s": num("min_ttc_s"),
+        "emergency_brakes": len(run.events_of("emergency_braking")), "collisions": len(run.collisions),
+        "plan_calls": run.planning.calls,
+    }

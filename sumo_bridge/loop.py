@@ -39,7 +39,7 @@ from .controller import PolicyTruck, SumoTruck, make_truck
 from .demand import EGO_ID
 from .detectors import write_traffic
 from .fleet import TRUCK_COLUMNS
-from .fleetrun import Fleet
+from .fleetrun import Fleet, ego_row
 from .insertion import ScriptQueue, insert_vehicles, road_position
 from .observe import Observer
 from .outputs import write_sumo_outputs
@@ -346,7 +346,7 @@ def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs)
     summary["wall_time_s"] = _time.perf_counter() - t0
     summary["scenario"] = scenario.name
     _record_boundary(rec.paths, summary, caught)
-    error = _write_outputs(rec, folder, summary, frame, fleet=scenario.traffic.automated_truck_share > 0.0) or error
+    error = _write_outputs(rec, folder, summary, frame, scenario if scenario.traffic.automated_truck_share > 0.0 else None) or error
     return summary, error
 
 
@@ -366,10 +366,10 @@ def _record_boundary(paths: PathSource | None, summary: dict[str, Any], caught) 
     summary["warnings"] = list(dict.fromkeys(msgs))
 
 
-def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], frame, fleet: bool = False
+def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], frame, fleet: Scenario | None = None
                    ) -> StplanError | None:
     """Time series, column and summary-field descriptions, versions, ``trucks.parquet`` of a ``fleet``
-    run; a failure is put in the summary.
+    run (its scenario; the ego's row first); a failure is put in the summary.
 
     A full or read-only file system is not a failure of the run: it is raised (the caller
     discards the partial folder and reports the environment fault).
@@ -381,7 +381,8 @@ def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], f
         if fleet:
             import pandas as pd
 
-            folder.write_table("trucks.parquet", pd.DataFrame(rec.fleet, columns=list(TRUCK_COLUMNS)))
+            rows = ([ego_row(rec, summary, fleet)] if summary.get("simulation") == "ran" else []) + rec.fleet
+            folder.write_table("trucks.parquet", pd.DataFrame(rows, columns=list(TRUCK_COLUMNS)))
         folder.write_json("summary_fields.json", SUMMARY_FIELDS)
         paths = rec.paths
         extra = {"artefacts": paths.artefacts, "boundary": paths.boundary_name, "notes": paths.notes} if paths else {}

@@ -77,9 +77,13 @@ def fleet_run(tmp_path_factory):
 def test_every_automated_truck_gets_its_row_and_its_events_carry_its_id(fleet_run):
     sc, summary, run, events = fleet_run
     assert summary["simulation"] == "ran", summary.get("error")
-    trucks = pd.read_parquet(run / "trucks.parquet")
-    assert list(trucks.columns) == list(TRUCK_COLUMNS) and len(trucks) >= 10
-    assert trucks["truck_id"].is_unique and (trucks["role"] == "fleet").all()
+    table = pd.read_parquet(run / "trucks.parquet")
+    assert list(table.columns) == list(TRUCK_COLUMNS) and table["truck_id"].is_unique
+    ego = table.iloc[0]  # the ego's row first, from its summary
+    assert (ego["role"], ego["truck_id"], ego["outcome"]) == ("ego", "ego", summary["outcome"])
+    assert ego["ltr_max"] == pytest.approx(summary["ltr_max"]) and ego["changes_made"] == int(summary["lane_change_executed"])
+    trucks = table.iloc[1:]
+    assert len(trucks) >= 10 and (trucks["role"] == "fleet").all()
     adopted = {e["truck"] for e in events if e["event"] == "fleet_adopted"}
     finished = {e["truck"] for e in events if e["event"] == "fleet_finished"}
     assert adopted == finished == set(trucks["truck_id"])
@@ -93,9 +97,14 @@ def test_every_automated_truck_gets_its_row_and_its_events_carry_its_id(fleet_ru
     assert not any("truck" in e for e in events if e["event"] in ("ego_inserted", "end"))
 
 
+def _fleet_rows(run: Path) -> pd.DataFrame:
+    table = pd.read_parquet(run / "trucks.parquet")
+    return table[table["role"] == "fleet"]
+
+
 def test_the_fleet_trucks_are_safe_and_one_of_them_overtakes(fleet_run):
     _, summary, run, events = fleet_run
-    trucks = pd.read_parquet(run / "trucks.parquet")
+    trucks = _fleet_rows(run)
     assert trucks["collisions"].sum() == 0 and (trucks["ltr_max"] < 0.9).all() and not trucks["wheel_lift"].any()
     made = trucks[trucks["changes_made"] > 0]
     assert len(made) >= 1 and (made["ltr_max"] > 0.1).all()  # a change was driven by the roll model
@@ -107,9 +116,9 @@ def test_the_fleet_trucks_are_safe_and_one_of_them_overtakes(fleet_run):
 
 def test_a_smaller_share_adopts_some_of_the_same_trucks_and_share_zero_writes_no_fleet(fleet_run, tmp_path):
     sc, _, run, _ = fleet_run
-    all_ids = set(pd.read_parquet(run / "trucks.parquet")["truck_id"])
+    all_ids = set(_fleet_rows(run)["truck_id"])
     _, summary, half, _ = _run(tmp_path, "half", 0.5)
-    half_ids = set(pd.read_parquet(half / "trucks.parquet")["truck_id"])
+    half_ids = set(_fleet_rows(half)["truck_id"])
     # the same trucks (a truck inserted at the road's entry a step later in one run may be missing in the other)
     assert half_ids and len(half_ids) < len(all_ids) and len(half_ids - all_ids) <= 1
     assert all(is_automated(v, BG_TRUCK_TYPE, sc.simulation.seed, 0.5) for v in half_ids)
