@@ -15,7 +15,10 @@ drives each chosen candidate, at the chosen speed, through the physics boundary:
 Conditions (:func:`plan_conditions`): a Latin hypercube over mu, speed, payload and the road
 (a quarter straight, the rest with a radius log-uniform over [150, 2000] m, either side, the
 change to either side), from a seed of its own, so none is a dataset row. Radii below the
-surrogate's domain are judged by its physics fallback (both planners then agree).
+surrogate's domain are judged by its physics fallback (both planners then agree). A surrogate
+with the payload-CG input is planned over its own design instead (:func:`model_conditions`: its
+CG range drawn per condition, its speeds with the ramp cap, radii down to its smallest), each
+condition with the boundary, fallback and check at that CG.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
-__all__ = ["PLAN_GOAL", "plan_conditions", "evaluate_plans", "plan_rows", "summarise_plans", "plan_level_lines"]
+__all__ = ["PLAN_GOAL", "plan_conditions", "model_conditions", "evaluate_plans", "plan_rows", "summarise_plans", "plan_level_lines"]
 
 #: name -> (comparison, target): the plan-level goal of docs/stability.md#goals
 PLAN_GOAL = ("share of checked plans the roll model rejects", "<=", 0.0)
@@ -38,15 +41,19 @@ STRAIGHT_SHARE = 0.25
 
 
 def plan_conditions(n: int, seed: int = SEED, ranges: dict | None = None, radius_m: tuple[float, float] = RADIUS_M,
-                    straight_share: float = STRAIGHT_SHARE) -> pd.DataFrame:
+                    straight_share: float = STRAIGHT_SHARE, payload_cg_m: tuple[float, float] | None = None,
+                    lateral_accel_max: float = 0.0) -> pd.DataFrame:
     """``n`` held-out planning conditions (SI units): mu, speed, payload_kg, road_curvature, lateral sign.
 
     ``ranges`` replaces some of :data:`RANGES` (``mu``, ``speed_kmh``, ``payload_t``: (low, high)).
+    ``payload_cg_m`` = (low, high) adds a ``payload_cg_m`` column drawn uniformly in it (a
+    surrogate with the CG input); ``lateral_accel_max`` > 0 caps a condition's speed at
+    sqrt(A / |kappa|) (a ramp is planned at the speeds it is driven at), still stratified.
     """
     from scipy.stats import qmc
 
     rng = {**RANGES, **(ranges or {})}
-    u = qmc.LatinHypercube(d=7, seed=seed).random(n)
+    u = qmc.LatinHypercube(d=8, seed=seed).random(n) if payload_cg_m else qmc.LatinHypercube(d=7, seed=seed).random(n)
     lo, hi = np.array([rng[k][0] for k in RANGES]), np.array([rng[k][1] for k in RANGES])
     mu, v_kmh, load_t = (lo + u[:, :3] * (hi - lo)).T
     radius = radius_m[0] * (radius_m[1] / radius_m[0]) ** u[:, 3]
@@ -54,8 +61,28 @@ def plan_conditions(n: int, seed: int = SEED, ranges: dict | None = None, radius
     turn = np.where(u[:, 5] < 0.5, 1.0, -1.0)  # the road turns left / right
     kappa = np.where(straight, 0.0, turn / radius)
     side = np.where(u[:, 6] < 0.5, 1.0, -1.0)  # the change goes left / right
-    return pd.DataFrame({"mu": mu, "speed": v_kmh / 3.6, "payload_kg": load_t * 1000.0, "road_curvature": kappa,
-                         "side": side})
+    if lateral_accel_max > 0.0:
+        top = np.minimum(hi[1], 3.6 * np.sqrt(lateral_accel_max / np.maximum(np.abs(kappa), 1e-12)))
+        v_kmh = lo[1] + u[:, 1] * np.maximum(top - lo[1], 0.0)
+    out = pd.DataFrame({"mu": mu, "speed": v_kmh / 3.6, "payload_kg": load_t * 1000.0, "road_curvature": kappa,
+                        "side": side})
+    if payload_cg_m:
+        out["payload_cg_m"] = payload_cg_m[0] + u[:, 7] * (payload_cg_m[1] - payload_cg_m[0])
+    return out
+
+
+def model_conditions(model, n: int, seed: int = SEED) -> pd.DataFrame:
+    """The held-out conditions for ``model``: :func:`plan_conditions` over its dataset's design where it
+    takes the payload CG (its CG range, speeds, ramp cap and smallest radius), the default ones otherwise."""
+    design = ((getattr(model, "meta", None) or {}).get("dataset") or {}).get("design") or {}
+    cg = design.get("payload_cg_range_m") or ()
+    if "payload_cg_m" not in model.scaling.names or len(cg) != 2:
+        return plan_conditions(n, seed)
+    kmin = max(abs(k) for k in design["kappa_range"])
+    return plan_conditions(n, seed, {"speed_kmh": tuple(design["speed_range_kmh"]), "mu": tuple(design["mu_range"]),
+                                     "payload_t": tuple(design["payload_range_t"])},
+                           (max(RADIUS_M[0], 1.0 / kmin), RADIUS_M[1]), payload_cg_m=tuple(cg),
+                           lateral_accel_max=float(design.get("lateral_accel_max") or 0.0))
 
 
 def _drive(physics, planner, plan) -> tuple[float, bool]:
@@ -67,12 +94,20 @@ def _drive(physics, planner, plan) -> tuple[float, bool]:
     return float(v.ltr_max[0]), bool(v.feasible[0])
 
 
+def _cg_of(cond) -> float | None:
+    """The condition's payload CG [m] (None: the default rule)."""
+    cg = getattr(cond, "payload_cg_m", math.nan)
+    return None if cg is None or not math.isfinite(cg) else float(cg)
+
+
 def _row(cond, unchecked, checked, physics) -> dict:
     """One condition: both planners' choices, speeds and what the roll model says of them."""
     off = abs(checked.paths[0].lateral_offset) * cond.side
     args = (cond.mu, cond.speed, cond.payload_kg)
     out = {"mu": cond.mu, "speed_kmh": cond.speed * 3.6, "payload_t": cond.payload_kg / 1000.0,
            "road_curvature": cond.road_curvature, "side": cond.side}
+    if _cg_of(cond) is not None:
+        out["payload_cg_m"] = _cg_of(cond)
     t0 = time.perf_counter()
     a = unchecked.plan_speed(*args, lateral_offset=off, road_curvature=cond.road_curvature)
     t1 = time.perf_counter()
@@ -95,7 +130,7 @@ def evaluate_plans(model, n: int = 1000, seed: int = SEED, progress: bool = True
         ``rows`` (a DataFrame, one row per condition), per planner the share of chosen plans the
         roll model rejects, the worst LTR_max, the plans made; the check's cost; ``goal``.
     """
-    conds = plan_conditions(n, seed) if conditions is None else conditions
+    conds = model_conditions(model, n, seed) if conditions is None else conditions
     rows, check = plan_rows(model, conds, progress)
     return summarise_plans(rows, check, seed)
 
@@ -109,17 +144,28 @@ def plan_rows(model, conds: pd.DataFrame, progress: bool = False) -> tuple[pd.Da
     from stplan.stability.boundary import OutOfDomainWarning, SurrogateBoundary
     from stplan.vehicle.boundary import PhysicsBoundary
 
-    cluster, physics = load_cluster(), PhysicsBoundary()
-    bound = SurrogateBoundary(model, fallback=PhysicsBoundary())
-    unchecked = Planner(cluster, boundary=bound, check=False)
-    checked = Planner(cluster, boundary=bound)
-    rows = []
+    cluster = load_cluster()
+
+    def planners(cg: float | None):
+        """The two planners and the judging physics at one payload CG (the boundary, its fallback and the check share it)."""
+        bound = SurrogateBoundary(model, fallback=PhysicsBoundary(payload_cg_m=cg), payload_cg_m=cg)
+        return Planner(cluster, boundary=bound, check=False), Planner(cluster, boundary=bound), PhysicsBoundary(payload_cg_m=cg)
+
+    default = planners(None)
+    rows, checks = [], [default[1].checker]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OutOfDomainWarning)  # a tight curve goes to the fallback: expected here
         for cond in tqdm(list(conds.itertuples(index=False)), desc="plan-level", unit="plan", file=sys.stderr,
                          disable=not progress, dynamic_ncols=True):
-            rows.append(_row(cond, unchecked, checked, physics))
-    return pd.DataFrame(rows), checked.checker.stats()
+            cg = _cg_of(cond)
+            trio = default if cg is None else planners(cg)
+            if cg is not None:
+                checks.append(trio[1].checker)
+            rows.append(_row(cond, *trio))
+    from stplan.plancheck import check_stats
+
+    return pd.DataFrame(rows), check_stats(sum(c.calls for c in checks), sum(c.rejected for c in checks),
+                                           sum(c.seconds for c in checks))
 
 
 def summarise_plans(df: pd.DataFrame, check: dict, seed: int) -> dict:

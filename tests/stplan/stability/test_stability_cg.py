@@ -130,3 +130,24 @@ def test_scaling_names_follow_the_matrix_and_refuse_other_widths():
     np.testing.assert_allclose(s7.inverse_transform(s7.transform(X7)), X7, rtol=1e-12)
     with pytest.raises(InputError, match="columns"):
         MinMaxScaling.fit(X7[:, :5])
+
+
+def test_the_plan_level_conditions_of_a_cg_model_follow_its_design(cg_model, tiny_model):
+    """Held-out plans for a seven-feature model draw its CG range, reach its smallest radius and keep to its
+    ramp cap; each is planned and judged at its own CG."""
+    import copy
+
+    from stplan.stability.plan_level import model_conditions, plan_rows
+
+    m = copy.copy(cg_model)
+    m.meta = {**(cg_model.meta or {}), "dataset": {"design": {
+        "payload_cg_range_m": [1.3, 2.6], "speed_range_kmh": [30.0, 110.0], "mu_range": [0.2, 1.0],
+        "payload_range_t": [0.0, 40.0], "kappa_range": [-1 / 150, 1 / 150], "lateral_accel_max": 3.0}}}
+    c = model_conditions(m, 300)
+    assert c["payload_cg_m"].between(1.3, 2.6).all() and c["payload_cg_m"].std() > 0.3
+    assert (c["speed"] ** 2 * c["road_curvature"].abs() <= 3.0 * (1 + 1e-9)).all() and c["speed"].min() < 35 / 3.6
+    radii = 1.0 / c.loc[c["road_curvature"] != 0, "road_curvature"].abs()
+    assert radii.min() < 170.0 and radii.max() > 1500.0
+    assert "payload_cg_m" not in model_conditions(tiny_model, 20)  # a six-feature model: the default conditions
+    rows, _ = plan_rows(m, c.head(2))
+    assert len(rows) == 2 and rows["payload_cg_m"].tolist() == pytest.approx(c["payload_cg_m"].head(2).tolist())
