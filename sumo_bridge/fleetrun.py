@@ -227,6 +227,7 @@ class Fleet:
         if self.pending:
             self._adopt_pending(t)
         road_end = self.setup.road_end - ROAD_END_MARGIN
+        held = self._held(t)
         # one after the other from the front of the road back: a claim made counts at once for those behind
         for ft in sorted(self.trucks.values(), key=lambda f: -f.x_last):
             try:
@@ -238,20 +239,28 @@ class Fleet:
             if obs.x > road_end and not ctrl.drive.active:
                 self._finish(ft, "road_end", t)
                 continue
-            go_on, _ = ctrl.act(t, obs, self.claims(t, ft.spec.vid))
+            vid = ft.spec.vid
+            go_on, _ = ctrl.act(t, obs, tuple(c for owner, c in held.items() if owner != vid))
             ft.obs = obs
+            mine = ctrl.held_claim(t)
+            if mine is None:
+                held.pop(vid, None)
+            else:
+                held[vid] = mine
             if not go_on:  # the roll model ended: rollover, jackknife, loss of path
                 self._finish(ft, f"vehicle_{ft.rec.vehicle_status}", t, remove=True)
                 continue
             if ctrl.pstate.mode == DONE and not ctrl.drive.active:
                 self._next_request(ft, obs.lane)
 
+    def _held(self, t: float) -> dict:
+        """Truck id -> the target-lane claim it holds at ``t`` (the ego's included)."""
+        ctrls = [ft.ctrl for ft in self.trucks.values()] + ([self.ego] if self.ego is not None else [])
+        return {c.owner: c for c in (x.held_claim(t) for x in ctrls) if c is not None}
+
     def claims(self, t: float, vid: str) -> tuple:
         """The target-lane claims held at ``t`` by every controlled truck but ``vid`` (the ego's included)."""
-        ctrls = [ft.ctrl for ft in self.trucks.values()]
-        if self.ego is not None:
-            ctrls.append(self.ego)
-        return tuple(c for c in (x.held_claim(t) for x in ctrls if x.vid != vid) if c is not None)
+        return tuple(c for owner, c in self._held(t).items() if owner != vid)
 
     def _next_request(self, ft: FleetTruck, lane: int) -> None:
         target = fleet_target(lane, self.setup.net.lanes)
