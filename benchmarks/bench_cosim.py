@@ -15,7 +15,15 @@ instead the co-simulation on that curved road against the same co-simulation on 
 straight road (paired repeats; goal <= 1.2x): what the road frame, the steady-cornering rows
 and the curvature hand-over cost per step (the planning calls excluded, as above).
 
-Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 11] [--alignment s_curve_r800]``.
+With ``--trucks N [N ...]`` it measures the fleet (issue 22, docs/fleet.md#benchmark-bench_cosim---trucks-n):
+the penetration road (6 km, 3 lanes, sublane mode, 240 s warm-up) at ``--flow`` with ``--truck-share``
+trucks, every flow truck automated and at most N of them adopted, against plain SUMO on the same
+saved state with the same number of trucks given the automated trucks' SUMO parameters and SUMO
+driving them; per step over the whole run, the planning calls excluded (goals: 30 trucks <= 2.0x,
+100 <= 4x).
+
+Usage: ``python benchmarks/bench_cosim.py [--flow 1500] [--steps 1200] [--repeat 11] [--alignment s_curve_r800]``,
+``python benchmarks/bench_cosim.py --trucks 1 10 30 100 --flow 2000 --steps 400 --repeat 3``.
 Figures measured on a shared 2-core machine are pessimistic.
 """
 from __future__ import annotations
@@ -70,6 +78,74 @@ def plain_sumo(sc, steps: int, tmp: Path, name: str = "plain") -> float:
     return dt / steps
 
 
+def plain_fleet(sc, steps: int, tmp: Path, name: str, n_trucks: int) -> tuple[float, int]:
+    """Seconds per step of plain SUMO with up to ``n_trucks`` flow trucks given the automated trucks' parameters."""
+    from sumo_bridge.fleet import is_automated
+    from sumo_bridge.fleetrun import fleet_spec, give_footprint
+
+    sc = sc.replace(**{"planner.name": "sumo", "traffic.automated_truck_share": 0.0})
+    folder = RunFolder(tmp / name)
+    rec = RunRecord(EGO_ID)
+    setup = prepare_run(sc, folder.dir, rec, RunInputs(shared_dir=tmp / "shared"))
+    with SumoSession(list(setup.sumo_args), log=setup.log) as api:
+        collisions = CollisionWatch(EGO_ID)
+        warm_up(api, setup, rec, collisions)
+        if not insert_vehicles(api, setup, rec, collisions, EGO_ID):
+            raise SystemExit(f"plain SUMO: the scenario cannot be realised: {rec.invalid}")
+        given = 0
+        for vid in api.vehicle.getIDList():
+            if given < n_trucks and is_automated(vid, api.vehicle.getTypeID(vid), sc.simulation.seed, 1.0):
+                give_footprint(api, setup, fleet_spec(api, setup, vid), sumo_driven=True)
+                given += 1
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            api.simulationStep()
+        dt = time.perf_counter() - t0
+    folder.finish({"simulation": "ran", "bench": True})
+    return dt / steps, given
+
+
+def fleet_vs_plain(args) -> int:
+    """``--trucks N ...``: the co-simulation of N automated trucks against plain SUMO with N such trucks."""
+    import pandas as pd
+
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="bench_cosim_") as tmpd:
+        tmp = Path(tmpd)
+        sc = load_scenario(args.scenario, {
+            "road.length_m": 6000.0, "road.lanes": 3, "traffic.flow_veh_h_lane": args.flow,
+            "traffic.truck_share": args.truck_share, "traffic.automated_truck_share": 1.0, "traffic.warmup_s": 240.0,
+            "simulation.duration_s": args.steps * 0.05, "simulation.after_change_s": 3600.0,
+            "simulation.lateral_mode": "sublane", "outputs.traffic": False})
+        for n in args.trucks:
+            ratios, cos, plains, trucks = [], [], [], []
+            for r in range(args.repeat):
+                s = run_scenario(sc, tmp / f"fleet_{n}_{r}", inputs=RunInputs(shared_dir=tmp / "shared"), fleet_cap=n)
+                if s["simulation"] != "ran":
+                    raise SystemExit(f"co-simulation failed: {s.get('error')}")
+                table = pd.read_parquet(Path(s["run_dir"]) / "trucks.parquet")
+                co = (s["wall_s"]["loop_s"] - float(table["plan_s"].sum())) / s["steps"]
+                plain, given = plain_fleet(sc, s["steps"], tmp, f"plain_{n}_{r}", n)
+                ratios.append(co / plain)
+                cos.append(co)
+                plains.append(plain)
+                trucks.append(int((table["role"] == "fleet").sum()))
+            goal = {30: 2.0, 100: 4.0}.get(n)
+            results[n] = {"trucks_adopted": trucks, "plain_trucks": given, "plain_ms_per_step": 1e3 * statistics.median(plains),
+                          "cosim_ms_per_step": 1e3 * statistics.median(cos), "ratio": statistics.median(ratios),
+                          "ratios": ratios, "goal": goal, "steps": s["steps"]}
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return 0
+    print(f"fleet co-simulation vs plain SUMO, 6 km 3-lane road, {args.flow:.0f} veh/h/lane, {args.truck_share:.0%} trucks, "
+          f"{args.steps} steps of 0.05 s (median of {args.repeat} paired repeats; planning calls excluded)")
+    for n, r in results.items():
+        goal = f"(goal <= {r['goal']}x)" if r["goal"] else ""
+        print(f"  N = {n:3d}: adopted {r['trucks_adopted']} (plain: {r['plain_trucks']})  plain {r['plain_ms_per_step']:.2f} ms/step  "
+              f"co-sim {r['cosim_ms_per_step']:.2f} ms/step  ratio {r['ratio']:.2f}x {goal}")
+    return 0
+
+
 def cosim(sc, tmp: Path, name: str) -> tuple[float, dict]:
     s = run_scenario(sc, tmp / name, inputs=RunInputs(shared_dir=tmp / "shared"))  # the same saved warm-up
     if s["simulation"] != "ran":
@@ -118,8 +194,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=1200, help="duration of the co-simulation after the warm-up [steps] (it goes on after the change to the road's end; plain SUMO runs as many steps as it did)")
     ap.add_argument("--repeat", type=int, default=11, help="repetitions (their median is reported; steps on this shared machine scatter by +-20 %%)")
     ap.add_argument("--alignment", default=None, help="measure this curved alignment against the straight road")
+    ap.add_argument("--trucks", type=int, nargs="+", default=None,
+                    help="measure the fleet: at most N automated trucks per run, for each N given")
+    ap.add_argument("--truck-share", type=float, default=0.3, help="--trucks: share of trucks in the flow")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.trucks:
+        return fleet_vs_plain(args)
     if args.alignment:
         return curved_vs_straight(args)
     results = {}

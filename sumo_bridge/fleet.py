@@ -69,7 +69,7 @@ TRUCK_COLUMNS: dict[str, str] = {
     "ltr_max": "largest |LTR| of tractor, trailer and whole vehicle, 1 after a rollover [-]",
     "wheel_lift": "an axle lifted [bool]", "min_ttc_s": "smallest TTC with a laterally overlapping vehicle [s]",
     "emergency_brakes": "emergency braking episodes [-]", "collisions": "contacts of the truck [-]",
-    "plan_calls": "plans asked for [-]",
+    "plan_calls": "plans asked for [-]", "plan_s": "wall-clock time its plans took [s]",
 }
 
 #: the summary's figures of the automated trucks (sumo_bridge.summary)

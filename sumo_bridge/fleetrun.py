@@ -55,6 +55,44 @@ def set_speed(type_max_mps: float, lane_limit_mps: float, speed_factor: float) -
     return min(float(type_max_mps), float(lane_limit_mps) * float(speed_factor))
 
 
+def give_footprint(api, setup: RunSetup, spec: TruckSpec, sumo_driven: bool = False) -> None:
+    """An adopted truck's SUMO parameters: the roll model's footprint and the ego type's driving.
+
+    ``sumo_driven``: SUMO drives it (a benchmark's plain run, the ``sumo`` comparison): it may
+    brake up to its capacity and cruises at its set speed, as the ego type of the ``sumo`` planner.
+    """
+    v, geom, pol, vid = api.vehicle, setup.geom, setup.sc.policy, spec.vid
+    cap = spec.brake_capacity
+    decel = min(pol.service_decel_mps2, cap)
+    v.setLength(vid, geom.length)
+    v.setWidth(vid, geom.width)
+    v.setMinGap(vid, 2.5)
+    v.setAccel(vid, 1.1)
+    v.setDecel(vid, decel)
+    # the policy takes the brakes beyond service braking (as for the ego); SUMO alone brakes up to the capacity
+    v.setEmergencyDecel(vid, cap if sumo_driven else decel)
+    v.setApparentDecel(vid, decel)
+    v.setTau(vid, 1.0)
+    v.setImperfection(vid, 0.0)
+    v.setSpeedFactor(vid, 1.0)
+    v.setMaxSpeed(vid, spec.speed_mps if sumo_driven else max(40.0, spec.speed_mps + 5.0))
+    if setup.sc.simulation.lateral_mode == "sublane" and not sumo_driven:
+        v.setParameter(vid, "laneChangeModel.lcSublane", "0")
+
+
+def fleet_spec(api, setup: RunSetup, vid: str) -> TruckSpec:
+    """The spec of the flow truck ``vid`` as it is now: its lane, set speed (read before anything is changed)
+    and drawn payload (:func:`~sumo_bridge.fleet.fleet_payload_t`), the road's mu, the default CG rule."""
+    from stplan.units import t_to_kg
+
+    sc, v = setup.sc, api.vehicle
+    lane = int(v.getLaneIndex(vid))
+    speed = set_speed(v.getMaxSpeed(vid), api.lane.getMaxSpeed(v.getLaneID(vid)), v.getSpeedFactor(vid))
+    low, high = sc.traffic.automated_payload_range_t(sc.ego.payload_t)
+    payload = t_to_kg(fleet_payload_t(vid, int(sc.simulation.seed), low, high))
+    return TruckSpec(vid, payload, None, float(sc.ego.mu), speed, lane, fleet_target(lane, setup.net.lanes), role="fleet")
+
+
 @dataclass
 class Tally:
     """What a fleet truck's steps add up to (folded each step; no rows are kept)."""
@@ -103,7 +141,6 @@ class Fleet:
         self.api, self.setup, self.run = api, setup, run
         sc = setup.sc
         self.share = float(sc.traffic.automated_truck_share)
-        self.payload_range = sc.traffic.automated_payload_range_t(sc.ego.payload_t)
         self.seed = int(sc.simulation.seed)
         self.trucks: dict[str, FleetTruck] = {}
         self.pending: list[str] = []  # drawn, on the road, waiting for room behind them
@@ -112,14 +149,18 @@ class Fleet:
         self.observers: list[Any] = []  # every observer of the run (a footprint change is told to each)
         self._pairs: set[tuple[str, str]] = set()  # the contacts of the last step
         self.ego = None  # the ego's controller (its claims count for the fleet)
+        self.cap: int | None = None  # adopt at most this many (None: all)
+        self.adopted = 0  # trucks adopted so far
 
     @classmethod
-    def of(cls, api, setup: RunSetup, run: RunRecord, ego_observer, ego) -> "Fleet | None":
+    def of(cls, api, setup: RunSetup, run: RunRecord, ego_observer, ego, cap: int | None = None) -> "Fleet | None":
         """The automated trucks of the flow (None at ``traffic.automated_truck_share = 0``: the single-truck run);
-        ``ego``: the ego's controller, whose target-lane claims the fleet respects (and it theirs)."""
+        ``ego``: the ego's controller, whose target-lane claims the fleet respects (and it theirs); ``cap``: adopt at
+        most this many (a benchmark's option, ``bench_cosim --trucks N``; None: every drawn truck)."""
         if setup.sc.traffic.automated_truck_share <= 0.0:
             return None
         fleet = cls(api, setup, run)
+        fleet.cap = cap
         fleet.ego = ego
         fleet.observers.append(ego_observer)
         fleet.start(api.simulation.getTime())
@@ -143,7 +184,8 @@ class Fleet:
             if vid in self.seen:
                 continue
             self.seen.add(vid)
-            if is_automated(vid, v.getTypeID(vid), self.seed, self.share):
+            full = self.cap is not None and self.adopted + len(self.pending) >= self.cap
+            if not full and is_automated(vid, v.getTypeID(vid), self.seed, self.share):
                 self.pending.append(vid)
         self._adopt_pending(t)
 
@@ -163,45 +205,22 @@ class Fleet:
         """Make ``vid`` an automated truck: its spec, SUMO parameters, controller and observer."""
         from .insertion import road_position
 
-        api, setup, sc = self.api, self.setup, self.setup.sc
-        v = api.vehicle
-        lane = int(v.getLaneIndex(vid))
-        speed = set_speed(v.getMaxSpeed(vid), api.lane.getMaxSpeed(v.getLaneID(vid)), v.getSpeedFactor(vid))
-        from stplan.units import t_to_kg
-
-        payload = t_to_kg(fleet_payload_t(vid, self.seed, *self.payload_range))
-        spec = TruckSpec(vid, payload, None, float(sc.ego.mu), speed, lane, fleet_target(lane, setup.net.lanes), role="fleet")
-        self._give_footprint(vid, spec)
+        api, setup = self.api, self.setup
+        spec = fleet_spec(api, setup, vid)
+        give_footprint(api, setup, spec)
+        self.adopted += 1
         rec = RunRecord(vid, sink=self._sink(vid))
         rec.t_depart = t
         x = road_position(api, setup, vid)[0]
         rec.x_depart = x
         rec.paths = self._paths_for(spec.lane, spec.target_lane)
-        rec.event("fleet_adopted", t, x=x, lane=lane, payload_t=payload / 1000.0, set_speed=speed)
+        rec.event("fleet_adopted", t, x=x, lane=spec.lane, payload_t=spec.payload_kg / 1000.0, set_speed=spec.speed_mps)
         ctrl = make_truck(api, setup, rec, rec.paths, spec)
         observer = observer_of(api, setup, spec, lanes=tuple(range(setup.net.lanes)))
         for o in self.observers:
             o.forget(vid)
         self.observers.append(observer)
         self.trucks[vid] = FleetTruck(spec, ctrl, observer, rec, x, x_last=x)
-
-    def _give_footprint(self, vid: str, spec: TruckSpec) -> None:
-        """The roll model's footprint and the ego type's driving (docs/fleet.md#entering-and-leaving-the-controllers-life)."""
-        v, geom, pol = self.api.vehicle, self.setup.geom, self.setup.sc.policy
-        decel = min(pol.service_decel_mps2, spec.brake_capacity)
-        v.setLength(vid, geom.length)
-        v.setWidth(vid, geom.width)
-        v.setMinGap(vid, 2.5)
-        v.setAccel(vid, 1.1)
-        v.setDecel(vid, decel)
-        v.setEmergencyDecel(vid, decel)  # the policy takes the brakes beyond service braking (as for the ego)
-        v.setApparentDecel(vid, decel)
-        v.setTau(vid, 1.0)
-        v.setImperfection(vid, 0.0)
-        v.setSpeedFactor(vid, 1.0)
-        v.setMaxSpeed(vid, max(40.0, spec.speed_mps + 5.0))
-        if self.setup.sc.simulation.lateral_mode == "sublane":
-            v.setParameter(vid, "laneChangeModel.lcSublane", "0")
 
     def _sink(self, vid: str):
         sink = self.run.sink
@@ -351,7 +370,7 @@ def truck_row(ft: FleetTruck, planner: str) -> dict[str, Any]:
         "ltr_max": 1.0 if status != "ok" else tally.ltr_max, "wheel_lift": tally.wheel_lift,
         "min_ttc_s": tally.min_ttc_s if math.isfinite(tally.min_ttc_s) else math.nan,
         "emergency_brakes": n["emergency_braking"], "collisions": len(rec.collisions),
-        "plan_calls": rec.planning.calls,
+        "plan_calls": rec.planning.calls, "plan_s": rec.planning.compute_s,
     }
 
 
@@ -372,5 +391,5 @@ def ego_row(run: RunRecord, summary: dict[str, Any], sc) -> dict[str, Any]:
         "changes_abandoned": len(run.events_of("lane_change_abort")), "evasions": len(run.events_of("evasion_end")),
         "ltr_max": num("ltr_max"), "wheel_lift": bool(summary.get("wheel_lift", False)), "min_ttc_s": num("min_ttc_s"),
         "emergency_brakes": len(run.events_of("emergency_braking")), "collisions": len(run.collisions),
-        "plan_calls": run.planning.calls,
+        "plan_calls": run.planning.calls, "plan_s": run.planning.compute_s,
     }

@@ -204,7 +204,7 @@ def warm_up(api, setup: RunSetup, rec: RunRecord, collisions: CollisionWatch) ->
     collisions.poll(api, rec, count_only=True)
 
 
-def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
+def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions, fleet_cap: int | None = None) -> None:
     """SUMO from the warm-up to the end of the run; the truck's controller finishes after it.
 
     The one controlled truck is the record's (``rec.truck_id``): its insertion, observer,
@@ -222,7 +222,7 @@ def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
         if insert_vehicles(api, setup, rec, collisions, vid):
             observer = observer_of(api, setup, spec)
             truck = make_truck(api, setup, rec, rec.paths, spec)
-            fleet = Fleet.of(api, setup, rec, observer, truck)
+            fleet = Fleet.of(api, setup, rec, observer, truck, fleet_cap)
             if gui:
                 _show_in_gui(api, setup, gui, vid)
         t2 = _time.perf_counter()
@@ -237,7 +237,8 @@ def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions) -> None:
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False, *, gui: bool | GuiOptions = False,
-                 raise_on_error: bool = False, overwrite: bool = False, inputs: RunInputs | None = None) -> dict[str, Any]:
+                 raise_on_error: bool = False, overwrite: bool = False, inputs: RunInputs | None = None,
+                 fleet_cap: int | None = None) -> dict[str, Any]:
     """Run one scenario in SUMO and write its run folder.
 
     Parameters
@@ -264,6 +265,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False
         Where the net and the saved warm-up state live (default: in the run folder; a batch
         keeps them in its ``shared/`` folder) or which ones to use (a replay);
         :mod:`sumo_bridge.traffic_state`.
+    fleet_cap : int, optional
+        Adopt at most this many automated trucks (``bench_cosim.py --trucks N``; None: all drawn).
 
     Returns
     -------
@@ -290,7 +293,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = False
     check_run(scenario, out_dir, gui=gui, overwrite=overwrite)
     folder = RunFolder(out_dir, overwrite=overwrite)
     try:
-        summary, error = _execute(scenario, folder, progress, gui, inputs)
+        summary, error = _execute(scenario, folder, progress, gui, inputs, fleet_cap)
         dest = folder.destination(summary.get("simulation") == "ran")
         summary["run_dir"] = str(dest)
         folder.finish(summary)
@@ -311,7 +314,8 @@ class RunWarning(UserWarning):
     """A run fell back to something other than what its scenario asked for (the summary's ``warnings``)."""
 
 
-def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs) -> tuple[dict[str, Any], StplanError | None]:
+def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs,
+             fleet_cap: int | None = None) -> tuple[dict[str, Any], StplanError | None]:
     """Run the loop and write the outputs into the partial folder; the summary and the run's error."""
     from .progress import RunProgress
 
@@ -329,7 +333,7 @@ def _execute(scenario: Scenario, folder: RunFolder, progress: bool, gui, inputs)
                 t_paths = _time.perf_counter()
                 rec.paths = path_source(setup, scenario.ego.lane, scenario.target_lane, scenario.ego.payload_cg_m or None)
                 rec.wall["setup_s"] += _time.perf_counter() - t_paths
-                _simulate(setup, rec, gui)
+                _simulate(setup, rec, gui, fleet_cap)
                 frame = timeseries_frame(rec.rows)
                 summary = {"simulation": "ran", **summarise(setup, rec, frame)}
         except StplanError as exc:

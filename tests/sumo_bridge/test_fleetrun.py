@@ -123,3 +123,13 @@ def test_a_smaller_share_adopts_some_of_the_same_trucks_and_share_zero_writes_no
     assert half_ids and len(half_ids) < len(all_ids) and len(half_ids - all_ids) <= 1
     assert all(is_automated(v, BG_TRUCK_TYPE, sc.simulation.seed, 0.5) for v in half_ids)
     assert summary["fleet_trucks"] == len(half_ids)
+
+
+def test_a_benchmark_cap_adopts_at_most_that_many_trucks(tmp_path):
+    from sumo_bridge import load_scenario, run_scenario
+
+    sc = load_scenario(CASE1, {**FLEET, "simulation.duration_s": 20, "traffic.automated_truck_share": 1.0})
+    summary = run_scenario(sc, tmp_path / "cap", fleet_cap=3)
+    trucks = _fleet_rows(Path(summary["run_dir"]))
+    assert summary["simulation"] == "ran" and len(trucks) == 3 == summary["fleet_trucks"]
+    assert (trucks["plan_s"] >= 0.0).all()
