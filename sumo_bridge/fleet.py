@@ -23,7 +23,7 @@ from typing import Any, Iterable
 from .demand import BG_TRUCK_TYPE
 
 __all__ = ["unit_draw", "is_automated", "fleet_payload_t", "automated_trucks", "TRUCK_COLUMNS", "FLEET_FIELDS",
-           "fleet_figures"]
+           "fleet_figures", "add_conflicts", "CONFLICT_TTC_S"]
 
 _SCALE = float(2 ** 64)
 
@@ -53,6 +53,8 @@ def automated_trucks(vehicles: Iterable[tuple[str, str]], seed: int, share: floa
     return [vid for vid, type_id in vehicles if is_automated(vid, type_id, seed, share)]
 
 
+CONFLICT_TTC_S = 3.0  # an SSM encounter with a smaller TTC is a conflict (docs/fleet.md) [s]
+
 #: the columns of ``trucks.parquet`` (one row per automated truck), with their units and meanings
 TRUCK_COLUMNS: dict[str, str] = {
     "truck_id": "SUMO id [-]", "role": "ego or fleet [-]", "planner": "the scenario's planner [-]",
@@ -70,6 +72,8 @@ TRUCK_COLUMNS: dict[str, str] = {
     "wheel_lift": "an axle lifted [bool]", "min_ttc_s": "smallest TTC with a laterally overlapping vehicle [s]",
     "emergency_brakes": "emergency braking episodes [-]", "collisions": "contacts of the truck [-]",
     "plan_calls": "plans asked for [-]", "plan_s": "wall-clock time its plans took [s]",
+    "ssm": "it carried SUMO's SSM device (the trucks that departed during the run; not those already on the road) [bool]",
+    "conflicts": f"SSM encounters of its device with a TTC below {CONFLICT_TTC_S:g} s [-] (NaN: no device)",
 }
 
 #: the summary's figures of the automated trucks (sumo_bridge.summary)
@@ -84,6 +88,8 @@ FLEET_FIELDS: dict[str, str] = {
     "fleet_ltr_max": "largest ltr_max of any automated truck [-] (NaN: none)",
     "fleet_ltr_over_0_9": "automated trucks with ltr_max >= 0.9 [count]",
     "fleet_min_ttc_s": "smallest min_ttc_s of any automated truck [s] (NaN: none)",
+    "fleet_conflicts_per_km": f"SSM conflicts (TTC < {CONFLICT_TTC_S:g} s) of the automated trucks with a device per km "
+                              "they drove [1/km] (NaN: none had one)",
 }
 
 
@@ -99,4 +105,21 @@ def fleet_figures(rows: list[dict[str, Any]]) -> dict[str, float]:
             "fleet_changes_abandoned": int(total("changes_abandoned")), "fleet_collisions": int(total("collisions")),
             "fleet_wheel_lifts": sum(bool(r["wheel_lift"]) or r["outcome"] == "rollover" for r in rows),
             "fleet_ltr_max": max(ltr) if ltr else math.nan, "fleet_ltr_over_0_9": sum(v >= 0.9 for v in ltr),
-            "fleet_min_ttc_s": min(ttc) if ttc else math.nan}
+            "fleet_min_ttc_s": min(ttc) if ttc else math.nan, "fleet_conflicts_per_km": _per_km(rows)}
+
+
+def _per_km(rows: list[dict[str, Any]]) -> float:
+    """Conflicts per km of the rows whose truck carried an SSM device."""
+    eq = [r for r in rows if r.get("ssm")]
+    km = sum(r["distance_km"] for r in eq if math.isfinite(r["distance_km"]))
+    return sum(r["conflicts"] for r in eq) / km if km > 0 else math.nan
+
+
+def add_conflicts(rows: list[dict[str, Any]], ssm) -> None:
+    """Each row's ``conflicts`` from the run's SSM table ``ssm`` (``ssm.parquet``; None: no SSM output)."""
+    counts = {}
+    if ssm is not None and len(ssm):
+        close = ssm[ssm["min_ttc_s"] < CONFLICT_TTC_S]
+        counts = close.groupby("ego").size().to_dict()
+    for r in rows:
+        r["conflicts"] = int(counts.get(r["truck_id"], 0)) if r.get("ssm") and ssm is not None else math.nan

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .controller import PolicyTruck, make_truck
-from .fleet import TRUCK_COLUMNS, fleet_payload_t, is_automated
+from .demand import BG_TRUCK_TYPE
+from .fleet import TRUCK_COLUMNS, add_conflicts, fleet_payload_t, is_automated
 from .record import RunRecord
 from .setup import RunSetup
 from .truckparts import observer_of, path_source
@@ -121,6 +122,7 @@ class FleetTruck:
     x_enter: float  # [m]
     tally: Tally = field(default_factory=Tally)
     x_last: float = math.nan  # front-bumper station at the last step [m]
+    ssm: bool = False  # it carries SUMO's SSM device
     obs: Any = None  # its observation at the start of the last step
 
 
@@ -161,6 +163,10 @@ class Fleet:
             return None
         fleet = cls(api, setup, run)
         fleet.cap = cap
+        if setup.sc.outputs.ssm:
+            # SUMO builds a vehicle's devices from its type when it builds the vehicle: every flow truck built from
+            # now on carries the SSM device (measured: the trucks on the road already, or queued, do not)
+            api.vehicletype.setParameter(BG_TRUCK_TYPE, "has.ssm.device", "true")
         fleet.ego = ego
         fleet.observers.append(ego_observer)
         fleet.start(api.simulation.getTime())
@@ -220,7 +226,7 @@ class Fleet:
         for o in self.observers:
             o.forget(vid)
         self.observers.append(observer)
-        self.trucks[vid] = FleetTruck(spec, ctrl, observer, rec, x, x_last=x)
+        self.trucks[vid] = FleetTruck(spec, ctrl, observer, rec, x, x_last=x, ssm=_has_ssm(api, vid))
 
     def _sink(self, vid: str):
         sink = self.run.sink
@@ -320,6 +326,15 @@ class Fleet:
                 self._finish(ft, "collision", t)
         self._pairs = current
 
+    def after_close(self, run_dir) -> None:
+        """Once SUMO has closed and its SSM log is a table: each finished truck's conflicts."""
+        from pathlib import Path
+
+        import pandas as pd
+
+        path = Path(run_dir) / "ssm.parquet"
+        add_conflicts(self.run.fleet, pd.read_parquet(path) if path.is_file() else None)
+
     def finish_all(self, t: float) -> None:
         """The run's end: every truck still controlled is finished."""
         for ft in list(self.trucks.values()):
@@ -370,8 +385,17 @@ def truck_row(ft: FleetTruck, planner: str) -> dict[str, Any]:
         "ltr_max": 1.0 if status != "ok" else tally.ltr_max, "wheel_lift": tally.wheel_lift,
         "min_ttc_s": tally.min_ttc_s if math.isfinite(tally.min_ttc_s) else math.nan,
         "emergency_brakes": n["emergency_braking"], "collisions": len(rec.collisions),
-        "plan_calls": rec.planning.calls, "plan_s": rec.planning.compute_s,
+        "plan_calls": rec.planning.calls, "plan_s": rec.planning.compute_s, "ssm": ft.ssm, "conflicts": math.nan,
     }
+
+
+def _has_ssm(api, vid: str) -> bool:
+    """Whether SUMO built the vehicle with an SSM device (a vehicle without one refuses its device parameters)."""
+    try:
+        api.vehicle.getParameter(vid, "device.ssm.minTTC")
+    except Exception:  # noqa: BLE001 - libsumo: "does not support device parameter ... (no device)"
+        return False
+    return True
 
 
 def ego_row(run: RunRecord, summary: dict[str, Any], sc) -> dict[str, Any]:
@@ -392,4 +416,13 @@ def ego_row(run: RunRecord, summary: dict[str, Any], sc) -> dict[str, Any]:
         "ltr_max": num("ltr_max"), "wheel_lift": bool(summary.get("wheel_lift", False)), "min_ttc_s": num("min_ttc_s"),
         "emergency_brakes": len(run.events_of("emergency_braking")), "collisions": len(run.collisions),
         "plan_calls": run.planning.calls, "plan_s": run.planning.compute_s,
+        "ssm": bool(sc.outputs.ssm), "conflicts": math.nan,
     }
+
+
+def trucks_table(run: RunRecord, summary: dict[str, Any], sc):
+    """``trucks.parquet``: the ego's row first (when its run ran), then the finished fleet trucks' rows."""
+    import pandas as pd
+
+    rows = ([ego_row(run, summary, sc)] if summary.get("simulation") == "ran" else []) + run.fleet
+    return pd.DataFrame(rows, columns=list(TRUCK_COLUMNS))

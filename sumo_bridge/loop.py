@@ -38,8 +38,7 @@ from stplan.services import PathSource
 from .controller import PolicyTruck, SumoTruck, make_truck
 from .demand import EGO_ID
 from .detectors import write_traffic
-from .fleet import TRUCK_COLUMNS
-from .fleetrun import Fleet, ego_row
+from .fleetrun import Fleet, trucks_table
 from .insertion import ScriptQueue, insert_vehicles, road_position
 from .observe import Observer
 from .outputs import write_sumo_outputs
@@ -230,6 +229,8 @@ def _simulate(setup: RunSetup, rec: RunRecord, gui: bool | GuiOptions, fleet_cap
             _drive(api, setup, rec, observer, truck, collisions, fleet)
         rec.wall["loop_s"] = _time.perf_counter() - t2
     write_sumo_outputs(sc, setup.run_dir)
+    if fleet is not None:
+        fleet.after_close(setup.run_dir)
     write_traffic(sc, setup.net, setup.run_dir)
     if truck is not None:
         truck.finish()
@@ -383,10 +384,7 @@ def _write_outputs(rec: RunRecord, folder: RunFolder, summary: dict[str, Any], f
             folder.write_table("timeseries.parquet", frame if frame is not None else timeseries_frame(rec.rows))
         folder.write_json("columns.json", TIMESERIES_COLUMNS)
         if fleet:
-            import pandas as pd
-
-            rows = ([ego_row(rec, summary, fleet)] if summary.get("simulation") == "ran" else []) + rec.fleet
-            folder.write_table("trucks.parquet", pd.DataFrame(rows, columns=list(TRUCK_COLUMNS)))
+            folder.write_table("trucks.parquet", trucks_table(rec, summary, fleet))
         folder.write_json("summary_fields.json", SUMMARY_FIELDS)
         paths = rec.paths
         extra = {"artefacts": paths.artefacts, "boundary": paths.boundary_name, "notes": paths.notes} if paths else {}

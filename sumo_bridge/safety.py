@@ -27,14 +27,19 @@ def min_of(series) -> float:
     return float(s.min()) if len(s) else math.nan
 
 
-def ssm_figures(run_dir: Path) -> dict[str, Any]:
-    """SUMO's SSM device on the truck: its worst TTC, DRAC and PET, and the conflicts it logged."""
+def ssm_figures(run_dir: Path, truck_id: str | None = None) -> dict[str, Any]:
+    """SUMO's SSM device on the truck: its worst TTC, DRAC and PET, and the conflicts it logged.
+
+    ``truck_id``: only that truck's device (a fleet run equips the automated trucks too).
+    """
     path = Path(run_dir) / "ssm.parquet"
     if not path.is_file():
         return {}
     import pandas as pd
 
     s = pd.read_parquet(path)
+    if truck_id is not None:
+        s = s[s["ego"] == truck_id]
     return {"ssm_min_ttc_s": min_of(s["min_ttc_s"]) if len(s) else math.nan,
             "ssm_max_drac_mps2": float(s["max_drac_mps2"].max()) if len(s) and s["max_drac_mps2"].notna().any() else math.nan,
             "ssm_min_pet_s": min_of(s["pet_s"]) if len(s) else math.nan, "ssm_conflicts": int(len(s))}

@@ -512,7 +512,7 @@ def summarise(setup: RunSetup, rec: RunRecord, df) -> dict[str, Any]:
         "avg_lat_acc_g": _mean_abs(win, "lat_acc", 1.0 / G),
         "max_cross_track_m": float(np.abs(win["cross_track"]).max()) if len(win) else math.nan,
         "min_gap_m": min_of(df["min_gap"]) if len(df) else math.nan,
-        **_ttc(rec, df, win), **ssm_figures(setup.run_dir), **braking_figures(setup, rec, df),
+        **_ttc(rec, df, win), **ssm_figures(setup.run_dir, rec.truck_id), **braking_figures(setup, rec, df),
         **articulation_figures(sc, df), **evasion_figures(rec, df),
         **traffic_figures(setup.run_dir, rec.t_depart, rec.truck_id),
         **fleet_figures(rec.fleet),

@@ -114,7 +114,24 @@ def test_the_fleet_trucks_are_safe_and_one_of_them_overtakes(fleet_run):
     assert summary["fleet_collisions"] == 0 and summary["fleet_ltr_max"] == pytest.approx(trucks["ltr_max"].max())
 
 
-def test_a_smaller_share_adopts_some_of_the_same_trucks_and_share_zero_writes_no_fleet(fleet_run, tmp_path):
+def test_the_trucks_that_depart_during_the_run_carry_sumos_ssm_device_and_the_ego_keeps_its_own(fleet_run):
+    """SSM on every automated truck SUMO builds after the run's start (the type parameter); the ego's SSM
+    figures are its own device's, the fleet's conflicts counted per truck from the same log."""
+    _, summary, run, events = fleet_run
+    trucks = _fleet_rows(run)
+    ssm = pd.read_parquet(run / "ssm.parquet")
+    departed = trucks["x_enter_m"] < 50.0  # adopted at the road's entry
+    assert departed.any() and (~departed).any()
+    assert trucks.loc[departed, "ssm"].all() and not trucks.loc[~departed, "ssm"].any()
+    assert trucks.loc[departed, "conflicts"].notna().all() and trucks.loc[~departed, "conflicts"].isna().all()
+    assert summary["ssm_conflicts"] == int((ssm["ego"] == "ego").sum())
+    mine = ssm[ssm["ego"].isin(set(trucks.loc[departed, "truck_id"])) & (ssm["min_ttc_s"] < 3.0)]
+    assert trucks["conflicts"].sum() == len(mine)
+    km = trucks.loc[departed, "distance_km"].sum()
+    assert summary["fleet_conflicts_per_km"] == pytest.approx(len(mine) / km)
+
+
+def test_a_smaller_share_adopts_some_of_the_same_trucks(fleet_run, tmp_path):
     sc, _, run, _ = fleet_run
     all_ids = set(_fleet_rows(run)["truck_id"])
     _, summary, half, _ = _run(tmp_path, "half", 0.5)
