@@ -463,6 +463,7 @@ def _run_section(blocks, run: Path, files: Path, root: Path) -> None:
         "Every scalar of `summary.json` (nested values as `a.b`)" + (", with its meaning from `summary_fields.json`" if (run / "summary_fields.json").is_file() else "")
         + (f". The truck departed at SUMO time {format_number(t0)} s; `events.jsonl` and `timeseries.parquet` use SUMO time." if t0 is not None else "."))))
     blocks.append(_Block("table", table=summary_rows(summary, _read_json(run / "summary_fields.json"))))
+    _fleet_block(blocks, run)
     blocks.append(_Block("h3", text="Events"))
     counts = pd.Series([str(e.get("event", "?")) for e in events], dtype=object).value_counts(sort=False)
     shown = f" (the first {MAX_EVENTS} below)" if len(events) > MAX_EVENTS else ""
@@ -474,6 +475,29 @@ def _run_section(blocks, run: Path, files: Path, root: Path) -> None:
     if scen.is_file():
         blocks.append(_Block("h3", text="Scenario as run (`scenario.toml`)"))
         blocks.append(_Block("pre", text=scen.read_text(encoding="utf-8").strip()))
+
+
+#: the columns of trucks.parquet the report shows, and how many trucks at most
+FLEET_SHOWN = ("truck_id", "role", "payload_t", "set_speed_kmh", "outcome", "changes_wanted", "changes_made",
+               "changes_abandoned", "evasions", "ltr_max", "min_ttc_s", "conflicts", "collisions", "time_loss_s")
+MAX_TRUCKS = 60
+
+
+def _fleet_block(blocks, run: Path) -> None:
+    """A run with automated trucks (``trucks.parquet``): their counts, the worst of them, one row each."""
+    path = run / "trucks.parquet"
+    if not path.is_file():
+        return
+    t = pd.read_parquet(path)
+    fleet = t[t["role"] == "fleet"]
+    worst = fleet["ltr_max"].max() if len(fleet) else float("nan")
+    blocks.append(_Block("h3", text="Automated trucks (`trucks.parquet`)"))
+    blocks.append(_Block("p", text=(
+        f"{len(fleet)} automated trucks of the flow beside the ego: {int(fleet['changes_made'].sum())} of "
+        f"{int(fleet['changes_wanted'].sum())} wanted lane changes made, {int(fleet['collisions'].sum())} collisions, "
+        f"{int(fleet['wheel_lift'].sum())} wheel lifts, largest LTR_max {format_number(worst)}"
+        + (f"; the first {MAX_TRUCKS} rows below" if len(t) > MAX_TRUCKS else "") + " (docs/fleet.md).")))
+    blocks.append(_Block("table", table=t[[c for c in FLEET_SHOWN if c in t]].head(MAX_TRUCKS)))
 
 
 def _drop_empty(df: pd.DataFrame) -> pd.DataFrame:

@@ -150,3 +150,18 @@ def test_a_benchmark_cap_adopts_at_most_that_many_trucks(tmp_path):
     trucks = _fleet_rows(Path(summary["run_dir"]))
     assert summary["simulation"] == "ran" and len(trucks) == 3 == summary["fleet_trucks"]
     assert (trucks["plan_s"] >= 0.0).all()
+
+
+def test_the_report_of_a_fleet_run_shows_its_automated_trucks(fleet_run, tmp_path):
+    import shutil
+
+    from analysis.report import write_report
+
+    _, _, run, _ = fleet_run
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    md, html = write_report(copy)
+    text = md.read_text()
+    n = len(_fleet_rows(run))
+    assert "Automated trucks (`trucks.parquet`)" in text and f"{n} automated trucks of the flow" in text
+    assert "Automated trucks" in html.read_text()
