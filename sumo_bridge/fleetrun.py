@@ -39,7 +39,7 @@ from .demand import BG_TRUCK_TYPE
 from .fleet import TRUCK_COLUMNS, add_conflicts, fleet_payload_t, is_automated
 from .record import RunRecord
 from .setup import RunSetup
-from .truckparts import observer_of, path_source
+from .truckparts import ROAD_END_MARGIN, observer_of, path_source
 from .truckspec import TruckSpec
 
 __all__ = ["Fleet", "Tally", "TRUCK_COLUMNS", "fleet_target", "set_speed"]
@@ -245,8 +245,6 @@ class Fleet:
     def before_step(self, t: float) -> None:
         """Adopt the trucks that departed, finish those that leave, and let every controller act."""
         from stplan.traffic import DONE
-
-        from .loop import ROAD_END_MARGIN
 
         self._consider(self.api.simulation.getDepartedIDList(), t)
         if self.pending:

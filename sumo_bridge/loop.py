@@ -48,14 +48,13 @@ from .runfolder import RunFolder
 from .scenario import Scenario, dump_toml, scenario_to_dict
 from .session import GUI_VIEW, GuiOptions, SumoSession, first_error_line
 from .setup import RunSetup, prepare_run
-from .truckparts import observer_of, path_source
+from .truckparts import ROAD_END_MARGIN, observer_of, path_source
 from .truckspec import TruckSpec
 from .summary import SUMMARY_FIELDS, TIMESERIES_COLUMNS, failed_summary, summarise, timeseries_frame, versions
 from .traffic_state import RunInputs, warmup_steps
 
 __all__ = ["run_scenario", "warm_up", "RunWarning", "ROAD_END_MARGIN", "MAX_OVERRUN_S", "STOPPED_S"]
 
-ROAD_END_MARGIN = 50.0  # stop when the ego's front is this close to the end of the road [m]
 STOPPED_S = 5.0  # a truck standing this long ends the run [s]
 #: a lane change (or abort) under way when the scenario's duration is reached is driven to its
 #: end and its after_change_s, for at most this much longer [s]

@@ -8,7 +8,9 @@ from .observe import Observer
 from .setup import RunSetup
 from .truckspec import TruckSpec
 
-__all__ = ["observer_of", "path_source"]
+__all__ = ["observer_of", "path_source", "ROAD_END_MARGIN"]
+
+ROAD_END_MARGIN = 50.0  # a truck is done when its front is this close to the end of the road [m]
 
 
 def observer_of(api, setup: RunSetup, spec: TruckSpec, lanes: tuple[int, ...] | None = None) -> Observer:

@@ -32,7 +32,7 @@ class TruckSpec:
 
     ``target_lane`` is the lane of the change its policy is asked for first (the ego's: the
     scenario's; a fleet truck's: the next lane to its left, or to its right from the leftmost
-    lane, docs/fleet.md#its-lane-changes).
+    lane, docs/fleet.md#as-built-the-fleet-of-this-step).
     """
 
     vid: str  # SUMO id [-]
