@@ -37,7 +37,7 @@ from typing import Any
 from .controller import PolicyTruck, make_truck
 from .demand import BG_TRUCK_TYPE
 from .fleet import TRUCK_COLUMNS, add_conflicts, fleet_payload_t, is_automated
-from .record import RunRecord
+from .record import RunRecord, describe_collision
 from .setup import RunSetup
 from .truckparts import ROAD_END_MARGIN, observer_of, path_source
 from .truckspec import TruckSpec
@@ -118,8 +118,7 @@ class FleetTruck:
     spec: TruckSpec
     ctrl: PolicyTruck
     observer: Any  # sumo_bridge.observe.Observer
-    rec: RunRecord
-    x_enter: float  # [m]
+    rec: RunRecord  # its own record (rec.t_depart, rec.x_depart: adoption)
     tally: Tally = field(default_factory=Tally)
     x_last: float = math.nan  # front-bumper station at the last step [m]
     ssm: bool = False  # it carries SUMO's SSM device
@@ -226,7 +225,7 @@ class Fleet:
         for o in self.observers:
             o.forget(vid)
         self.observers.append(observer)
-        self.trucks[vid] = FleetTruck(spec, ctrl, observer, rec, x, x_last=x, ssm=_has_ssm(api, vid))
+        self.trucks[vid] = FleetTruck(spec, ctrl, observer, rec, x_last=x, ssm=_has_ssm(api, vid))
 
     def _sink(self, vid: str):
         sink = self.run.sink
@@ -246,9 +245,7 @@ class Fleet:
         """Adopt the trucks that departed, finish those that leave, and let every controller act."""
         from stplan.traffic import DONE
 
-        self._consider(self.api.simulation.getDepartedIDList(), t)
-        if self.pending:
-            self._adopt_pending(t)
+        self._consider(self.api.simulation.getDepartedIDList(), t)  # and the pending ones that have room now
         road_end = self.setup.road_end - ROAD_END_MARGIN
         held = self._held(t)
         # one after the other from the front of the road back: a claim made counts at once for those behind
@@ -315,10 +312,7 @@ class Fleet:
                 ft = self.trucks.get(vid)
                 if ft is None:
                     continue
-                other = c.victim if c.collider == vid else c.collider
-                info = {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane, "pos": c.pos,
-                        "collider_speed": c.colliderSpeed, "victim_speed": c.victimSpeed, "other": other,
-                        "relative_speed": abs(c.colliderSpeed - c.victimSpeed)}
+                info = describe_collision(c, vid)
                 ft.rec.collisions.append({"time": t, **info})
                 ft.rec.event("collision", t, **info)
                 self._finish(ft, "collision", t)
@@ -400,7 +394,7 @@ def ego_row(run: RunRecord, summary: dict[str, Any], sc) -> dict[str, Any]:
     """The ego's row of ``trucks.parquet`` (``role = "ego"``), from its summary and record."""
     def num(key: str) -> float:
         v = summary.get(key)
-        return float(v) if isinstance(v, (int, float)) and v is not None else math.nan
+        return float(v) if isinstance(v, (int, float)) else math.nan
 
     dist = run.x_end - run.x_depart if math.isfinite(run.x_end) else math.nan
     return {

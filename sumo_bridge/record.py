@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-__all__ = ["RunRecord", "PlanStats", "CollisionWatch"]
+__all__ = ["RunRecord", "PlanStats", "CollisionWatch", "describe_collision"]
 
 
 def _no_sink(kind: str, time: float | None, **data: Any) -> None:
@@ -128,8 +128,13 @@ class CollisionWatch:
         return n_new
 
     def _describe(self, c) -> dict[str, Any]:
-        ego_speed = c.colliderSpeed if c.collider == self.truck_id else c.victimSpeed
-        return {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane, "pos": c.pos,
-                "collider_speed": c.colliderSpeed, "victim_speed": c.victimSpeed, "ego_speed": ego_speed,
-                "relative_speed": abs(c.colliderSpeed - c.victimSpeed),
-                "other": c.victim if c.collider == self.truck_id else c.collider}
+        return describe_collision(c, self.truck_id)
+
+
+def describe_collision(c, truck_id: str) -> dict[str, Any]:
+    """One of SUMO's collisions as the record keeps it, seen from the truck ``truck_id`` (the ego or a fleet truck)."""
+    ego_speed = c.colliderSpeed if c.collider == truck_id else c.victimSpeed
+    return {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane, "pos": c.pos,
+            "collider_speed": c.colliderSpeed, "victim_speed": c.victimSpeed, "ego_speed": ego_speed,
+            "relative_speed": abs(c.colliderSpeed - c.victimSpeed),
+            "other": c.victim if c.collider == truck_id else c.collider}
